@@ -1,0 +1,198 @@
+"""Hyper-parameters by maximising the exact marginal log likelihood, trained through Lightning.
+
+Full batch: the "dataset" is one dummy item, so one epoch is one optimiser step on all N points and
+Lightning contributes the loop, progress bar and logger. Manual optimisation lets one Trainer run Adam
+and then L-BFGS (``optimizer="adam+lbfgs"``) and stop each phase on a plateau of the loss.
+
+Each evaluation of the loss factorises ``K + sigma^2 I``; if that fails we retry with escalating
+``gpytorch.settings.cholesky_jitter`` (the level is kept once raised) and raise a ``RuntimeError``
+naming the GP and the jitters if the last one fails too. The parameters with the best loss seen are
+restored at the end, so a diverging last step never ends up in the checkpoint.
+"""
+
+from __future__ import annotations
+
+import time
+import warnings
+from typing import Any
+
+import gpytorch
+import numpy as np
+import pytorch_lightning as pl
+import torch
+from linear_operator.utils.errors import NanError, NotPSDError
+from torch import Tensor
+from torch.utils.data import DataLoader, TensorDataset
+
+from gpbal.gp.model import build_model
+from gpbal.gp.settings import GPFitSettings
+from gpbal.gp.trained import EXACT_SIZE, TrainedGP, as_tensor
+from gpbal.gp.transforms import Standardizer
+
+__all__ = ["GPFitSettings", "MLLModule", "fit_gp"]
+
+
+class MLLModule(pl.LightningModule):
+    """Negative exact marginal log likelihood (per datum, summed over outputs) as a Lightning loss."""
+
+    def __init__(self, model: gpytorch.models.ExactGP, settings: GPFitSettings, name: str) -> None:
+        super().__init__()
+        self.automatic_optimization = False
+        self.model, self.settings, self.name = model, settings, name
+        self.mll = gpytorch.mlls.ExactMarginalLogLikelihood(model.likelihood, model)
+        self.phases = ["adam", "lbfgs"] if settings.optimizer == "adam+lbfgs" else [settings.optimizer]
+        self.phase_epochs = {"adam": settings.max_iter, "lbfgs": settings.lbfgs_max_iter}
+        self.phase_index, self.phase_start, self.stale = 0, 0, 0
+        self.jitter_level = 0  # index into (default, *settings.jitter)
+        self.history: list[float] = []
+        self.best_loss, self.best_state = float("inf"), None
+
+    def configure_optimizers(self) -> list[torch.optim.Optimizer]:
+        params = list(self.model.parameters())
+        return [
+            torch.optim.Adam(params, lr=self.settings.lr),
+            torch.optim.LBFGS(
+                params, lr=self.settings.lbfgs_lr, max_iter=self.settings.lbfgs_inner_iter,
+                history_size=50, line_search_fn="strong_wolfe",
+            ),
+        ]  # fmt: skip
+
+    def loss(self) -> Tensor:
+        """Negative MLL at the current hyper-parameters, escalating the Cholesky jitter on failure."""
+        levels = (None, *self.settings.jitter)
+        last_err: Exception | None = None
+        for level in range(self.jitter_level, len(levels)):
+            jitter = levels[level]
+            try:
+                with gpytorch.settings.max_cholesky_size(EXACT_SIZE), gpytorch.settings.cholesky_jitter(double=jitter):
+                    out = self.model(*self.model.train_inputs)
+                    value = -self.mll(out, self.model.train_targets).sum()
+                self.jitter_level = level
+                return value
+            except NanError as err:  # NaN hyper-parameters: more jitter cannot help
+                raise RuntimeError(f"GP '{self.name}': kernel matrix became NaN during training ({err})") from err
+            except NotPSDError as err:
+                last_err = err
+        raise RuntimeError(
+            f"GP '{self.name}': Cholesky of K + sigma^2 I failed with every jitter tried "
+            f"(default, then {list(self.settings.jitter)}, each x10 x100 by GPyTorch): {last_err}"
+        )
+
+    def training_step(self, batch: Any, batch_idx: int) -> Tensor:
+        opt = self.optimizers()[0 if self.phases[self.phase_index] == "adam" else 1]
+        snapshot = {k: v.detach().clone() for k, v in self.model.state_dict().items()}
+
+        def closure() -> Tensor:
+            opt.zero_grad()
+            value = self.loss()
+            self.manual_backward(value)
+            return value
+
+        # Both optimisers return the loss at the pre-step parameters, i.e. at `snapshot`.
+        loss = opt.step(closure=closure)
+        value = float(loss.detach())
+        self.history.append(-value)
+        self.log(f"{self.name}/neg_mll", value, prog_bar=True, on_step=False, on_epoch=True)
+        if not np.isfinite(value):
+            self.trainer.should_stop = True
+            return loss.detach()
+        if value < self.best_loss - self.settings.min_delta:
+            self.stale = 0
+        else:
+            self.stale += 1
+        if value < self.best_loss:
+            self.best_loss, self.best_state = value, snapshot
+        self._maybe_next_phase()
+        return loss.detach()
+
+    def _maybe_next_phase(self) -> None:
+        phase = self.phases[self.phase_index]
+        done = len(self.history) - self.phase_start
+        if self.stale >= self.settings.patience or done >= self.phase_epochs[phase]:
+            if self.phase_index + 1 < len(self.phases):
+                self.phase_index, self.phase_start, self.stale = self.phase_index + 1, len(self.history), 0
+            else:
+                self.trainer.should_stop = True
+
+
+def fit_gp(
+    x: Tensor | np.ndarray,
+    y: Tensor | np.ndarray,
+    input_names: list[str],
+    output_names: list[str],
+    settings: GPFitSettings | None = None,
+    logger: Any = None,
+    name: str | None = None,
+) -> TrainedGP:
+    """Fit ``p`` independent SE-kernel GPs (one per column of ``y``) by exact marginal likelihood.
+
+    Args:
+        x: ``N x d`` raw inputs, columns named by ``input_names``.
+        y: ``N x p`` raw targets (a 1-D ``N`` array is taken as ``p = 1``), named by ``output_names``.
+        input_names, output_names: column names, lengths ``d`` and ``p``.
+        settings: :class:`GPFitSettings` (defaults if None).
+        logger: a Lightning logger (or list of them); None/False logs nothing.
+        name: label for logs and errors (default: the output names joined by ``+``).
+
+    Returns:
+        The :class:`TrainedGP` (eval mode) with the best hyper-parameters seen, ``fit_seconds`` and
+        ``mll_history`` (per-epoch MLL per datum, summed over outputs).
+
+    Raises:
+        ValueError: on inconsistent shapes/names or non-finite data.
+        RuntimeError: if the Cholesky fails at every jitter level.
+    """
+    settings = GPFitSettings() if settings is None else settings
+    if not isinstance(settings, GPFitSettings):
+        raise TypeError(f"settings must be a GPFitSettings, got {type(settings).__name__}")
+    if torch.as_tensor(y).ndim == 1:
+        y = torch.as_tensor(y).reshape(-1, 1)
+    xt, yt = as_tensor(x, "GP inputs x"), as_tensor(y, "GP targets y")
+    if xt.shape[0] != yt.shape[0] or xt.shape[0] < 2:
+        raise ValueError(f"x has {xt.shape[0]} rows and y {yt.shape[0]}: need the same number, at least 2")
+    if len(input_names) != xt.shape[1] or len(output_names) != yt.shape[1]:
+        raise ValueError(
+            f"input_names {list(input_names)} / output_names {list(output_names)} do not match "
+            f"x columns {xt.shape[1]} / y columns {yt.shape[1]}"
+        )
+    for what, names in (("input_names", input_names), ("output_names", output_names)):
+        if len(set(names)) != len(names) or not all(isinstance(n, str) and n for n in names):
+            raise ValueError(f"{what} must be distinct non-empty strings, got {list(names)}")
+    name = name or "+".join(output_names)
+    start = time.perf_counter()
+    x_t, y_t = Standardizer.from_data(xt), Standardizer.from_data(yt)
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(settings.seed)
+        model = build_model(
+            x_t(xt), y_t(yt), noise_lower_bound=settings.noise_lower_bound,
+            init_lengthscale=settings.init_lengthscale, init_outputscale=settings.init_outputscale,
+            init_noise=settings.init_noise,
+        )  # fmt: skip
+        model.train()
+        module = MLLModule(model, settings, name)
+        _run_trainer(module, settings, logger)
+    if module.best_state is None:
+        raise RuntimeError(f"GP '{name}': training produced no finite marginal likelihood")
+    model.load_state_dict(module.best_state)
+    model.eval()
+    return TrainedGP(
+        model=model, x_transform=x_t, y_transform=y_t, train_x=xt, train_y=yt,
+        input_names=list(input_names), output_names=list(output_names), name=name,
+        fit_seconds=time.perf_counter() - start, mll_history=list(module.history),
+        settings=settings.to_dict(),
+    )  # fmt: skip
+
+
+def _run_trainer(module: MLLModule, settings: GPFitSettings, logger: Any) -> None:
+    epochs = sum(module.phase_epochs[p] for p in module.phases)
+    trainer = pl.Trainer(
+        max_epochs=epochs, accelerator="cpu", devices=1, precision="64-true",
+        logger=logger if logger else False, enable_checkpointing=False, enable_model_summary=False,
+        enable_progress_bar=settings.progress_bar, log_every_n_steps=1, num_sanity_val_steps=0,
+    )  # fmt: skip
+    loader = DataLoader(TensorDataset(torch.zeros(1)), batch_size=1)
+    with warnings.catch_warnings():
+        # One dummy batch per epoch: the worker-count and logging-interval hints do not apply.
+        warnings.filterwarnings("ignore", message=".*does not have many workers.*")
+        warnings.filterwarnings("ignore", message=".*smaller than the logging interval.*")
+        trainer.fit(module, train_dataloaders=loader)

@@ -1,0 +1,232 @@
+"""Cached GP posterior for control: mean, variance and the mean's Jacobian for batched raw-unit queries.
+
+Implements (7a)-(7b) per output j with the SE kernel k(x, x') = s_j exp(-|S_j^(1/2)(x - x')|^2 / 2):
+
+    mu_j(x)    = k_j(X, x)^T alpha_j,            alpha_j = (K_j + sigma_j^2 I)^-1 y_j
+    Sigma_j(x) = s_j - |L_j^-1 k_j(X, x)|^2,     L_j L_j^T = K_j + sigma_j^2 I
+
+plus dmu_j/dx = -sum_i alpha_ji k_ji S_j (x - x_i) in closed form. Everything is built from batched
+matmuls over the ``p`` outputs; a query batch costs one ``p x Q x N`` kernel block, no ``Q x Q``
+covariance. ``L^-1`` is cached explicitly so the variance is a GEMM rather than a triangular solve
+(several times faster on CPU for Q in the thousands, see benchmarks/gp_predict.py); the cost is a
+slightly larger rounding error, still ~1e-10 relative against GPyTorch for the conditioning the noise
+floor allows. All operations are plain differentiable torch ops, so the MPC can backpropagate through
+mean, variance and Jacobian with respect to the query.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import Tensor, nn
+
+__all__ = ["GPPredictor", "cholesky_with_jitter"]
+
+
+def cholesky_with_jitter(a: Tensor, jitters: tuple[float, ...], what: str) -> tuple[Tensor, float]:
+    """Cholesky factor of a batch of SPD matrices, adding diagonal jitter only if needed.
+
+    Args:
+        a: ``... x N x N`` symmetric matrices.
+        jitters: increasing jitters to try after the plain factorisation fails.
+        what: name used in the error message (e.g. the GP's name).
+
+    Returns:
+        ``(L, jitter)``: lower factor ``... x N x N`` and the jitter that was added (0.0 if none).
+    """
+    eye = torch.eye(a.shape[-1], dtype=a.dtype, device=a.device)
+    for jitter in (0.0, *jitters):
+        chol, info = torch.linalg.cholesky_ex(a + jitter * eye if jitter else a)
+        if not bool(info.any()):
+            return chol, float(jitter)
+    raise RuntimeError(f"{what}: Cholesky of K + sigma^2 I failed even with jitter up to {max(jitters, default=0.0)}")
+
+
+def _sq_dist(a: Tensor, b: Tensor, b_sq: Tensor) -> Tensor:
+    """``p x Q x N`` squared distances from ``a`` (``p x Q x d``) to ``b`` (``p x N x d``, norms ``b_sq``)."""
+    a_sq = a.pow(2).sum(-1, keepdim=True)
+    return torch.baddbmm(a_sq + b_sq.unsqueeze(-2), a, b.mT, alpha=-2.0).clamp_min(0.0)
+
+
+class GPPredictor(nn.Module):
+    """Exact posterior of ``p`` independent SE-kernel GPs, queried in raw units.
+
+    Build it with :meth:`from_hyperparameters` (or ``TrainedGP.predictor()``). Buffers are detached
+    constants; gradients flow only to the query ``x``.
+
+    Attributes:
+        input_names: the ``d`` input column names, in query order.
+        output_names: the ``p`` output names.
+        jitter: diagonal jitter that the Cholesky needed (0.0 normally).
+    """
+
+    def __init__(
+        self,
+        train_z: Tensor,
+        alpha: Tensor,
+        chol: Tensor,
+        lengthscale: Tensor,
+        outputscale: Tensor,
+        noise: Tensor,
+        x_mean: Tensor,
+        x_std: Tensor,
+        y_mean: Tensor,
+        y_std: Tensor,
+        input_names: list[str],
+        output_names: list[str],
+        jitter: float = 0.0,
+    ) -> None:
+        """Store the caches; shapes in standardised units: ``train_z`` N x d, ``alpha`` p x N,
+        ``chol`` p x N x N, ``lengthscale`` p x d, ``outputscale``/``noise`` p; ``x_*`` d, ``y_*`` p."""
+        super().__init__()
+        p, d = lengthscale.shape
+        if len(input_names) != d or len(output_names) != p:
+            raise ValueError(f"names {input_names}/{output_names} do not match lengthscale shape {(p, d)}")
+        self.input_names, self.output_names, self.jitter = list(input_names), list(output_names), float(jitter)
+        scaled = train_z.unsqueeze(0) / lengthscale.unsqueeze(1)
+        eye = torch.eye(chol.shape[-1], dtype=chol.dtype).expand_as(chol)
+        self.register_buffer("train_scaled", scaled.contiguous())  # p x N x d, inputs / lengthscale
+        self.register_buffer("train_sq", scaled.pow(2).sum(-1))  # p x N
+        self.register_buffer("alpha", alpha.contiguous())  # p x N
+        self.register_buffer("chol", chol.contiguous())  # p x N x N
+        self.register_buffer("chol_inv_t", torch.linalg.solve_triangular(chol, eye, upper=False).mT.contiguous())
+        self.register_buffer("outputscale", outputscale.reshape(p))
+        self.register_buffer("noise", noise.reshape(p))
+        self.register_buffer("lengthscale", lengthscale)  # standardised units
+        self.register_buffer("x_mean", x_mean)
+        self.register_buffer("query_scale", 1.0 / (x_std.unsqueeze(0) * lengthscale))  # p x d, raw -> scaled
+        self.register_buffer("y_mean", y_mean)
+        self.register_buffer("y_std", y_std)
+
+    @classmethod
+    def from_hyperparameters(
+        cls,
+        train_z: Tensor,
+        train_y: Tensor,
+        lengthscale: Tensor,
+        outputscale: Tensor,
+        noise: Tensor,
+        x_transform: nn.Module,
+        y_transform: nn.Module,
+        input_names: list[str],
+        output_names: list[str],
+        jitters: tuple[float, ...] = (1e-8, 1e-6, 1e-4),
+        name: str = "GP",
+    ) -> GPPredictor:
+        """Factorise ``K + sigma^2 I`` and cache ``alpha``.
+
+        Args:
+            train_z: ``N x d`` standardised training inputs.
+            train_y: ``N x p`` standardised training targets.
+            lengthscale: ``p x d``; outputscale, noise: ``p`` (standardised units).
+            x_transform, y_transform: the :class:`~gpbal.gp.transforms.Standardizer` pair.
+            input_names, output_names: column names.
+            jitters: escalating jitters tried if the Cholesky fails.
+            name: GP name for error messages.
+        """
+        with torch.no_grad():
+            scaled = train_z.unsqueeze(0) / lengthscale.unsqueeze(1)
+            sq = _sq_dist(scaled, scaled, scaled.pow(2).sum(-1))
+            sq.diagonal(dim1=-2, dim2=-1).zero_()
+            k = outputscale.reshape(-1, 1, 1) * torch.exp(-0.5 * sq)
+            k.diagonal(dim1=-2, dim2=-1).add_(noise.reshape(-1, 1))
+            chol, jitter = cholesky_with_jitter(k, jitters, name)
+            alpha = torch.cholesky_solve(train_y.mT.unsqueeze(-1), chol).squeeze(-1)
+        return cls(
+            train_z, alpha, chol, lengthscale.detach(), outputscale.detach(), noise.detach(),
+            x_transform.mean, x_transform.std, y_transform.mean, y_transform.std,
+            input_names, output_names, jitter,
+        )  # fmt: skip
+
+    # ------------------------------------------------------------------------------------------ queries
+    @property
+    def num_inputs(self) -> int:
+        return int(self.train_scaled.shape[-1])
+
+    @property
+    def num_outputs(self) -> int:
+        return int(self.alpha.shape[0])
+
+    def _kernel(self, x: Tensor) -> tuple[Tensor, Tensor, torch.Size]:
+        """Scaled queries ``p x Q x d`` and kernel block ``p x Q x N`` for raw ``... x d`` queries."""
+        if x.shape[-1] != self.num_inputs:
+            raise ValueError(
+                f"GPPredictor expects queries ... x {self.num_inputs} (inputs {self.input_names}), "
+                f"got shape {tuple(x.shape)}"
+            )
+        batch = x.shape[:-1]
+        xq = x.to(self.alpha.dtype).reshape(1, -1, self.num_inputs)
+        s = (xq - self.x_mean) * self.query_scale.unsqueeze(1)
+        k = self.outputscale.reshape(-1, 1, 1) * torch.exp(-0.5 * _sq_dist(s, self.train_scaled, self.train_sq))
+        return s, k, batch
+
+    def _variance(self, k: Tensor, include_noise: bool) -> Tensor:
+        """``p x Q`` variance (standardised units) from the kernel block."""
+        v = torch.bmm(k, self.chol_inv_t)
+        var = (self.outputscale.unsqueeze(-1) - v.pow(2).sum(-1)).clamp_min(0.0)
+        return var + self.noise.unsqueeze(-1) if include_noise else var
+
+    def _out(self, t: Tensor, batch: torch.Size) -> Tensor:
+        return t.mT.reshape(*batch, self.num_outputs)
+
+    def mean(self, x: Tensor) -> Tensor:
+        """Posterior mean (7a). ``... x d`` raw queries -> ``... x p`` raw outputs."""
+        _, k, batch = self._kernel(x)
+        mu = torch.bmm(k, self.alpha.unsqueeze(-1)).squeeze(-1)
+        return self._out(mu, batch) * self.y_std + self.y_mean
+
+    def forward(self, x: Tensor, include_noise: bool = False) -> tuple[Tensor, Tensor]:
+        """Posterior mean and variance (7a)-(7b).
+
+        Args:
+            x: ``... x d`` raw queries, columns in ``input_names`` order.
+            include_noise: add the observation noise sigma^2 to the latent variance.
+
+        Returns:
+            ``(mean, var)``, each ``... x p`` in raw output units.
+        """
+        _, k, batch = self._kernel(x)
+        mu = torch.bmm(k, self.alpha.unsqueeze(-1)).squeeze(-1)
+        var = self._variance(k, include_noise)
+        return self._out(mu, batch) * self.y_std + self.y_mean, self._out(var, batch) * self.y_std.pow(2)
+
+    predict = forward
+
+    def predict_with_jacobian(self, x: Tensor, include_noise: bool = False) -> tuple[Tensor, Tensor, Tensor]:
+        """Mean, variance and the mean's Jacobian in closed form.
+
+        Args:
+            x: ``... x d`` raw queries.
+            include_noise: add sigma^2 to the variance.
+
+        Returns:
+            ``(mean ... x p, var ... x p, jac ... x p x d)`` with ``jac[..., j, i] = d mean_j / d x_i``.
+        """
+        s, k, batch = self._kernel(x)
+        mu_z, jac = self._mean_jac(s, k)
+        var = self._variance(k, include_noise)
+        return (
+            self._out(mu_z, batch) * self.y_std + self.y_mean,
+            self._out(var, batch) * self.y_std.pow(2),
+            jac.reshape(*batch, self.num_outputs, self.num_inputs),
+        )
+
+    def mean_and_jacobian(self, x: Tensor) -> tuple[Tensor, Tensor]:
+        """Mean ``... x p`` and its Jacobian ``... x p x d`` (raw units), without the variance."""
+        s, k, batch = self._kernel(x)
+        mu_z, jac = self._mean_jac(s, k)
+        return self._out(mu_z, batch) * self.y_std + self.y_mean, jac.reshape(*batch, self.num_outputs, self.num_inputs)
+
+    def _mean_jac(self, s: Tensor, k: Tensor) -> tuple[Tensor, Tensor]:
+        """Standardised mean ``p x Q`` and raw Jacobian ``Q x p x d``.
+
+        With s the lengthscale-scaled query, d k_i / d s = -k_i (s - s_i), so
+        d mu / d s = (k * alpha) @ S_train - mu s: one extra ``Q x N`` by ``N x d`` matmul per output.
+        """
+        ka = k * self.alpha.unsqueeze(1)
+        mu = ka.sum(-1)
+        dmu_ds = torch.bmm(ka, self.train_scaled) - mu.unsqueeze(-1) * s
+        jac = dmu_ds * self.query_scale.unsqueeze(1) * self.y_std.reshape(-1, 1, 1)
+        return mu, jac.transpose(0, 1)
+
+    def extra_repr(self) -> str:
+        return f"inputs={self.input_names}, outputs={self.output_names}, N={self.alpha.shape[-1]}"

@@ -1,0 +1,158 @@
+"""The robot interface every controller, the engine and data collection talk to.
+
+A robot bundles
+
+- a *plant*: the simulated truth, continuous dynamics ``ds/dt = plant.dynamics(s, u)`` on the robot's own
+  internal state ``s`` (``B x S``);
+- a *nominal model* with the same interface and vendor parameters, used by the EIC baseline (and by the
+  "oracle" controllers, which are handed the plant's model instead);
+- the map from the internal state to the paper's coordinates ``x = [theta1 (m), theta2 (m), alpha1 (n),
+  alpha2 (n)]`` (``B x (2m+2n)``) and back, input bounds, the fall test, and sensor resolution.
+
+Controllers only ever see ``x`` (measured) and produce ``u = [u_d (n), u_f (m-n)]``; nothing outside
+``gpbal/robots`` knows which robot it drives.
+"""
+
+from __future__ import annotations
+
+import abc
+from dataclasses import dataclass
+
+import torch
+from torch import Tensor
+
+
+class DynamicsModel(abc.ABC):
+    """Analytic model of a balance robot in EIC form (paper (3), (14)).
+
+    Subclasses hold one parameter set. The same class serves as plant (true parameters plus mismatch) and as
+    nominal model (vendor parameters). All methods are batched over the leading dimension.
+    """
+
+    m: int
+    n: int
+
+    @abc.abstractmethod
+    def dynamics(self, s: Tensor, u: Tensor) -> Tensor:
+        """Continuous dynamics of the internal state.
+
+        Args:
+            s: ``B x S`` internal state.
+            u: ``B x m`` input ``[u_d, u_f]``.
+
+        Returns:
+            ``B x S`` time derivative.
+        """
+
+    @abc.abstractmethod
+    def f_theta(self, x: Tensor, u: Tensor) -> Tensor:
+        """External-subsystem acceleration ``theta2_dot = f_theta(theta, alpha, u)`` (``B x m``)."""
+
+    @abc.abstractmethod
+    def f_alpha(self, x: Tensor, u: Tensor) -> Tensor:
+        """Internal-subsystem acceleration ``alpha2_dot = f_alpha(theta, alpha, u)`` (``B x n``)."""
+
+    @abc.abstractmethod
+    def inverse_alpha(self, x: Tensor, v: Tensor, u_f: Tensor) -> Tensor:
+        """Inverse dynamics (8): ``u_d`` such that ``f_alpha(x, [u_d, u_f]) = v``.
+
+        Args:
+            x: ``B x (2m+2n)`` state in paper coordinates.
+            v: ``B x n`` desired ``alpha2_dot``.
+            u_f: ``B x (m-n)`` the remaining inputs.
+
+        Returns:
+            ``B x n`` ``u_d`` (unclipped).
+        """
+
+    def kappa_alpha(self, x: Tensor, alpha2_dot: Tensor, u_f: Tensor) -> Tensor:
+        """The function gp_alpha learns (15): ``kappa_alpha = f_alpha^{-1}(theta, alpha, alpha2_dot, u_f) - alpha2_dot``.
+
+        Returns ``B x n``.
+        """
+        return self.inverse_alpha(x, alpha2_dot, u_f) - alpha2_dot
+
+    @abc.abstractmethod
+    def bem(self, x: Tensor, z_f: Tensor) -> tuple[Tensor, Tensor]:
+        """Balance equilibrium manifold (6) under the external tracking law ``z_f``.
+
+        Args:
+            x: ``B x (2m+2n)`` current state (theta part used; alpha as initial guess where iterative).
+            z_f: ``B x m`` desired external acceleration.
+
+        Returns:
+            ``alpha1_e`` (``B x n``) and the remaining inputs ``u_f`` (``B x (m-n)``) that realise ``z_f`` at the
+            equilibrium.
+        """
+
+
+@dataclass(frozen=True)
+class StateSpec:
+    """Names of the paper-coordinate columns; used for datasets, plots and GP input selection."""
+
+    theta1: tuple[str, ...]
+    theta2: tuple[str, ...]
+    alpha1: tuple[str, ...]
+    alpha2: tuple[str, ...]
+    u_d: tuple[str, ...]
+    u_f: tuple[str, ...]
+
+    @property
+    def x_names(self) -> list[str]:
+        return [*self.theta1, *self.theta2, *self.alpha1, *self.alpha2]
+
+
+class Robot(abc.ABC):
+    """A simulated balance robot: plant, nominal model, coordinate maps, bounds and fall test.
+
+    Attributes:
+        name: registry name (``furuta``, ``bikebot``, ...).
+        m, n: actuated and unactuated degrees of freedom (m >= n).
+        plant: the truth the engine integrates (may differ from ``nominal`` by the mismatch preset).
+        nominal: vendor-parameter model for the EIC baseline.
+        spec: column names.
+        u_low, u_high: ``m`` input bounds, enforced by the engine (actuator saturation).
+        fall_angle: a run fails when any ``|alpha1|`` exceeds this (rad).
+        angle_resolution: encoder resolution of the measured positions ``[theta1, alpha1]`` (rad or m per count,
+            ``m + n``), used by the quantised sensor; 0 means exact.
+        delay_steps: actuation delay in control periods (part of the mismatch preset).
+    """
+
+    name: str
+    m: int
+    n: int
+    plant: DynamicsModel
+    nominal: DynamicsModel
+    spec: StateSpec
+    u_low: Tensor
+    u_high: Tensor
+    fall_angle: float
+    angle_resolution: Tensor
+    delay_steps: int = 0
+
+    @property
+    def x_dim(self) -> int:
+        return 2 * self.m + 2 * self.n
+
+    @abc.abstractmethod
+    def to_x(self, s: Tensor) -> Tensor:
+        """Internal plant state ``B x S`` -> paper coordinates ``B x (2m+2n)``."""
+
+    @abc.abstractmethod
+    def from_x(self, x: Tensor) -> Tensor:
+        """Paper coordinates ``B x (2m+2n)`` -> internal plant state ``B x S`` (for initial conditions)."""
+
+    def clip_input(self, u: Tensor) -> Tensor:
+        """Actuator saturation; ``B x m`` -> ``B x m``."""
+        return torch.maximum(torch.minimum(u, self.u_high.to(u)), self.u_low.to(u))
+
+    def failed(self, x: Tensor, fall_angle: float | None = None) -> Tensor:
+        """``B`` bool: the robot has fallen (``|alpha1| > fall_angle``) or the state is not finite."""
+        limit = self.fall_angle if fall_angle is None else fall_angle
+        alpha1 = x[:, 2 * self.m : 2 * self.m + self.n]
+        return (alpha1.abs() > limit).any(dim=1) | ~torch.isfinite(x).all(dim=1)
+
+    def split(self, x: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+        """``x`` (``... x (2m+2n)``) -> ``theta1, theta2, alpha1, alpha2``."""
+        m, n = self.m, self.n
+        return x[..., :m], x[..., m : 2 * m], x[..., 2 * m : 2 * m + n], x[..., 2 * m + n :]

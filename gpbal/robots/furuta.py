@@ -1,0 +1,191 @@
+"""Furuta pendulum (Quanser SRV02 + ROTPEN), paper Appendix II.A.
+
+State ``x = [theta, theta_dot, alpha, alpha_dot]`` (m = n = 1), alpha = 0 upright; input ``u = u_d = V_m``
+(motor voltage). The internal plant state is ``x`` itself.
+
+Dynamics (1) with D, H of Appendix II.A. The paper folds the motor into ``B u`` and the back-EMF into
+``H1``; here the motor is explicit, as in Quanser's ``ROTPEN_ABCD_eqns.m``::
+
+    tau = eta * k_g k_t (V_m - k_g k_m theta_dot) / R_m - B_eq theta_dot - tau_c tanh(theta_dot / w_c)
+
+with ``eta = 1``, ``J_eq = B_eq = tau_c = 0`` in the nominal model; the mismatch presets switch the gearbox
+efficiency, gearbox inertia/damping and Coulomb friction on in the plant (DESIGN.md §3).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, replace
+
+import torch
+from torch import Tensor
+
+from gpbal.robots.base import DynamicsModel, Robot, StateSpec
+
+G = 9.81
+
+
+@dataclass(frozen=True)
+class FurutaParams:
+    """Physical parameters (SI). Defaults: Quanser ``config_sp.m``, ``config_srv02.m``, ``setup_rotpen.m``."""
+
+    m_p: float = 0.127
+    l_p: float = 0.33655  # full pendulum length, COM at l_p / 2
+    J_p: float = 0.127 * 0.33655**2 / 12
+    l_r: float = 0.2159
+    J_r: float = 9.983e-4
+    d_r: float = 0.0024
+    d_p: float = 0.0024
+    k_g: float = 70.0
+    k_t: float = 7.683e-3
+    k_m: float = 7.678e-3
+    R_m: float = 2.6
+    # Plant-only deviations (zero / one in the vendor model).
+    eta: float = 1.0  # gearbox x motor efficiency
+    J_eq: float = 0.0  # extra base inertia (gearbox + load gear)
+    B_eq: float = 0.0  # extra viscous damping at the base
+    tau_c: float = 0.0  # Coulomb friction torque at the base
+    u_max: float = 10.0  # amplifier limit (V)
+
+    def __post_init__(self) -> None:
+        for name, value in asdict(self).items():
+            if not math.isfinite(value) or value < 0:
+                raise ValueError(f"robot.params.{name} must be finite and >= 0, got {value}")
+        for name in ("m_p", "l_p", "l_r", "k_g", "k_t", "R_m", "eta", "u_max"):
+            if getattr(self, name) <= 0:
+                raise ValueError(f"robot.params.{name} must be > 0, got {getattr(self, name)}")
+
+
+#: Plant deviations from the vendor model (DESIGN.md §3). ``delay_steps`` and the encoder are engine-side.
+FURUTA_MISMATCH: dict[str, dict] = {
+    "none": {},
+    # Quanser's own efficiencies eta_g eta_m = 0.9 x 0.69, which its ABCD model for the controller omits.
+    "efficiency": {"eta": 0.9 * 0.69},
+    # The "vendor gap": efficiencies, the SRV02 gearbox inertia and damping the ROTPEN model leaves out.
+    "vendor_gap": {"eta": 0.9 * 0.69, "J_eq": 2.08e-3, "B_eq": 0.004},
+    # vendor_gap plus Coulomb friction and a one-sample actuation delay.
+    "hardware": {"eta": 0.9 * 0.69, "J_eq": 2.08e-3, "B_eq": 0.004, "tau_c": 0.01, "delay_steps": 1},
+}
+
+
+class FurutaModel(DynamicsModel):
+    """Furuta pendulum dynamics for one parameter set; batched over ``B``."""
+
+    m = 1
+    n = 1
+
+    def __init__(self, params: FurutaParams) -> None:
+        self.p = params
+
+    # -- Lagrangian terms of Appendix II.A ---------------------------------------------------------------
+    def _terms(self, x: Tensor) -> tuple[Tensor, ...]:
+        p = self.p
+        th_d, al, al_d = x[:, 1], x[:, 2], x[:, 3]
+        s, c = torch.sin(al), torch.cos(al)
+        D1 = p.m_p * p.l_r**2 + 0.25 * p.m_p * p.l_p**2 * s**2 + p.J_r + p.J_eq
+        D2 = torch.full_like(al, p.J_p + 0.25 * p.m_p * p.l_p**2)
+        D3 = -0.5 * p.m_p * p.l_p * p.l_r * c
+        H1 = 0.5 * p.m_p * p.l_p**2 * th_d * al_d * s * c + 0.5 * p.m_p * p.l_p * p.l_r * al_d**2 * s + p.d_r * th_d
+        H2 = -0.25 * p.m_p * p.l_p**2 * c * s * th_d**2 + p.d_p * al_d - 0.5 * p.m_p * p.l_p * G * s
+        return D1, D2, D3, H1, H2
+
+    def torque(self, theta_dot: Tensor, V: Tensor) -> Tensor:
+        """Base torque from voltage ``V`` (``B``) at base speed ``theta_dot`` (``B``)."""
+        p = self.p
+        tau = p.eta * p.k_g * p.k_t * (V - p.k_g * p.k_m * theta_dot) / p.R_m - p.B_eq * theta_dot
+        if p.tau_c > 0:
+            tau = tau - p.tau_c * torch.tanh(theta_dot / 0.05)
+        return tau
+
+    def voltage(self, theta_dot: Tensor, tau: Tensor) -> Tensor:
+        """Inverse of :meth:`torque`: the voltage that produces ``tau`` (``B``)."""
+        p = self.p
+        tau_m = tau + p.B_eq * theta_dot
+        if p.tau_c > 0:
+            tau_m = tau_m + p.tau_c * torch.tanh(theta_dot / 0.05)
+        return tau_m * p.R_m / (p.eta * p.k_g * p.k_t) + p.k_g * p.k_m * theta_dot
+
+    def accelerations(self, x: Tensor, u: Tensor) -> tuple[Tensor, Tensor]:
+        """``(theta_ddot, alpha_ddot)``, each ``B``, by solving ``D q_ddot = [tau - H1, -H2]``."""
+        D1, D2, D3, H1, H2 = self._terms(x)
+        tau = self.torque(x[:, 1], u[:, 0])
+        det = D1 * D2 - D3**2
+        th_dd = (D2 * (tau - H1) + D3 * H2) / det
+        al_dd = (-D3 * (tau - H1) - D1 * H2) / det
+        return th_dd, al_dd
+
+    def dynamics(self, s: Tensor, u: Tensor) -> Tensor:
+        th_dd, al_dd = self.accelerations(s, u)
+        return torch.stack([s[:, 1], th_dd, s[:, 3], al_dd], dim=1)
+
+    def f_theta(self, x: Tensor, u: Tensor) -> Tensor:
+        return self.accelerations(x, u)[0].unsqueeze(1)
+
+    def f_alpha(self, x: Tensor, u: Tensor) -> Tensor:
+        return self.accelerations(x, u)[1].unsqueeze(1)
+
+    def inverse_alpha(self, x: Tensor, v: Tensor, u_f: Tensor) -> Tensor:
+        # From the second row: alpha_ddot = (-D3 (tau - H1) - D1 H2) / det  =>  tau = H1 - (det v + D1 H2) / D3.
+        D1, D2, D3, H1, H2 = self._terms(x)
+        det = D1 * D2 - D3**2
+        tau = H1 - (det * v[:, 0] + D1 * H2) / D3
+        return self.voltage(x[:, 1], tau).unsqueeze(1)
+
+    def bem(self, x: Tensor, z_f: Tensor) -> tuple[Tensor, Tensor]:
+        """Root of ``D3(alpha) z_f + H2(alpha, alpha_dot = 0, theta_dot) = 0`` near upright (Newton).
+
+        Divided by ``-m_p l_p / 2``: ``g(a) = l_r z cos a + (l_p/2) sin a cos a theta_dot^2 + g sin a``.
+        """
+        p = self.p
+        z, w2 = z_f[:, 0], x[:, 1] ** 2
+        a = torch.atan(-p.l_r * z / G)  # exact root when theta_dot = 0
+        for _ in range(4):
+            s, c = torch.sin(a), torch.cos(a)
+            g = p.l_r * z * c + 0.5 * p.l_p * s * c * w2 + G * s
+            dg = -p.l_r * z * s + 0.5 * p.l_p * (c**2 - s**2) * w2 + G * c
+            a = (a - g / dg).clamp(-1.2, 1.2)
+        return a.unsqueeze(1), z_f.new_zeros(z_f.shape[0], 0)
+
+    def energy(self, x: Tensor) -> Tensor:
+        """Total mechanical energy (``B``), zero at rest hanging... used by the conservation test."""
+        p = self.p
+        th_d, al, al_d = x[:, 1], x[:, 2], x[:, 3]
+        D1, D2, D3, _, _ = self._terms(x)
+        kinetic = 0.5 * (D1 * th_d**2 + 2 * D3 * th_d * al_d + D2 * al_d**2)
+        potential = 0.5 * p.m_p * p.l_p * G * torch.cos(al)
+        return kinetic + potential
+
+
+class Furuta(Robot):
+    """The Furuta pendulum robot: plant with mismatch, vendor model, encoders (4096 counts/rev)."""
+
+    name = "furuta"
+    m = 1
+    n = 1
+
+    def __init__(self, mismatch: str = "none", params: dict | None = None, encoder_counts: int = 4096) -> None:
+        if mismatch not in FURUTA_MISMATCH:
+            raise ValueError(f"robot.mismatch={mismatch!r} unknown for furuta; choose from {sorted(FURUTA_MISMATCH)}")
+        try:
+            nominal = FurutaParams(**(params or {}))
+        except TypeError as err:
+            known = sorted(asdict(FurutaParams()))
+            raise ValueError(f"robot.params has an unknown key for furuta ({err}); known keys: {known}") from err
+        gap = dict(FURUTA_MISMATCH[mismatch])
+        self.delay_steps = int(gap.pop("delay_steps", 0))
+        self.mismatch = mismatch
+        self.params = nominal
+        self.nominal = FurutaModel(nominal)
+        self.plant = FurutaModel(replace(nominal, **gap))
+        self.spec = StateSpec(("theta",), ("theta_dot",), ("alpha",), ("alpha_dot",), ("V_m",), ())
+        self.u_low = torch.tensor([-nominal.u_max], dtype=torch.float64)
+        self.u_high = torch.tensor([nominal.u_max], dtype=torch.float64)
+        self.fall_angle = math.pi / 2
+        res = 2 * math.pi / encoder_counts if encoder_counts > 0 else 0.0
+        self.angle_resolution = torch.tensor([res, res], dtype=torch.float64)
+
+    def to_x(self, s: Tensor) -> Tensor:
+        return s
+
+    def from_x(self, x: Tensor) -> Tensor:
+        return x

@@ -1,0 +1,84 @@
+"""Sensors: what a controller is allowed to see of the plant.
+
+``ideal`` returns the true state in paper coordinates. ``encoder`` quantises the positions
+``[theta1, alpha1]`` to the robot's encoder resolution and replaces the velocities by first-order filtered
+backward differences of the quantised positions, as a real-time loop on the hardware would compute them.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import Tensor
+
+
+class Sensor:
+    """Ideal sensor; base class. ``reset`` once per batch, then one call per control step."""
+
+    def __init__(self, m: int, n: int) -> None:
+        self.m, self.n = m, n
+
+    def reset(self, x0: Tensor) -> None:
+        """Start a batch at true state ``x0`` (``B x (2m+2n)``)."""
+
+    def __call__(self, x: Tensor) -> Tensor:
+        """True state ``B x (2m+2n)`` -> measurement ``B x (2m+2n)``."""
+        return x.clone()
+
+
+class EncoderSensor(Sensor):
+    """Quantised positions, velocities from filtered differences at the control rate.
+
+    Args:
+        m, n: robot dimensions.
+        resolution: ``m + n`` position resolution per count (``[theta1..., alpha1...]``); 0 = exact.
+        dt: sample period (s).
+        cutoff: velocity low-pass cut-off (rad/s); the filter is ``v_k = v_{k-1} + a (dq/dt - v_{k-1})``
+            with ``a = 1 - exp(-cutoff dt)``.
+    """
+
+    def __init__(self, m: int, n: int, resolution: Tensor, dt: float, cutoff: float = 150.0) -> None:
+        super().__init__(m, n)
+        if resolution.numel() != m + n:
+            raise ValueError(f"encoder resolution needs {m + n} entries, got {resolution.numel()}")
+        self.resolution = resolution
+        self.dt = dt
+        self.a = 1.0 - math.exp(-cutoff * dt)
+        self._q_prev: Tensor | None = None
+        self._v: Tensor | None = None
+        self._first = True
+
+    def _positions(self, x: Tensor) -> Tensor:
+        m, n = self.m, self.n
+        q = torch.cat([x[:, :m], x[:, 2 * m : 2 * m + n]], dim=1)
+        res = self.resolution.to(q)
+        return torch.where(res > 0, torch.round(q / res.clamp_min(1e-30)) * res, q)
+
+    def reset(self, x0: Tensor) -> None:
+        m, n = self.m, self.n
+        self._q_prev = self._positions(x0)
+        # The loop starts from a known state: velocities initialised to the true ones.
+        self._v = torch.cat([x0[:, m : 2 * m], x0[:, 2 * m + n :]], dim=1).clone()
+        self._first = True
+
+    def __call__(self, x: Tensor) -> Tensor:
+        if self._q_prev is None:
+            raise RuntimeError("EncoderSensor.reset must be called before the first measurement")
+        m, n = self.m, self.n
+        q = self._positions(x)
+        if self._first:  # the sample taken at reset: no difference to form yet
+            self._first = False
+        else:
+            self._v = self._v + self.a * ((q - self._q_prev) / self.dt - self._v)
+        self._q_prev = q
+        return torch.cat([q[:, :m], self._v[:, :m], q[:, m:], self._v[:, m:]], dim=1)
+
+
+def make_sensor(kind: str, m: int, n: int, resolution: Tensor, dt: float) -> Sensor:
+    """Build the sensor ``kind`` (``ideal`` or ``encoder``)."""
+    if kind == "ideal":
+        return Sensor(m, n)
+    if kind == "encoder":
+        return EncoderSensor(m, n, resolution, dt)
+    raise ValueError(f"sim.sensor={kind!r} unknown; choose 'ideal' or 'encoder'")

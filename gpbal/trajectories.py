@@ -1,0 +1,134 @@
+"""Desired external trajectories theta_1d(t) with the derivatives the controllers need.
+
+Every trajectory maps times ``t`` of shape ``B x K`` (``B`` runs, ``K`` instants each) to position, velocity and
+acceleration of shape ``B x K x m``. Parameters are floats, or ``B``-tensors when each run follows its own
+member of the family (the bikebot's seven data-collection sinusoids).
+"""
+
+from __future__ import annotations
+
+import abc
+import math
+from dataclasses import dataclass
+
+import torch
+from torch import Tensor
+
+
+@dataclass
+class Reference:
+    """``pos``, ``vel``, ``acc``: each ``B x K x m``."""
+
+    pos: Tensor
+    vel: Tensor
+    acc: Tensor
+
+
+def _param(value: float | Tensor, t: Tensor) -> float | Tensor:
+    """Broadcast a per-run parameter (``B``) against times ``B x K``."""
+    if isinstance(value, Tensor):
+        return value.to(t).reshape(-1, *([1] * (t.dim() - 1)))
+    return value
+
+
+class Trajectory(abc.ABC):
+    """A desired trajectory for the ``m`` actuated coordinates."""
+
+    m: int
+    robots: tuple[str, ...]
+
+    @abc.abstractmethod
+    def __call__(self, t: Tensor) -> Reference:
+        """Evaluate at times ``t`` (``B x K``); returns ``B x K x m`` position/velocity/acceleration."""
+
+    def check_robot(self, robot_name: str, m: int) -> None:
+        """Raise if this trajectory cannot drive the robot (wrong dimension)."""
+        if m != self.m:
+            raise ValueError(
+                f"trajectory {type(self).__name__} has m={self.m} but robot {robot_name!r} has m={m}; "
+                f"pick a trajectory for {robot_name}"
+            )
+
+
+class CompositeSine(Trajectory):
+    """``theta_1d = a1 sin(w1 t) + a2 sin(w2 t)`` (paper Section VI-B: 0.6 sin t + 0.4 sin 4t)."""
+
+    m = 1
+
+    def __init__(self, a1: float = 0.6, w1: float = 1.0, a2: float = 0.4, w2: float = 4.0) -> None:
+        self.a1, self.w1, self.a2, self.w2 = a1, w1, a2, w2
+
+    def __call__(self, t: Tensor) -> Reference:
+        a1, w1, a2, w2 = self.a1, self.w1, self.a2, self.w2
+        pos = a1 * torch.sin(w1 * t) + a2 * torch.sin(w2 * t)
+        vel = a1 * w1 * torch.cos(w1 * t) + a2 * w2 * torch.cos(w2 * t)
+        acc = -a1 * w1**2 * torch.sin(w1 * t) - a2 * w2**2 * torch.sin(w2 * t)
+        return Reference(pos[..., None], vel[..., None], acc[..., None])
+
+
+class SquareWave(Trajectory):
+    """``theta_1d = A sgn(sin(w t))`` with ``sgn(0) = 1`` (paper Section VI-B); derivatives zero."""
+
+    m = 1
+
+    def __init__(self, amplitude: float = 0.6, omega: float = 1.0) -> None:
+        self.amplitude, self.omega = amplitude, omega
+
+    def __call__(self, t: Tensor) -> Reference:
+        pos = torch.where(torch.sin(self.omega * t) >= 0, self.amplitude, -self.amplitude).to(t)
+        zero = torch.zeros_like(pos)
+        return Reference(pos[..., None], zero[..., None], zero[..., None])
+
+
+class _Planar(Trajectory):
+    """Planar path ``(X_d(t), Y_d(t))`` for the bikebot (m = 2)."""
+
+    m = 2
+
+    @abc.abstractmethod
+    def xy(self, t: Tensor) -> tuple[tuple[Tensor, Tensor, Tensor], tuple[Tensor, Tensor, Tensor]]:
+        """``((X, X_dot, X_ddot), (Y, Y_dot, Y_ddot))``, each ``B x K``."""
+
+    def __call__(self, t: Tensor) -> Reference:
+        (x, xd, xdd), (y, yd, ydd) = self.xy(t)
+        return Reference(torch.stack([x, y], -1), torch.stack([xd, yd], -1), torch.stack([xdd, ydd], -1))
+
+
+class StraightLine(_Planar):
+    """``X_d = v t``, ``Y_d = offset``."""
+
+    def __init__(self, speed: float = 2.0, offset: float = 0.0) -> None:
+        self.speed, self.offset = speed, offset
+
+    def xy(self, t):
+        zero = torch.zeros_like(t)
+        v = _param(self.speed, t)
+        return (v * t, v + zero, zero), (_param(self.offset, t) + zero, zero, zero)
+
+
+class Sinusoid(_Planar):
+    """``X_d = v t``, ``Y_d = A sin(2 pi t / T)`` (paper: v = 2 m/s, T = 3.5 s, A in 0.2..0.5 m)."""
+
+    def __init__(self, speed: float = 2.0, amplitude: float | Tensor = 0.4, period: float = 3.5) -> None:
+        self.speed, self.amplitude, self.period = speed, amplitude, period
+
+    def xy(self, t):
+        v, a = _param(self.speed, t), _param(self.amplitude, t)
+        w = 2 * math.pi / self.period
+        zero = torch.zeros_like(t)
+        y = a * torch.sin(w * t)
+        return (v * t, v + zero, zero), (y, a * w * torch.cos(w * t), -(w**2) * y)
+
+
+class Circle(_Planar):
+    """Counter-clockwise circle of radius ``R`` at speed ``v`` starting at the origin heading along +X."""
+
+    def __init__(self, radius: float = 3.8, speed: float = 2.0) -> None:
+        if radius <= 0:
+            raise ValueError(f"trajectory.radius must be > 0, got {radius}")
+        self.radius, self.speed = radius, speed
+
+    def xy(self, t):
+        r, w = self.radius, self.speed / self.radius
+        s, c = torch.sin(w * t), torch.cos(w * t)
+        return (r * s, r * w * c, -r * w**2 * s), (r * (1 - c), r * w * s, r * w**2 * c)
