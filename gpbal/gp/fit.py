@@ -64,7 +64,7 @@ class MLLModule(pl.LightningModule):
         for level in range(self.jitter_level, len(levels)):
             jitter = levels[level]
             try:
-                with gpytorch.settings.max_cholesky_size(EXACT_SIZE), gpytorch.settings.cholesky_jitter(double=jitter):
+                with gpytorch.settings.max_cholesky_size(EXACT_SIZE), gpytorch.settings.cholesky_jitter(double_value=jitter):
                     out = self.model(*self.model.train_inputs)
                     value = -self.mll(out, self.model.train_targets).sum()
                 self.jitter_level = level

@@ -1,0 +1,103 @@
+"""Typed settings for GP hyper-parameter fitting (plain dataclass; the pipeline maps its config onto it)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, fields
+from typing import Any
+
+__all__ = ["GPFitSettings"]
+
+_OPTIMIZERS = ("adam", "lbfgs", "adam+lbfgs")
+
+
+@dataclass(frozen=True)
+class GPFitSettings:
+    """How to maximise the marginal likelihood.
+
+    Attributes:
+        optimizer: ``"lbfgs"`` (default), ``"adam"`` or ``"adam+lbfgs"`` (Adam, then L-BFGS from where it stopped).
+        max_iter: maximum Adam epochs (one full-batch step each).
+        lr: Adam learning rate (hyper-parameters are in log-ish raw-parameter space).
+        lbfgs_max_iter: maximum L-BFGS epochs; each runs ``lbfgs_inner_iter`` L-BFGS iterations.
+        lbfgs_inner_iter: L-BFGS iterations per epoch (strong-Wolfe line search).
+        lbfgs_lr: L-BFGS initial step length.
+        patience: epochs without an improvement larger than ``min_delta`` that end a phase.
+        min_delta: improvement of the negative MLL per datum that counts as progress.
+        seed: seed for the (forked) torch RNG during the fit.
+        init_lengthscale: initial ARD lengthscale in standardised units (None: sqrt(d)).
+        init_outputscale: initial signal variance (standardised).
+        init_noise: initial noise variance (standardised).
+        noise_lower_bound: ``GreaterThan`` bound on the noise variance (standardised).
+        jitter: escalating Cholesky jitters tried after GPyTorch's default fails.
+        progress_bar: show Lightning's progress bar.
+    """
+
+    optimizer: str = "lbfgs"
+    max_iter: int = 500
+    lr: float = 0.05
+    lbfgs_max_iter: int = 30
+    lbfgs_inner_iter: int = 20
+    lbfgs_lr: float = 1.0
+    patience: int = 10
+    min_delta: float = 1e-6
+    seed: int = 0
+    init_lengthscale: float | None = None
+    init_outputscale: float = 1.0
+    init_noise: float = 0.05
+    noise_lower_bound: float = 1e-6
+    jitter: tuple[float, ...] = (1e-6, 1e-4, 1e-2)
+    progress_bar: bool = True
+
+    def __post_init__(self) -> None:
+        if self.optimizer not in _OPTIMIZERS:
+            raise ValueError(f"GPFitSettings.optimizer must be one of {_OPTIMIZERS}, got {self.optimizer!r}")
+        for name in ("max_iter", "lbfgs_max_iter", "lbfgs_inner_iter", "patience"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"GPFitSettings.{name} must be a positive int, got {value!r}")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+            raise ValueError(f"GPFitSettings.seed must be a non-negative int, got {self.seed!r}")
+        for name in ("lr", "lbfgs_lr", "init_outputscale", "init_noise", "noise_lower_bound"):
+            _positive(name, getattr(self, name))
+        if self.init_lengthscale is not None:
+            _positive("init_lengthscale", self.init_lengthscale)
+        if not _real(self.min_delta) or self.min_delta < 0:
+            raise ValueError(f"GPFitSettings.min_delta must be a finite number >= 0, got {self.min_delta!r}")
+        if self.init_noise <= self.noise_lower_bound:
+            raise ValueError(
+                f"GPFitSettings.init_noise={self.init_noise} must exceed noise_lower_bound={self.noise_lower_bound}"
+            )
+        jit = tuple(self.jitter) if isinstance(self.jitter, (list, tuple)) else None
+        if not jit or not all(_real(j) and j > 0 for j in jit) or list(jit) != sorted(jit):
+            raise ValueError(f"GPFitSettings.jitter must be a non-empty increasing tuple of positive numbers, got {self.jitter!r}")
+        object.__setattr__(self, "jitter", tuple(float(j) for j in jit))
+        if not isinstance(self.progress_bar, bool):
+            raise ValueError(f"GPFitSettings.progress_bar must be a bool, got {self.progress_bar!r}")
+
+    @classmethod
+    def from_dict(cls, values: dict[str, Any]) -> GPFitSettings:
+        """Build from a plain mapping (e.g. a config section); an unknown key raises naming it."""
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(values) - known)
+        if unknown:
+            raise ValueError(f"unknown GPFitSettings field(s) {unknown}; known: {sorted(known)}")
+        kwargs = dict(values)
+        if "jitter" in kwargs and isinstance(kwargs["jitter"], list):
+            kwargs["jitter"] = tuple(kwargs["jitter"])
+        return cls(**kwargs)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain dict (tuples as lists) for checkpoints and trackers."""
+        out = asdict(self)
+        out["jitter"] = list(self.jitter)
+        return out
+
+
+def _real(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def _positive(name: str, value: Any) -> None:
+    if not _real(value) or value <= 0:
+        raise ValueError(f"GPFitSettings.{name} must be a finite number > 0, got {value!r}")
