@@ -64,6 +64,44 @@ class TrainedGP:
     def __post_init__(self) -> None:
         self.model.eval()
 
+    @classmethod
+    def from_hyperparameters(
+        cls,
+        x: Tensor | np.ndarray,
+        y: Tensor | np.ndarray,
+        input_names: list[str],
+        output_names: list[str],
+        lengthscale: Tensor | np.ndarray,
+        outputscale: Tensor | np.ndarray,
+        noise: Tensor | np.ndarray,
+        name: str = "gp",
+        noise_lower_bound: float = 1e-6,
+    ) -> TrainedGP:
+        """A GP with given raw-unit hyper-parameters and no training (tests, hand-built models).
+
+        Args:
+            x: ``N x d`` raw inputs; y: ``N x p`` raw targets.
+            input_names, output_names: column names.
+            lengthscale: ``p x d`` (or ``d``, shared) lengthscales in input units.
+            outputscale: ``p`` signal variances, noise: ``p`` noise variances, in output units squared.
+            name: label for messages.
+            noise_lower_bound: standardised noise floor of the likelihood constraint.
+        """
+        xt, yt = as_tensor(x, "x"), as_tensor(y, "y")
+        p, d = yt.shape[1], xt.shape[1]
+        if len(input_names) != d or len(output_names) != p:
+            raise ValueError(f"names {input_names}/{output_names} do not match x {tuple(xt.shape)}, y {tuple(yt.shape)}")
+        x_t, y_t = Standardizer.from_data(xt), Standardizer.from_data(yt)
+        y_var = y_t.std.pow(2)
+        ls = torch.as_tensor(lengthscale, dtype=torch.float64).expand(p, d) / x_t.std
+        out_s = torch.as_tensor(outputscale, dtype=torch.float64).expand(p) / y_var
+        nz = torch.as_tensor(noise, dtype=torch.float64).expand(p) / y_var
+        model = build_model(x_t(xt), y_t(yt), noise_lower_bound=noise_lower_bound)
+        model.covar_module.base_kernel.lengthscale = ls.reshape(p, 1, d)
+        model.covar_module.outputscale = out_s
+        model.likelihood.noise = nz.reshape(p, 1).clamp_min(noise_lower_bound * (1 + 1e-9))
+        return cls(model, x_t, y_t, xt, yt, list(input_names), list(output_names), name=name)
+
     @property
     def noise_lower_bound(self) -> float:
         return float(self.model.likelihood.noise_covar.raw_noise_constraint.lower_bound.reshape(-1)[0])
