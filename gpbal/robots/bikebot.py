@@ -1,0 +1,286 @@
+"""Autonomous bikebot (single-track robot), paper Section VI-A and Appendix II.B, (63)-(65).
+
+Internal plant state ``s = [X, Y, psi, v_c, phi, phi_dot]`` (``B x 6``): rear-contact position, yaw, rear
+speed, roll and roll rate. Input ``u = [u_d, u_f] = [steer, v_c_dot]`` (``B x 2``). Paper coordinates
+(m = 2, n = 1)::
+
+    x = [X, Y, X_dot, Y_dot, phi, phi_dot]
+    theta1 = (X, Y),  theta2 = v_c (cos psi, sin psi),  alpha = (phi, phi_dot)
+
+Plant ((63)-(65), ``steer`` the steering angle the front fork actually has)::
+
+    X_dot = v_c cos psi,  Y_dot = v_c sin psi,  v_c_dot = u_f,
+    psi_dot = v_c cos(caster) tan(steer) / (l cos phi)                                         (64)
+    J_t phi_ddot = -m_b h_b v_c^2 / l cos(caster) tan(steer) + m_b h_b g sin phi              (65)
+    J_t = m_b h_b^2 + J_b
+
+Sign convention: positive steer turns left (psi_dot > 0) and its centrifugal term pushes the roll negative, so
+positive phi is a lean to the left, into a counter-clockwise turn; gravity makes ``phi = 0`` unstable.
+
+There are no published numbers for the Rutgers bikebot; the defaults are DESIGN.md's stand-in, the riderless
+robotised e-bike "Balanceassist v1" of the public BicycleParameters data set. In the model, mass only enters
+through ``J_t / (m_b h_b) = h_b + J_b / (m_b h_b)`` (an effective pendulum length, 0.66 m by default), so a
+mass error that is not matched by ``J_b`` is what the EIC baseline can feel.
+
+Plant-only deviations (neutral in the vendor model): ``steer_offset``, a zero-point error of the steering
+actuator (the fork sits at ``u_d + steer_offset``), plus the engine-side ``delay_steps``.
+
+Speeds near zero: the bikebot's roll authority scales with ``v_c^2``, so inverting for the steering divides by
+``v_c^2``; the model floors the speed at ``params.v_min`` there (the resulting steering is clipped by the
+actuator limits anyway). ``from_x`` maps ``theta2`` to ``v_c = |theta2| >= 0``, so the coordinate round trip
+holds for forward motion (``v_c >= 0``) with ``psi`` wrapped to ``(-pi, pi]``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, replace
+
+import torch
+from torch import Tensor
+
+from gpbal.robots.base import DynamicsModel, Robot, StateSpec
+
+G = 9.81
+
+
+@dataclass(frozen=True)
+class BikebotParams:
+    """Physical parameters (SI). Defaults: BicycleParameters "Balanceassist v1" (DESIGN.md §3).
+
+    Attributes:
+        m_b: total mass (kg).
+        h_b: height of the mass centre above the ground (m).
+        l: wheelbase (m).
+        caster: steer-axis tilt, the paper's casting angle vartheta (rad).
+        J_b: roll moment of inertia about the body x-axis through the mass centre (kg m^2).
+        steer_max: steering actuator limit ``|u_d|`` (rad).
+        accel_max: drive limit ``|u_f| = |v_c_dot|`` (m/s^2).
+        v_min: speed floor used where the model divides by ``v_c`` (m/s).
+        steer_offset: plant-only steering zero-point error (rad); 0 in the vendor model.
+    """
+
+    m_b: float = 33.1
+    h_b: float = 0.532
+    l: float = 1.113
+    caster: float = 0.255
+    J_b: float = 2.29
+    steer_max: float = 0.6
+    accel_max: float = 3.0
+    v_min: float = 0.1
+    # Plant-only deviation (zero in the vendor model).
+    steer_offset: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name, value in asdict(self).items():
+            if not isinstance(value, (int, float)) or not math.isfinite(value):
+                raise ValueError(f"robot.params.{name} must be a finite number, got {value}")
+        for name in ("m_b", "h_b", "l", "accel_max", "v_min"):
+            if getattr(self, name) <= 0:
+                raise ValueError(f"robot.params.{name} must be > 0, got {getattr(self, name)}")
+        if self.J_b < 0:
+            raise ValueError(f"robot.params.J_b must be >= 0, got {self.J_b}")
+        if not 0 <= self.caster < math.pi / 2:
+            raise ValueError(f"robot.params.caster must be in [0, pi/2) rad, got {self.caster}")
+        if not 0 < self.steer_max < math.pi / 2:
+            raise ValueError(f"robot.params.steer_max must be in (0, pi/2) rad, got {self.steer_max}")
+        if abs(self.steer_offset) >= self.steer_max:
+            raise ValueError(
+                f"robot.params.steer_offset must be smaller in magnitude than steer_max={self.steer_max}, "
+                f"got {self.steer_offset}"
+            )
+
+    @property
+    def J_t(self) -> float:
+        """Roll inertia about the ground contact line, ``m_b h_b^2 + J_b`` (kg m^2)."""
+        return self.m_b * self.h_b**2 + self.J_b
+
+
+#: Plant deviations from the vendor model. ``delay_steps`` is engine-side (control periods of actuation lag).
+BIKEBOT_MISMATCH: dict[str, dict] = {
+    "none": {},
+    # The computer, batteries and actuators a robotised bike carries sit high on the frame: the mass centre
+    # rises 15 %, which lengthens the effective pendulum and weakens roll authority per steering angle.
+    "com_height": {"h_b": 0.532 * 1.15},
+    # The "vendor gap" of a bike rebuilt as a robot: +10 % mass and +15 % COM height from the added hardware,
+    # +20 % roll inertia (payload far from the roll axis), a 0.01 rad (0.6 deg) steering zero-point error from
+    # encoder mounting, and one control period (20 ms) of steering/drive latency (servo bus + amplifier).
+    "vendor_gap": {
+        "m_b": 33.1 * 1.10,
+        "h_b": 0.532 * 1.15,
+        "J_b": 2.29 * 1.20,
+        "steer_offset": 0.01,
+        "delay_steps": 1,
+    },
+}
+
+
+class BikebotModel(DynamicsModel):
+    """Bikebot dynamics (63)-(65) for one parameter set; batched over ``B``."""
+
+    m = 2
+    n = 1
+
+    def __init__(self, params: BikebotParams) -> None:
+        self.p = params
+
+    # -- the two physical relations (64), (65), shared by every method ----------------------------------
+    def _steer(self, u_d: Tensor) -> Tensor:
+        """Fork angle the plant realises from the command ``u_d`` (``B``)."""
+        return u_d + self.p.steer_offset
+
+    def _yaw_rate(self, v: Tensor, roll: Tensor, steer: Tensor) -> Tensor:
+        """(64): ``psi_dot`` (``B``) from speed, roll and fork angle (each ``B``)."""
+        p = self.p
+        return v * math.cos(p.caster) * torch.tan(steer) / (p.l * torch.cos(roll))
+
+    def _roll_acc(self, v: Tensor, roll: Tensor, steer: Tensor) -> Tensor:
+        """(65): ``phi_ddot`` (``B``) from speed, roll and fork angle (each ``B``)."""
+        p = self.p
+        mh = p.m_b * p.h_b
+        return (-mh * v**2 / p.l * math.cos(p.caster) * torch.tan(steer) + mh * G * torch.sin(roll)) / p.J_t
+
+    @staticmethod
+    def heading(x: Tensor) -> tuple[Tensor, Tensor]:
+        """Yaw ``psi = atan2(Y_dot, X_dot)`` and speed ``v_c = |theta2|`` (each ``B``) of ``x`` (``B x 6``).
+
+        At standstill ``atan2(0, 0) = 0``: the heading is then arbitrary, and +X is as good as any.
+        """
+        return torch.atan2(x[:, 3], x[:, 2]), torch.hypot(x[:, 2], x[:, 3])
+
+    # -- DynamicsModel ------------------------------------------------------------------------------------
+    def dynamics(self, s: Tensor, u: Tensor) -> Tensor:
+        """(63)-(65) on the internal state.
+
+        Args:
+            s: ``B x 6`` ``[X, Y, psi, v_c, phi, phi_dot]``.
+            u: ``B x 2`` ``[steer command, v_c_dot]``.
+
+        Returns:
+            ``B x 6`` time derivative.
+        """
+        psi, v, roll, roll_d = s[:, 2], s[:, 3], s[:, 4], s[:, 5]
+        steer = self._steer(u[:, 0])
+        return torch.stack(
+            [
+                v * torch.cos(psi),
+                v * torch.sin(psi),
+                self._yaw_rate(v, roll, steer),
+                u[:, 1],
+                roll_d,
+                self._roll_acc(v, roll, steer),
+            ],
+            dim=1,
+        )
+
+    def f_theta(self, x: Tensor, u: Tensor) -> Tensor:
+        """``f_theta``: ``[X_ddot, Y_ddot]`` (``B x 2``) from ``x`` (``B x 6``), ``u`` (``B x 2``).
+
+        ``theta2_dot = u_f (cos psi, sin psi) + v_c psi_dot (-sin psi, cos psi)``, (63) with (64).
+        """
+        psi, v = self.heading(x)
+        c, s = torch.cos(psi), torch.sin(psi)
+        a_n = v * self._yaw_rate(v, x[:, 4], self._steer(u[:, 0]))
+        return torch.stack([u[:, 1] * c - a_n * s, u[:, 1] * s + a_n * c], dim=1)
+
+    def f_alpha(self, x: Tensor, u: Tensor) -> Tensor:
+        """(65): ``phi_ddot`` (``B x 1``) from ``x`` (``B x 6``), ``u`` (``B x 2``); ``u_f`` is unused."""
+        _, v = self.heading(x)
+        return self._roll_acc(v, x[:, 4], self._steer(u[:, 0])).unsqueeze(1)
+
+    def inverse_alpha(self, x: Tensor, v: Tensor, u_f: Tensor) -> Tensor:
+        """Steering command that gives ``phi_ddot = v``: (65) solved for ``tan(steer)``.
+
+        ``tan(steer) = l (m_b h_b g sin phi - J_t v) / (m_b h_b v_c^2 cos(caster))``, the argument of Appendix
+        II.B's ``kappa_alpha``. ``v_c`` is floored at ``v_min``; ``atan`` keeps the fork in ``(-pi/2, pi/2)``.
+
+        Args:
+            x: ``B x 6`` paper coordinates.
+            v: ``B x 1`` desired ``phi_ddot``.
+            u_f: ``B x 1`` speed rate (unused: it does not enter (65)).
+
+        Returns:
+            ``B x 1`` steering command ``u_d`` (unclipped).
+        """
+        p = self.p
+        _, speed = self.heading(x)
+        speed = speed.clamp_min(p.v_min)
+        mh = p.m_b * p.h_b
+        num = p.l * (mh * G * torch.sin(x[:, 4]) - p.J_t * v[:, 0])
+        tan_steer = num / (mh * speed**2 * math.cos(p.caster))
+        return (torch.atan(tan_steer) - p.steer_offset).unsqueeze(1)
+
+    def bem(self, x: Tensor, z_f: Tensor) -> tuple[Tensor, Tensor]:
+        """Balance roll and speed rate that realise the external acceleration ``z_f``.
+
+        Split ``z_f`` along the current heading ``psi = atan2(Y_dot, X_dot)``: tangential
+        ``a_t = z_f . (cos psi, sin psi)`` and normal ``a_n = z_f . (-sin psi, cos psi)``. By (63) the
+        tangential part is the speed rate, ``u_f = a_t``, and the normal part is ``v_c psi_dot``, so
+        ``psi_dot = a_n / v_c``. (64) then asks for ``tan(steer) = a_n l cos phi / (v_c^2 cos(caster))``.
+        Putting that steering into (65) with ``phi_ddot = 0``::
+
+            0 = -m_b h_b (v_c^2 / l) cos(caster) * a_n l cos phi / (v_c^2 cos(caster)) + m_b h_b g sin phi
+              = m_b h_b (g sin phi - a_n cos phi)     =>     tan phi_e = a_n / g.
+
+        ``v_c``, ``l``, ``caster``, ``m_b``, ``h_b`` and ``J_t`` all cancel, so the manifold is parameter-free
+        and needs no division by the speed (the ``1 / v_c`` of ``psi_dot`` cancels the ``v_c^2`` of (65)).
+
+        Args:
+            x: ``B x 6`` paper coordinates (only ``theta2`` is used, for the heading).
+            z_f: ``B x 2`` desired ``[X_ddot, Y_ddot]``.
+
+        Returns:
+            ``phi_e`` (``B x 1``) and ``u_f = a_t`` (``B x 1``, unclipped).
+        """
+        psi, _ = self.heading(x)
+        c, s = torch.cos(psi), torch.sin(psi)
+        a_t = c * z_f[:, 0] + s * z_f[:, 1]
+        a_n = -s * z_f[:, 0] + c * z_f[:, 1]
+        return torch.atan(a_n / G).unsqueeze(1), a_t.unsqueeze(1)
+
+
+class Bikebot(Robot):
+    """The bikebot: plant with mismatch, vendor model, steering and drive limits, fall at 60 deg roll."""
+
+    name = "bikebot"
+    m = 2
+    n = 1
+
+    def __init__(self, mismatch: str = "none", params: dict | None = None) -> None:
+        if mismatch not in BIKEBOT_MISMATCH:
+            raise ValueError(
+                f"robot.mismatch={mismatch!r} unknown for bikebot; choose from {sorted(BIKEBOT_MISMATCH)}"
+            )
+        try:
+            nominal = BikebotParams(**(params or {}))
+        except TypeError as err:
+            known = sorted(asdict(BikebotParams()))
+            raise ValueError(
+                f"robot.params has an unknown key for bikebot ({err}); known keys: {known}"
+            ) from err
+        gap = dict(BIKEBOT_MISMATCH[mismatch])
+        self.delay_steps = int(gap.pop("delay_steps", 0))
+        self.mismatch = mismatch
+        self.params = nominal
+        self.nominal = BikebotModel(nominal)
+        self.plant = BikebotModel(replace(nominal, **gap))
+        self.spec = StateSpec(("X", "Y"), ("X_dot", "Y_dot"), ("phi",), ("phi_dot",), ("steer",), ("v_dot",))
+        self.u_low = torch.tensor([-nominal.steer_max, -nominal.accel_max], dtype=torch.float64)
+        self.u_high = torch.tensor([nominal.steer_max, nominal.accel_max], dtype=torch.float64)
+        self.fall_angle = math.radians(60.0)
+        # Position in metres, roll in radians; exact unless a sensor model is configured.
+        self.angle_resolution = torch.zeros(3, dtype=torch.float64)
+
+    def to_x(self, s: Tensor) -> Tensor:
+        """Internal ``[X, Y, psi, v_c, phi, phi_dot]`` -> ``[X, Y, X_dot, Y_dot, phi, phi_dot]`` (B x 6)."""
+        psi, v = s[:, 2], s[:, 3]
+        vx, vy = v * torch.cos(psi), v * torch.sin(psi)
+        return torch.stack([s[:, 0], s[:, 1], vx, vy, s[:, 4], s[:, 5]], dim=1)
+
+    def from_x(self, x: Tensor) -> Tensor:
+        """``[X, Y, X_dot, Y_dot, phi, phi_dot]`` -> internal ``[X, Y, psi, v_c, phi, phi_dot]``, ``B x 6``.
+
+        ``v_c = |theta2| >= 0`` and ``psi = atan2(Y_dot, X_dot)`` in ``(-pi, pi]``.
+        """
+        psi, v = BikebotModel.heading(x)
+        return torch.stack([x[:, 0], x[:, 1], psi, v, x[:, 4], x[:, 5]], dim=1)
