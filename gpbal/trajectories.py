@@ -132,3 +132,14 @@ class Circle(_Planar):
         r, w = self.radius, self.speed / self.radius
         s, c = torch.sin(w * t), torch.cos(w * t)
         return (r * s, r * w * c, -r * w**2 * s), (r * (1 - c), r * w * s, r * w**2 * c)
+
+
+class Stationary(Trajectory):
+    """``theta_1d = 0`` in ``m`` dimensions: the placeholder reference of open-loop data collection."""
+
+    def __init__(self, m: int) -> None:
+        self.m = m
+
+    def __call__(self, t: Tensor) -> Reference:
+        zero = torch.zeros(*t.shape, self.m, dtype=t.dtype)
+        return Reference(zero, zero, zero)

@@ -1,0 +1,24 @@
+"""Robot registry. Adding a robot = a module here + ``conf/robot/NAME.yaml`` (+ a data config); no controller or
+engine code changes."""
+
+from __future__ import annotations
+
+import importlib
+
+from gpbal.robots.base import DynamicsModel, Robot, StateSpec
+
+_REGISTRY = {
+    "furuta": ("gpbal.robots.furuta", "Furuta"),
+    "bikebot": ("gpbal.robots.bikebot", "Bikebot"),
+}
+
+
+def make_robot(name: str, mismatch: str = "none", params: dict | None = None) -> Robot:
+    """Build robot ``name`` with plant mismatch preset ``mismatch`` and nominal-parameter overrides ``params``."""
+    if name not in _REGISTRY:
+        raise ValueError(f"robot.name={name!r} unknown; choose from {sorted(_REGISTRY)}")
+    module, cls = _REGISTRY[name]
+    return getattr(importlib.import_module(module), cls)(mismatch=mismatch, params=dict(params or {}))
+
+
+__all__ = ["DynamicsModel", "Robot", "StateSpec", "make_robot"]

@@ -16,6 +16,7 @@ Controllers only ever see ``x`` (measured) and produce ``u = [u_d (n), u_f (m-n)
 from __future__ import annotations
 
 import abc
+import math
 from dataclasses import dataclass
 
 import torch
@@ -116,6 +117,8 @@ class Robot(abc.ABC):
         angle_resolution: encoder resolution of the measured positions ``[theta1, alpha1]`` (rad or m per count,
             ``m + n``), used by the quantised sensor; 0 means exact.
         delay_steps: actuation delay in control periods (part of the mismatch preset).
+        theta_metric, alpha_metric: ``(name, scale)`` of the reported RMSE of ``||e_theta1||`` and ``||e_alpha1||``
+            (the scale converts SI to the reported unit, e.g. degrees).
     """
 
     name: str
@@ -129,6 +132,8 @@ class Robot(abc.ABC):
     fall_angle: float
     angle_resolution: Tensor
     delay_steps: int = 0
+    theta_metric: tuple[str, float] = ("rmse_theta", 1.0)
+    alpha_metric: tuple[str, float] = ("rmse_alpha_deg", 180.0 / math.pi)
 
     @property
     def x_dim(self) -> int:

@@ -162,6 +162,8 @@ class Furuta(Robot):
     name = "furuta"
     m = 1
     n = 1
+    theta_metric = ("rmse_theta_deg", 180.0 / math.pi)
+    alpha_metric = ("rmse_alpha_deg", 180.0 / math.pi)
 
     def __init__(self, mismatch: str = "none", params: dict | None = None, encoder_counts: int = 4096) -> None:
         if mismatch not in FURUTA_MISMATCH:

@@ -1,0 +1,26 @@
+# python evaluate.py robot=furuta controller=eic trajectory=composite_sine eval.n_runs=8 logger=none
+defaults:
+  - evaluate_schema
+  - robot: furuta
+  - data: ${robot}
+  - controller: eic
+  - trajectory: ${robot}_default
+  - sim: default
+  - logger: wandb
+  - _self_
+
+checkpoint: null
+experiment: null
+seed: 0
+
+hydra:
+  run:
+    dir: outputs/evaluate/${robot.name}/${now:%Y-%m-%d_%H-%M-%S}
+  sweep:
+    dir: multirun/${oc.select:experiment,evaluate}/${now:%Y-%m-%d_%H-%M-%S}
+    subdir: ${hydra.job.num}_${hydra.job.override_dirname}
+  job:
+    chdir: false
+    config:
+      override_dirname:
+        exclude_keys: [experiment, logger, eval.progress]

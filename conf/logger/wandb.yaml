@@ -1,0 +1,4 @@
+defaults:
+  - logger_schema
+kind: wandb
+mode: offline   # no network needed; 'wandb sync' the run directory later

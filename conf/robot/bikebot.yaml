@@ -1,0 +1,10 @@
+# Bikebot, paper Appendix II.B (63)-(65); stand-in parameters in gpbal/robots/bikebot.py.
+defaults:
+  - robot_schema
+name: bikebot
+mismatch: none          # none | vendor_gap
+params: {}
+x0_std: [0.1, 0.1, 0.05, 0.05, 0.02, 0.02]   # X, Y, X_dot, Y_dot, phi, phi_dot
+eic_gains: {k0: 1.0, k1: 2.0, k_p: 5.0, k_d: 5.0, eps: 0.1}
+# Invariant to (X, Y) (DESIGN.md §4); the paper's full set adds X, Y.
+gp_inputs: [X_dot, Y_dot, phi, phi_dot, phi_ddot, v_dot]

@@ -1,0 +1,20 @@
+# python train.py robot=furuta data.n_train=800
+defaults:
+  - train_schema
+  - robot: furuta
+  - data: ${robot}
+  - sim: default
+  - logger: wandb
+  - _self_
+
+experiment: null
+seed: 0
+
+hydra:
+  run:
+    dir: outputs/train/${robot.name}/${now:%Y-%m-%d_%H-%M-%S}
+  sweep:
+    dir: multirun/train/${now:%Y-%m-%d_%H-%M-%S}
+    subdir: ${hydra.job.num}_${hydra.job.override_dirname}
+  job:
+    chdir: false

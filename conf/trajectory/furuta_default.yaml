@@ -1,0 +1,2 @@
+defaults:
+  - composite_sine

@@ -1,0 +1,190 @@
+"""Structured configs (dataclasses) behind ``conf/``: Hydra checks every key against these, so a misspelt key
+fails at composition naming the key, and :func:`validate` rejects out-of-range values (naming them) before
+any simulation starts.
+
+Groups whose options take different fields (controller, trajectory, data collector, gp) are typed per option
+(``*Config`` classes registered under the group); the top level only fixes their presence.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+from hydra.core.config_store import ConfigStore
+from omegaconf import MISSING, DictConfig, OmegaConf
+
+ROBOTS = ("furuta", "bikebot")
+
+
+def _positive(prefix: str, **values: float) -> None:
+    for name, value in values.items():
+        if value is None or not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+            raise ValueError(f"{prefix}.{name} must be a finite number > 0, got {value!r}")
+
+
+@dataclass
+class EICGains:
+    k0: float = 4.0
+    k1: float = 4.0
+    k_p: float = 5.0
+    k_d: float = 5.0
+    eps: float = 0.1
+
+    def __post_init__(self) -> None:
+        _positive("robot.eic_gains", k0=self.k0, k1=self.k1, k_p=self.k_p, k_d=self.k_d, eps=self.eps)
+
+
+@dataclass
+class RobotConfig:
+    name: str = MISSING
+    mismatch: str = "none"
+    params: dict[str, float] = field(default_factory=dict)
+    #: std of the initial-condition perturbation in paper coordinates (2m+2n), about the reference at t = 0
+    x0_std: list[float] = MISSING
+    eic_gains: EICGains = field(default_factory=EICGains)
+    #: GP input columns (names from the dataset); the paper feeds all of theta, the default drops what the
+    #: physics ignores (DESIGN.md §4)
+    gp_inputs: list[str] = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        if self.name not in ROBOTS:
+            raise ValueError(f"robot.name={self.name!r} unknown; choose from {list(ROBOTS)}")
+        if any((not math.isfinite(s)) or s < 0 for s in self.x0_std):
+            raise ValueError(f"robot.x0_std entries must be >= 0, got {list(self.x0_std)}")
+
+
+@dataclass
+class EICConfig:
+    _target_: str = "gpbal.control.eic.EICController"
+    name: str = "eic"
+    k0: float = 4.0
+    k1: float = 4.0
+    k_p: float = 5.0
+    k_d: float = 5.0
+    eps: float = 0.1
+    feedforward: bool = True
+    fd_step: float = 0.01
+
+    def __post_init__(self) -> None:
+        _positive("controller", k0=self.k0, k1=self.k1, k_p=self.k_p, k_d=self.k_d, eps=self.eps,
+                  fd_step=self.fd_step)
+
+
+@dataclass
+class SimConfig:
+    dt: float = 0.02  # control period (paper: 50 Hz)
+    plant_dt: float = 0.001  # RK4 step (>= 1 kHz)
+    sensor: str = "ideal"  # ideal | encoder
+
+    def __post_init__(self) -> None:
+        _positive("sim", dt=self.dt, plant_dt=self.plant_dt)
+        if self.plant_dt > 0.001 + 1e-12:
+            raise ValueError(f"sim.plant_dt={self.plant_dt} is coarser than 1 kHz; use <= 0.001")
+        ratio = self.dt / self.plant_dt
+        if abs(ratio - round(ratio)) > 1e-9 * ratio:
+            raise ValueError(f"sim.dt={self.dt} is not a whole multiple of sim.plant_dt={self.plant_dt}")
+        if self.sensor not in ("ideal", "encoder"):
+            raise ValueError(f"sim.sensor={self.sensor!r} unknown; choose 'ideal' or 'encoder'")
+
+
+@dataclass
+class EvalSettings:
+    n_runs: int = 8
+    duration: float = 20.0
+    seed: int = 0
+    #: seeds (initial-condition draws) per configuration; runs = n_runs x len(seeds) in one batch
+    seeds: list[int] = field(default_factory=lambda: [0])
+    #: the steady-state error e_ss is the largest ||e|| over this final fraction of a run
+    steady_fraction: float = 0.25
+    progress: bool = True
+    figures: bool = True
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.n_runs, int) or self.n_runs < 1:
+            raise ValueError(f"eval.n_runs must be an integer >= 1, got {self.n_runs!r}")
+        _positive("eval", duration=self.duration)
+        if not 0 < self.steady_fraction <= 1:
+            raise ValueError(f"eval.steady_fraction must be in (0, 1], got {self.steady_fraction}")
+        if not self.seeds:
+            raise ValueError("eval.seeds must name at least one seed")
+
+
+@dataclass
+class DataConfig:
+    collector: Any = MISSING  # an OpenLoopCollector / TrackingTrialsCollector node with _target_
+    seed: int = 0
+    n_train: int = 800
+    n_test: int = 400
+    split_seed: int = 0
+    #: reuse a previously written dataset.npz instead of collecting
+    path: str | None = None
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.n_train, int) or self.n_train < 1:
+            raise ValueError(f"data.n_train must be an integer >= 1, got {self.n_train!r}")
+        if not isinstance(self.n_test, int) or self.n_test < 1:
+            raise ValueError(f"data.n_test must be an integer >= 1, got {self.n_test!r}")
+
+
+@dataclass
+class LoggerConfig:
+    kind: str = "wandb"  # wandb | csv | none
+    project: str = "gpbal"
+    mode: str = "offline"  # wandb mode; offline by default, nothing needs the network
+    group: str | None = None
+    tags: list[str] = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        if self.kind not in ("wandb", "csv", "none"):
+            raise ValueError(f"logger.kind={self.kind!r} unknown; choose wandb, csv or none")
+        if self.mode not in ("offline", "online", "disabled"):
+            raise ValueError(f"logger.mode={self.mode!r} unknown; choose offline, online or disabled")
+
+
+@dataclass
+class TrainConfig:
+    robot: RobotConfig = MISSING
+    data: DataConfig = MISSING
+    sim: SimConfig = field(default_factory=SimConfig)
+    logger: LoggerConfig = field(default_factory=LoggerConfig)
+    gp: Any = None
+    seed: int = 0
+    experiment: str | None = None
+
+
+@dataclass
+class EvaluateConfig(TrainConfig):
+    controller: Any = MISSING
+    trajectory: Any = MISSING
+    eval: EvalSettings = field(default_factory=EvalSettings)
+    checkpoint: str | None = None
+
+
+def register_configs() -> None:
+    """Register the schemas with Hydra's ConfigStore (called by the entry points and the config tests)."""
+    cs = ConfigStore.instance()
+    cs.store(name="train_schema", node=TrainConfig)
+    cs.store(name="evaluate_schema", node=EvaluateConfig)
+    cs.store(group="robot", name="robot_schema", node=RobotConfig)
+    cs.store(group="controller", name="eic_schema", node=EICConfig)
+    cs.store(group="sim", name="sim_schema", node=SimConfig)
+    cs.store(group="logger", name="logger_schema", node=LoggerConfig)
+    cs.store(group="data", name="data_schema", node=DataConfig)
+
+
+def validate(cfg: DictConfig) -> Any:
+    """Check every value of a composed config; raises ``ValueError`` naming the first bad one.
+
+    Converting to the dataclass objects runs each schema's ``__post_init__``; cross-field checks follow.
+    Returns the typed object.
+    """
+    try:
+        obj = OmegaConf.to_object(cfg)
+    except Exception as err:  # omegaconf wraps errors raised in __post_init__
+        cause = err.__cause__ or err
+        raise ValueError(str(cause).split("\n")[0]) from err
+    if isinstance(cfg.get("eval"), DictConfig) and obj.eval.duration < 2 * obj.sim.dt:
+        raise ValueError(f"eval.duration={obj.eval.duration} is shorter than two control periods")
+    return obj

@@ -1,0 +1,197 @@
+"""Data collection (paper Section VI-B, DESIGN.md §4): swings or trials are simulated as one batch, the
+measured positions are differentiated numerically and turned into GP samples
+``x = (theta, alpha, alpha2_dot, u_f)``, ``y_alpha = u_d - alpha2_dot``, ``y_theta = theta2_dot``.
+
+Two collectors, both robot-agnostic:
+
+- :class:`OpenLoopCollector`: many swings started near upright with a random push under the multi-sine
+  excitation (51); a swing ends when ``|alpha1| > gate`` (pi/3), standing in for the manual swing-up of the
+  hardware. No stabilising controller is involved ("free of stable motion in training data").
+- :class:`TrackingTrialsCollector`: the EIC baseline tracks a family of sinusoids (the paper's bikebot protocol,
+  seven trials of about 7 s, A_y from 0.2 to 0.5 m).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from gpbal.control.eic import EICController
+from gpbal.control.open_loop import MultiSineExcitation
+from gpbal.data.dataset import Dataset
+from gpbal.data.derivatives import differentiate_midpoints
+from gpbal.robots.base import Robot
+from gpbal.sim.engine import Rollout, simulate
+from gpbal.sim.sensors import EncoderSensor, Sensor
+from gpbal.trajectories import Sinusoid, Stationary
+
+log = logging.getLogger(__name__)
+
+
+def rollout_to_dataset(robot: Robot, ro: Rollout, half_width: int = 3, meta: dict | None = None) -> Dataset:
+    """GP samples from the *measured* positions of a rollout, at the midpoints between log samples.
+
+    Only midpoints whose whole stencil lies before the run's fall are kept.
+
+    Args:
+        robot: the robot (dimensions and column names).
+        ro: a rollout logged at the data rate (``ro.t`` spacing ``h``).
+        half_width: stencil half width (``2w`` samples per derivative).
+
+    Returns:
+        Dataset with one segment per run.
+    """
+    m, n, spec = robot.m, robot.n, robot.spec
+    h = float(ro.t[1] - ro.t[0])
+    valid = ro.valid_mask()
+    rows, seg, times = [], [], []
+    pos_idx = list(range(m)) + list(range(2 * m, 2 * m + n))
+    for b in range(ro.state.shape[0]):
+        n_valid = int(valid[b].sum())
+        q = ro.measured[b, :n_valid][:, pos_idx]
+        d = differentiate_midpoints(q, h, half_width)  # J x 3 x (m+n)
+        if d.shape[0] == 0:
+            continue
+        k = np.arange(d.shape[0]) + half_width - 1  # sample whose ZOH interval holds the midpoint
+        u = ro.u[b, k]
+        theta1, alpha1 = d[:, 0, :m], d[:, 0, m:]
+        theta2, alpha2 = d[:, 1, :m], d[:, 1, m:]
+        theta2_dot, alpha2_dot = d[:, 2, :m], d[:, 2, m:]
+        u_d, u_f = u[:, :n], u[:, n:]
+        rows.append(np.concatenate([theta1, theta2, alpha1, alpha2, alpha2_dot, u_f,
+                                    u_d - alpha2_dot, theta2_dot], axis=1))
+        seg.append(np.full(d.shape[0], b))
+        times.append(ro.t[k] + 0.5 * h)
+    table = np.concatenate(rows) if rows else np.zeros((0, 3 * m + 4 * n + m))
+    x_names = spec.x_names + [f"{a}_ddot" for a in spec.alpha1] + list(spec.u_f)
+    d_x = len(x_names)
+    return Dataset(
+        robot=robot.name,
+        x=table[:, :d_x],
+        y_alpha=table[:, d_x : d_x + n],
+        y_theta=table[:, d_x + n :],
+        segment=np.concatenate(seg) if seg else np.zeros(0, dtype=int),
+        t=np.concatenate(times) if times else np.zeros(0),
+        x_names=x_names,
+        y_alpha_names=["kappa_alpha"] if n == 1 else [f"kappa_alpha_{i}" for i in range(n)],
+        y_theta_names=[f"{c}_ddot" for c in spec.theta1],
+        meta=meta or {},
+    )
+
+
+def _sensor(robot: Robot, dt: float, quantize: bool) -> Sensor:
+    return EncoderSensor(robot.m, robot.n, robot.angle_resolution, dt) if quantize else Sensor(robot.m, robot.n)
+
+
+@dataclass
+class OpenLoopCollector:
+    """Open-loop swings under (51).
+
+    Args:
+        n_swings: swings simulated (one batch).
+        max_duration: a swing is cut here if it has not fallen (counted as ``swings_not_fallen``).
+        gate: fall / excitation gate on ``|alpha1|`` (rad).
+        amplitudes, frequencies: multi-sine per input (paper: 3 sin 8t + 1.5 sin 40t V).
+        alpha0: initial ``|alpha1|`` drawn uniformly in ``[-alpha0, alpha0]`` (rad).
+        push_std: std of the initial ``alpha2`` push (rad/s).
+        theta0: initial ``theta1`` uniform in ``[-theta0, theta0]``.
+        log_dt: logging / excitation period (paper: 100 Hz).
+        plant_dt: RK4 step.
+        quantize: measure positions through the robot's encoders.
+    """
+
+    n_swings: int = 80
+    max_duration: float = 3.0
+    gate: float = math.pi / 3
+    amplitudes: tuple = ((3.0, 1.5),)
+    frequencies: tuple = ((8.0, 40.0),)
+    alpha0: float = 0.1
+    push_std: float = 0.3
+    theta0: float = 0.5
+    log_dt: float = 0.01
+    plant_dt: float = 0.001
+    quantize: bool = True
+
+    def __post_init__(self) -> None:
+        for name in ("n_swings", "max_duration", "gate", "log_dt", "plant_dt"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"data.collector.{name} must be > 0, got {getattr(self, name)}")
+
+    def collect(self, robot: Robot, seed: int, progress: bool = True) -> Dataset:
+        """Simulate the swings and return the sample pool."""
+        g = torch.Generator().manual_seed(seed)
+        B, m, n = self.n_swings, robot.m, robot.n
+        x0 = torch.zeros(B, robot.x_dim, dtype=torch.float64)
+        x0[:, :m] = self.theta0 * (2 * torch.rand(B, m, generator=g, dtype=torch.float64) - 1)
+        x0[:, 2 * m : 2 * m + n] = self.alpha0 * (2 * torch.rand(B, n, generator=g, dtype=torch.float64) - 1)
+        x0[:, 2 * m + n :] = self.push_std * torch.randn(B, n, generator=g, dtype=torch.float64)
+        phase = 100.0 * torch.rand(B, generator=g, dtype=torch.float64)
+        ctrl = MultiSineExcitation([list(a) for a in self.amplitudes], [list(w) for w in self.frequencies],
+                                   gate=self.gate, phase=phase)
+        log.info("collecting %d open-loop swings (max %.1f s each)", B, self.max_duration)
+        ro = simulate(robot, ctrl, Stationary(m), robot.from_x(x0), self.max_duration, dt=self.log_dt,
+                      plant_dt=self.plant_dt, sensor=_sensor(robot, self.log_dt, self.quantize),
+                      fall_angle=self.gate, progress=progress, desc="open-loop swings")
+        durations = np.where(ro.failed, ro.fail_time, self.max_duration)
+        meta = {
+            "collector": "open_loop",
+            "swings": B,
+            "swings_not_fallen": int((~ro.failed).sum()),
+            "mean_swing_duration_s": float(durations.mean()),
+            "max_swing_duration_s": float(durations.max()),
+            "seed": seed,
+        }
+        return rollout_to_dataset(robot, ro, meta=meta)
+
+
+@dataclass
+class TrackingTrialsCollector:
+    """The EIC baseline tracks ``Sinusoid(speed, A_y, period)`` for each ``A_y`` (one trial each).
+
+    Args:
+        amplitudes: ``A_y`` per trial (paper: 0.2 .. 0.5 m, seven trials).
+        duration: seconds per trial (paper: about 7 s).
+        speed, period: ``v_d`` and ``T_y`` (paper: 2 m/s, 3.5 s).
+        x0_std: perturbation of the initial state in paper coordinates (``2m+2n``).
+        eic: EIC gains (k0, k1, k_p, k_d, eps).
+    """
+
+    amplitudes: tuple = (0.2, 0.25, 0.3, 0.35, 0.4, 0.45, 0.5)
+    duration: float = 7.0
+    speed: float = 2.0
+    period: float = 3.5
+    x0_std: tuple = (0.1, 0.1, 0.05, 0.05, 0.02, 0.02)
+    eic: dict | None = None
+    log_dt: float = 0.01
+    plant_dt: float = 0.001
+    quantize: bool = False
+
+    def __post_init__(self) -> None:
+        if len(self.amplitudes) < 2:
+            raise ValueError(f"data.collector.amplitudes needs >= 2 trials, got {self.amplitudes}")
+        for name in ("duration", "speed", "period", "log_dt", "plant_dt"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"data.collector.{name} must be > 0, got {getattr(self, name)}")
+
+    def collect(self, robot: Robot, seed: int, progress: bool = True) -> Dataset:
+        g = torch.Generator().manual_seed(seed)
+        amps = torch.tensor(self.amplitudes, dtype=torch.float64)
+        B = amps.numel()
+        traj = Sinusoid(speed=self.speed, amplitude=amps, period=self.period)
+        ref = traj(torch.zeros(B, 1, dtype=torch.float64))
+        x0 = torch.zeros(B, robot.x_dim, dtype=torch.float64)
+        x0[:, : robot.m], x0[:, robot.m : 2 * robot.m] = ref.pos[:, 0], ref.vel[:, 0]
+        std = torch.tensor(self.x0_std, dtype=torch.float64)
+        if std.numel() != robot.x_dim:
+            raise ValueError(f"data.collector.x0_std needs {robot.x_dim} entries, got {std.numel()}")
+        x0 = x0 + std * torch.randn(B, robot.x_dim, generator=g, dtype=torch.float64)
+        ctrl = EICController(**(self.eic or {}))
+        log.info("collecting %d EIC tracking trials of %.1f s", B, self.duration)
+        ro = simulate(robot, ctrl, traj, robot.from_x(x0), self.duration, dt=self.log_dt, plant_dt=self.plant_dt,
+                      sensor=_sensor(robot, self.log_dt, self.quantize), progress=progress, desc="EIC trials")
+        meta = {"collector": "tracking_trials", "trials": B, "trials_fallen": int(ro.failed.sum()), "seed": seed}
+        return rollout_to_dataset(robot, ro, meta=meta)

@@ -1,0 +1,67 @@
+"""Closed-loop metrics (DESIGN.md §7): per-run RMSEs, steady-state error and effort, aggregated as mean ± std
+over the runs that did not fall, with the failure count (a failed run is counted, never dropped silently)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from gpbal.robots.base import Robot
+from gpbal.sim.engine import Rollout
+
+
+def tracking_errors(robot: Robot, ro: Rollout) -> tuple[np.ndarray, np.ndarray]:
+    """Full-state errors ``e_theta = theta - theta_d`` (``B x T x 2m``) and ``e_alpha = alpha - alpha_d``
+    (``B x T x 2n``); the balance reference is the controller's own profile (MPC alpha_d or EIC alpha_e)."""
+    m = robot.m
+    return ro.state[..., : 2 * m] - ro.reference, ro.state[..., 2 * m :] - ro.alpha_d
+
+
+def per_run_metrics(robot: Robot, ro: Rollout, steady_fraction: float = 0.25) -> dict[str, np.ndarray]:
+    """Metrics of every run (each a ``B`` array), computed over the samples before a fall.
+
+    - ``theta_metric``: RMS over time of ``||e_theta1||`` (robot units, e.g. degrees or metres);
+    - ``alpha_metric``: RMS of ``||e_alpha1||``;
+    - ``e_ss``: largest ``||e||`` (``e = [e_theta, e_alpha]``, SI) over the final ``steady_fraction``;
+      ``e_ss_theta1`` / ``e_ss_alpha1`` the same for the position parts;
+    - ``effort_rms``: RMS of ``||u||``.
+    """
+    m, n = robot.m, robot.n
+    e_th, e_al = tracking_errors(robot, ro)
+    valid = ro.valid_mask()
+    T = ro.t.size
+    steady = np.zeros(T, dtype=bool)
+    steady[int(round((1 - steady_fraction) * T)) :] = True
+
+    def rms(v: np.ndarray) -> np.ndarray:  # v: B x T, masked mean over valid samples
+        w = valid.astype(float)
+        return np.sqrt((v**2 * w).sum(1) / np.maximum(w.sum(1), 1))
+
+    def steady_max(v: np.ndarray) -> np.ndarray:
+        out = np.where(valid & steady[None], v, -np.inf).max(1)
+        return np.where(np.isfinite(out), out, np.nan)
+
+    e_full = np.linalg.norm(np.concatenate([e_th, e_al], -1), axis=-1)
+    th_name, th_scale = robot.theta_metric
+    al_name, al_scale = robot.alpha_metric
+    return {
+        th_name: th_scale * rms(np.linalg.norm(e_th[..., :m], axis=-1)),
+        al_name: al_scale * rms(np.linalg.norm(e_al[..., :n], axis=-1)),
+        "e_ss": steady_max(e_full),
+        "e_ss_theta1": steady_max(np.linalg.norm(e_th[..., :m], axis=-1)),
+        "e_ss_alpha1": steady_max(np.linalg.norm(e_al[..., :n], axis=-1)),
+        "effort_rms": rms(np.linalg.norm(ro.u, axis=-1)),
+    }
+
+
+def aggregate(per_run: dict[str, np.ndarray], failed: np.ndarray) -> dict[str, dict[str, float]]:
+    """``{name: {"mean", "std", "median", "p95"}}`` over the runs that did not fall (NaN if all fell)."""
+    ok = ~failed
+    out = {}
+    for name, values in per_run.items():
+        v = values[ok & np.isfinite(values)]
+        if v.size == 0:
+            out[name] = {"mean": float("nan"), "std": float("nan"), "median": float("nan"), "p95": float("nan")}
+        else:
+            out[name] = {"mean": float(v.mean()), "std": float(v.std()), "median": float(np.median(v)),
+                         "p95": float(np.percentile(v, 95))}
+    return out

@@ -1,0 +1,60 @@
+"""Shared steps of the train / evaluate pipelines: build the typed objects from a validated config."""
+
+from __future__ import annotations
+
+import logging
+import os
+from typing import Any
+
+from hydra.errors import InstantiationException
+from hydra.utils import instantiate
+from omegaconf import DictConfig, OmegaConf
+
+from gpbal.data.dataset import Dataset
+from gpbal.robots import Robot, make_robot
+from gpbal.tracking import Tracker, make_tracker
+
+log = logging.getLogger(__name__)
+
+
+def build(node: DictConfig, where: str, **kwargs: Any) -> Any:
+    """``hydra.utils.instantiate`` with errors that name the config node (a misspelt key or a bad value)."""
+    try:
+        return instantiate(node, **kwargs)
+    except InstantiationException as err:
+        cause = err.__cause__ or err
+        raise ValueError(f"{where}: {cause}") from err
+    except TypeError as err:
+        raise ValueError(f"{where}: {err}") from err
+
+
+def build_robot(cfg: DictConfig) -> Robot:
+    """The robot of ``cfg.robot`` (name, mismatch preset, nominal-parameter overrides)."""
+    return make_robot(cfg.robot.name, cfg.robot.mismatch, OmegaConf.to_container(cfg.robot.params))
+
+
+def build_tracker(cfg: DictConfig, out_dir: str, job_type: str) -> Tracker:
+    """Tracker for this run, grouped by experiment (or robot) so sweeps compare side by side."""
+    lg = cfg.logger
+    group = lg.group or cfg.get("experiment") or cfg.robot.name
+    config = OmegaConf.to_container(cfg, resolve=True)
+    name = os.path.basename(os.path.normpath(out_dir))
+    return make_tracker(lg.kind, out_dir, config, project=lg.project, mode=lg.mode, group=group, name=name,
+                        tags=list(lg.tags), job_type=job_type)
+
+
+def collect_or_load(cfg: DictConfig, robot: Robot, out_dir: str | None, progress: bool = True) -> Dataset:
+    """The sample pool: ``data.path`` if given (checked to be for this robot), else collected by
+    ``data.collector`` and, when ``out_dir`` is set, written to ``<out_dir>/dataset.npz``."""
+    if cfg.data.path:
+        ds = Dataset.load(cfg.data.path)
+        if ds.robot != robot.name:
+            raise ValueError(f"data.path={cfg.data.path} holds {ds.robot!r} data but robot={robot.name!r}")
+        log.info("loaded %d samples from %s", len(ds), cfg.data.path)
+        return ds
+    collector = build(cfg.data.collector, "data.collector")
+    ds = collector.collect(robot, seed=int(cfg.data.seed), progress=progress)
+    if out_dir:
+        ds.save(os.path.join(out_dir, "dataset.npz"))
+    log.info("collected %d samples in %d segments", len(ds), ds.n_segments)
+    return ds

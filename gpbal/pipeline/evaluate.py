@@ -1,0 +1,77 @@
+"""``evaluate.py``: closed-loop batch of ``eval.n_runs x len(eval.seeds)`` runs, ``results.json``,
+``rollouts.npz``, figures and a tracker run."""
+
+from __future__ import annotations
+
+import logging
+import os
+import time
+
+import torch
+from omegaconf import DictConfig
+
+from gpbal.config.schema import validate
+from gpbal.io import write_json, write_npz
+from gpbal.metrics import aggregate, per_run_metrics
+from gpbal.pipeline.common import build, build_robot, build_tracker
+from gpbal.plots import rollout_figures
+from gpbal.sim.engine import simulate
+from gpbal.sim.initial import initial_states
+from gpbal.sim.sensors import make_sensor
+
+log = logging.getLogger(__name__)
+
+
+def controller_name(cfg: DictConfig) -> str:
+    target = str(cfg.controller.get("_target_", "controller"))
+    return cfg.controller.get("name") or target.rsplit(".", 1)[-1]
+
+
+def run_evaluate(cfg: DictConfig, out_dir: str) -> dict:
+    """Evaluate ``cfg.controller`` on ``cfg.trajectory``; write results into ``out_dir``; return results."""
+    torch.set_default_dtype(torch.float64)
+    obj = validate(cfg)
+    robot = build_robot(cfg)
+    trajectory = build(cfg.trajectory, "trajectory")
+    trajectory.check_robot(robot.name, robot.m)
+    ev, sim = obj.eval, obj.sim
+    s0, run_seeds = initial_states(robot, trajectory, obj.robot.x0_std, ev.n_runs, ev.seeds)
+    ctrl_node = {k: v for k, v in cfg.controller.items() if k != "name"}
+    controller = build(DictConfig(ctrl_node), "controller")
+    sensor = make_sensor(sim.sensor, robot.m, robot.n, robot.angle_resolution, sim.dt)
+    traj_name = type(trajectory).__name__
+    label = f"{controller_name(cfg)} / {traj_name} / mismatch={robot.mismatch if hasattr(robot, 'mismatch') else ''}"
+    tracker = build_tracker(cfg, out_dir, job_type="evaluate")
+
+    log.info("evaluating %s: %d runs x %.1f s", label, s0.shape[0], ev.duration)
+    t0 = time.perf_counter()
+    ro = simulate(robot, controller, trajectory, s0, ev.duration, dt=sim.dt, plant_dt=sim.plant_dt,
+                  sensor=sensor, progress=ev.progress, desc=f"{robot.name} {controller_name(cfg)}")
+    wall = time.perf_counter() - t0
+    runs = per_run_metrics(robot, ro, ev.steady_fraction)
+    results = {
+        "robot": robot.name,
+        "controller": controller_name(cfg),
+        "trajectory": traj_name,
+        "mismatch": getattr(robot, "mismatch", "none"),
+        "n_runs": int(s0.shape[0]),
+        "n_failed": int(ro.failed.sum()),
+        "metrics": aggregate(runs, ro.failed),
+        "per_run": {**{k: v.tolist() for k, v in runs.items()}, "seed": run_seeds.tolist(),
+                    "failed": ro.failed.tolist()},
+        "timing": {"wall_s": wall, "robot_steps_per_s": s0.shape[0] * ro.t.size / wall,
+                   "control_step_ms": 1e3 * wall / ro.t.size},
+        "duration_s": ev.duration,
+        "dt": sim.dt,
+    }
+    write_npz(os.path.join(out_dir, "rollouts.npz"), ro.to_npz_dict())
+    write_json(os.path.join(out_dir, "results.json"), results)
+    figures = rollout_figures(robot, ro, out_dir, label=label) if ev.figures else {}
+    tracker.log_metrics({"metrics": results["metrics"], "n_failed": results["n_failed"]})
+    tracker.log_figures(figures)
+    tracker.finish()
+    m = results["metrics"]
+    th, al = robot.theta_metric[0], robot.alpha_metric[0]
+    log.info("%s: %s %.3f ± %.3f, %s %.3f ± %.3f, failed %d/%d", label, th, m[th]["mean"], m[th]["std"], al,
+             m[al]["mean"], m[al]["std"], results["n_failed"], results["n_runs"])
+    return results

@@ -1,0 +1,19 @@
+"""Collect data, fit the GPs, write a checkpoint: ``python train.py robot=furuta data.n_train=800``."""
+
+import hydra
+from hydra.core.hydra_config import HydraConfig
+from omegaconf import DictConfig
+
+from gpbal.config.schema import register_configs
+from gpbal.pipeline.train import run_train
+
+register_configs()
+
+
+@hydra.main(config_path="conf", config_name="train", version_base="1.3")
+def main(cfg: DictConfig) -> None:
+    run_train(cfg, HydraConfig.get().runtime.output_dir)
+
+
+if __name__ == "__main__":
+    main()
