@@ -1,5 +1,7 @@
 """Collect data, fit the GPs, write a checkpoint: ``python train.py robot=furuta data.n_train=800``."""
 
+import sys
+
 import hydra
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig
@@ -12,7 +14,10 @@ register_configs()
 
 @hydra.main(config_path="conf", config_name="train", version_base="1.3")
 def main(cfg: DictConfig) -> None:
-    run_train(cfg, HydraConfig.get().runtime.output_dir)
+    try:
+        run_train(cfg, HydraConfig.get().runtime.output_dir)
+    except ValueError as err:  # bad configuration or input: one clear line, no traceback
+        sys.exit(f"error: {err}")
 
 
 if __name__ == "__main__":

@@ -116,10 +116,16 @@ def read_gp_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
     path = os.fspath(path)
     if not os.path.isfile(path):
         raise FileNotFoundError(f"GP checkpoint not found: {path}")
+    if not zipfile.is_zipfile(path):
+        # torch.save writes a zip archive; anything else is truncated, corrupt, legacy or not torch at all.
+        raise ValueError(f"{path} is not a readable torch file (truncated, corrupt or foreign): not a torch zip archive")
     try:
         payload = torch.load(path, map_location="cpu", weights_only=True)
     except pickle.UnpicklingError as err:
-        raise ValueError(f"{path} is not a gpbal GP checkpoint: it holds objects a weights-only load refuses ({err})")
+        detail = str(err).split("WeightsUnpickler error:")[-1].strip().split("\n")[0][:200]
+        raise ValueError(
+            f"{path} is not a gpbal GP checkpoint: it holds objects a weights-only load refuses ({detail})"
+        ) from None
     except (RuntimeError, EOFError, OSError, zipfile.BadZipFile, ValueError, KeyError) as err:
         raise ValueError(f"{path} is not a readable torch file (truncated, corrupt or foreign): {err}") from err
     if not isinstance(payload, dict) or payload.get("format") != FORMAT:

@@ -1,0 +1,88 @@
+"""Every config composes and validates; misspelt keys and out-of-range values fail naming the key."""
+
+import itertools
+import os
+
+import pytest
+from hydra import compose, initialize_config_dir
+from hydra.core.global_hydra import GlobalHydra
+from hydra.errors import ConfigCompositionException
+from omegaconf.errors import ConfigKeyError
+
+from gpbal.config.schema import register_configs, validate
+from gpbal.pipeline.common import build, build_robot
+
+CONF = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "conf")
+ROBOT_TRAJ = {"furuta": ["composite_sine", "square_wave"], "bikebot": ["straight", "sinusoid", "circle"]}
+
+
+def options(group):
+    return sorted(f[:-5] for f in os.listdir(os.path.join(CONF, group)) if f.endswith(".yaml"))
+
+
+@pytest.fixture(autouse=True)
+def hydra_ctx():
+    register_configs()
+    GlobalHydra.instance().clear()
+    with initialize_config_dir(config_dir=CONF, version_base="1.3"):
+        yield
+    GlobalHydra.instance().clear()
+
+
+@pytest.mark.parametrize("robot", options("robot"))
+@pytest.mark.parametrize("logger", options("logger"))
+def test_train_composes(robot, logger):
+    cfg = compose("train", overrides=[f"robot={robot}", f"logger={logger}"])
+    validate(cfg)
+    assert cfg.data.collector._target_.startswith("gpbal.data.collect.")
+
+
+@pytest.mark.parametrize("robot,controller,trajectory", [
+    (r, c, t) for r in ROBOT_TRAJ for c, t in itertools.product(options("controller"), ROBOT_TRAJ[r])
+])
+def test_evaluate_composes_and_builds(robot, controller, trajectory):
+    cfg = compose("evaluate", overrides=[f"robot={robot}", f"controller={controller}", f"trajectory={trajectory}"])
+    validate(cfg)
+    traj = build(cfg.trajectory, "trajectory")
+    if robot == "furuta":  # the bikebot module may be built separately; its own tests cover it
+        traj.check_robot(robot, build_robot(cfg).m)
+
+
+def test_robot_default_trajectory():
+    assert compose("evaluate", overrides=["robot=bikebot"]).trajectory._target_.endswith("Circle")
+    assert compose("evaluate").trajectory._target_.endswith("CompositeSine")
+
+
+@pytest.mark.parametrize("override,key", [
+    ("eval.n_rns=3", "n_rns"),
+    ("sim.dtt=0.01", "dtt"),
+    ("robot.mismach=none", "mismach"),
+])
+def test_misspelt_key_fails_naming_it(override, key):
+    with pytest.raises((ConfigCompositionException, ConfigKeyError)) as err:
+        compose("evaluate", overrides=[override])
+    assert key in str(err.value) + str(err.value.__cause__)
+
+
+@pytest.mark.parametrize("override,message", [
+    ("eval.duration=-1", "eval.duration"),
+    ("eval.n_runs=0", "eval.n_runs"),
+    ("sim.dt=0.0215", "sim.dt=0.0215"),
+    ("sim.plant_dt=0.002", "sim.plant_dt"),
+    ("sim.sensor=camera", "sim.sensor"),
+    ("controller.k0=-1", "controller.k0"),
+    ("robot.name=spaceship", "robot.name"),
+    ("logger.kind=tensorboard", "logger.kind"),
+    ("data.n_train=0", "data.n_train"),
+    ("eval.steady_fraction=2", "eval.steady_fraction"),
+])
+def test_out_of_range_fails_naming_it(override, message):
+    cfg = compose("evaluate", overrides=[override])
+    with pytest.raises(ValueError, match=message.replace(".", r"\.")):
+        validate(cfg)
+
+
+def test_misspelt_trajectory_parameter_named():
+    cfg = compose("evaluate", overrides=["+trajectory.a3=1.0"])
+    with pytest.raises(ValueError, match="a3"):
+        build(cfg.trajectory, "trajectory")

@@ -1,0 +1,66 @@
+"""End to end through the Hydra configs: train.py's data step and evaluate.py's outputs."""
+
+import json
+import os
+
+import numpy as np
+import pytest
+from hydra import compose, initialize_config_dir
+from hydra.core.global_hydra import GlobalHydra
+
+from gpbal.config.schema import register_configs
+from gpbal.data.dataset import Dataset
+from gpbal.pipeline.evaluate import run_evaluate
+from gpbal.pipeline.train import run_train
+
+CONF = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "conf")
+
+
+@pytest.fixture()
+def cfg_of():
+    register_configs()
+    GlobalHydra.instance().clear()
+    with initialize_config_dir(config_dir=CONF, version_base="1.3"):
+        yield lambda name, overrides: compose(name, overrides=overrides)
+    GlobalHydra.instance().clear()
+
+
+def test_evaluate_writes_results_and_rollouts(cfg_of, tmp_path):
+    cfg = cfg_of("evaluate", ["eval.n_runs=3", "eval.duration=1.0", "eval.progress=false", "logger=csv"])
+    res = run_evaluate(cfg, str(tmp_path))
+    on_disk = json.loads((tmp_path / "results.json").read_text())
+    assert on_disk["robot"] == "furuta" and on_disk["controller"] == "eic"
+    assert on_disk["n_runs"] == 3 and on_disk["n_failed"] == 0
+    for name in ("rmse_theta_deg", "rmse_alpha_deg", "e_ss", "effort_rms"):
+        assert set(on_disk["metrics"][name]) >= {"mean", "std"}
+        assert np.isfinite(on_disk["metrics"][name]["mean"])
+    assert res["metrics"]["rmse_theta_deg"]["mean"] == pytest.approx(on_disk["metrics"]["rmse_theta_deg"]["mean"])
+    with np.load(tmp_path / "rollouts.npz") as z:
+        assert z["t"].shape == (50,)
+        assert z["state"].shape == (3, 50, 4) and z["reference"].shape == (3, 50, 2)
+        assert z["alpha_d"].shape == (3, 50, 2) and z["u"].shape == (3, 50, 1) and z["failed"].shape == (3,)
+    assert (tmp_path / "fig_single_run.png").stat().st_size > 10_000
+    assert (tmp_path / "fig_error_bands.png").exists()
+    assert (tmp_path / "metrics.csv").exists()
+    assert not [f for f in os.listdir(tmp_path) if f.startswith(".tmp-")]
+
+
+def test_train_collects_and_summarises(cfg_of, tmp_path):
+    cfg = cfg_of("train", ["logger=none", "data.collector.n_swings=20"])
+    metrics = run_train(cfg, str(tmp_path))
+    ds = Dataset.load(str(tmp_path / "dataset.npz"))
+    written = json.loads((tmp_path / "train_metrics.json").read_text())
+    assert written["data"]["samples"] == len(ds) == metrics["data"]["samples"]
+    assert written["data"]["segments"] == 20
+    assert {"mean_segment_duration_s", "ranges"} <= set(written["data"])
+    assert ds.x_names == ["theta", "theta_dot", "alpha", "alpha_dot", "alpha_ddot"]
+
+
+def test_data_path_for_another_robot_is_rejected(cfg_of, tmp_path):
+    ds = Dataset(robot="bikebot", x=np.zeros((2, 1)), y_alpha=np.zeros((2, 1)), y_theta=np.zeros((2, 1)),
+                 segment=np.zeros(2, dtype=int), t=np.zeros(2), x_names=["a"], y_alpha_names=["k"],
+                 y_theta_names=["y"])
+    ds.save(str(tmp_path / "d.npz"))
+    cfg = cfg_of("train", ["logger=none", f"data.path={tmp_path / 'd.npz'}"])
+    with pytest.raises(ValueError, match="holds 'bikebot' data"):
+        run_train(cfg, str(tmp_path / "out"))
