@@ -3,7 +3,9 @@
 Layout (format ``gpbal.gp_checkpoint``, version 1)::
 
     {"format": "gpbal.gp_checkpoint", "format_version": 1, "gpbal_version": str, "robot": str,
-     "config": dict, "data_hash": str, "gps": {key: TrainedGP.to_state()}}
+     "config": dict, "data_hash": str, "gps": {key: TrainedGP.to_state()}, "checksum": str}
+
+``checksum`` is a SHA-256 over robot, config, data hash and GP states, checked on load.
 
 The file is written to a temporary file in the target directory and moved into place with
 ``os.replace``, so readers never see a half-written checkpoint.
@@ -27,7 +29,8 @@ __all__ = ["FORMAT", "FORMAT_VERSION", "data_hash", "load_gp_checkpoint", "save_
 
 FORMAT = "gpbal.gp_checkpoint"
 FORMAT_VERSION = 1
-_TOP_KEYS = ("format", "format_version", "gpbal_version", "robot", "config", "data_hash", "gps")
+_TOP_KEYS = ("format", "format_version", "gpbal_version", "robot", "config", "data_hash", "gps", "checksum")
+_CHECKED_KEYS = ("robot", "config", "data_hash", "gps")
 
 
 def data_hash(*arrays: np.ndarray | torch.Tensor) -> str:
@@ -43,6 +46,28 @@ def data_hash(*arrays: np.ndarray | torch.Tensor) -> str:
         arr = np.ascontiguousarray(arr)
         h.update(f"{arr.dtype.str}{arr.shape};".encode())
         h.update(arr.tobytes())
+    return h.hexdigest()
+
+
+def _digest(value: Any, h: Any = None) -> str:
+    """SHA-256 of a nested payload: torch's zip reader does not verify CRCs, so a flipped byte in a
+    tensor would otherwise load silently as a wrong hyper-parameter."""
+    h = hashlib.sha256() if h is None else h
+    if isinstance(value, torch.Tensor):
+        arr = np.ascontiguousarray(value.detach().cpu().numpy())
+        h.update(f"T{arr.dtype.str}{arr.shape};".encode())
+        h.update(arr.tobytes())
+    elif isinstance(value, dict):
+        h.update(f"D{len(value)};".encode())
+        for k in sorted(value, key=str):
+            h.update(f"K{k!r};".encode())
+            _digest(value[k], h)
+    elif isinstance(value, (list, tuple)):
+        h.update(f"L{len(value)};".encode())
+        for v in value:
+            _digest(v, h)
+    else:
+        h.update(f"V{value!r};".encode())
     return h.hexdigest()
 
 
@@ -96,6 +121,7 @@ def save_gp_checkpoint(
         "data_hash": str(data_hash),
         "gps": {str(k): g.to_state() for k, g in gps.items()},
     }
+    payload["checksum"] = _digest({k: payload[k] for k in _CHECKED_KEYS})
     path = os.fspath(path)
     directory = os.path.dirname(os.path.abspath(path))
     os.makedirs(directory, exist_ok=True)
@@ -139,6 +165,8 @@ def read_gp_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
     missing = [k for k in _TOP_KEYS if k not in payload]
     if missing or not isinstance(payload["gps"], dict) or not payload["gps"]:
         raise ValueError(f"{path}: GP checkpoint is incomplete (missing {missing or ['gps entries']})")
+    if _digest({k: payload[k] for k in _CHECKED_KEYS}) != payload["checksum"]:
+        raise ValueError(f"{path}: GP checkpoint is corrupt (checksum mismatch: contents changed after saving)")
     return payload
 
 

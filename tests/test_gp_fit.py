@@ -1,0 +1,151 @@
+"""Marginal-likelihood fitting: convergence, recovery of a known function, settings validation, jitter."""
+
+from __future__ import annotations
+
+import glob
+import os
+
+import pytest
+import torch
+
+from gpbal.gp import GPFitSettings, fit_gp
+
+D64 = torch.float64
+QUIET = GPFitSettings(progress_bar=False)
+
+
+def known_function(n: int, seed: int) -> tuple[torch.Tensor, torch.Tensor]:
+    g = torch.Generator().manual_seed(seed)
+    x = torch.rand(n, 3, generator=g, dtype=D64) * torch.tensor([4.0, 4.0, 40.0], dtype=D64) - 2.0
+    f = torch.sin(1.5 * x[:, 0] + x[:, 1]) + 0.03 * x[:, 2]
+    return x, (f + 0.05 * torch.randn(n, generator=g, dtype=D64)).reshape(-1, 1)
+
+
+@pytest.fixture(scope="module")
+def fitted():
+    x, y = known_function(300, seed=0)
+    return fit_gp(x, y, ["a", "b", "c"], ["f"], QUIET, name="gp_known")
+
+
+def test_marginal_likelihood_rises(fitted) -> None:
+    hist = fitted.mll_history
+    assert len(hist) >= 2
+    assert hist[-1] > hist[0] + 0.5
+    assert max(hist) - hist[-1] < 1e-3  # ends at (or next to) the best value seen
+    assert fitted.fit_seconds > 0
+
+
+def test_known_function_is_recovered(fitted) -> None:
+    x_test, y_test = known_function(500, seed=1)
+    score = fitted.score(x_test, y_test)["f"]
+    assert score["r2"] > 0.95, score
+    assert 0.85 <= score["coverage_2sigma"] <= 0.99, score
+    assert score["rmse"] < 0.1 and score["n"] == 500
+    params = fitted.kernel_params()["f"]
+    assert params["input_names"] == ["a", "b", "c"]
+    # Raw-unit lengthscales: c spans 10x the range of a and b with a 10x weaker slope.
+    assert params["lengthscale"]["c"] > 5 * params["lengthscale"]["a"]
+    assert 1e-3 < params["noise"] < 1e-2  # true noise variance 2.5e-3
+
+
+@pytest.mark.parametrize("optimizer", ["adam", "adam+lbfgs"])
+def test_other_optimizers_run(optimizer: str) -> None:
+    x, y = known_function(80, seed=3)
+    gp = fit_gp(x, y, ["a", "b", "c"], ["f"], GPFitSettings(optimizer=optimizer, max_iter=40, lr=0.1, progress_bar=False))
+    assert gp.mll_history[-1] > gp.mll_history[0]
+    assert gp.settings["optimizer"] == optimizer
+
+
+def test_multi_output_and_csv_logger(tmp_path) -> None:
+    from pytorch_lightning.loggers import CSVLogger
+
+    x, y = known_function(60, seed=4)
+    y2 = torch.cat([y, 10 * x[:, :1] ** 2], dim=1)
+    logger = CSVLogger(str(tmp_path), name="gp")
+    gp = fit_gp(x, y2, ["a", "b", "c"], ["f", "g"], GPFitSettings(lbfgs_max_iter=3, progress_bar=False),
+                logger=logger, name="gp_theta")  # fmt: skip
+    mean, var = gp.predict(x[:5])
+    assert mean.shape == (5, 2) and var.shape == (5, 2) and (var > 0).all()
+    assert set(gp.kernel_params()) == {"f", "g"}
+    metrics = glob.glob(os.path.join(str(tmp_path), "gp", "*", "metrics.csv"))
+    assert metrics and "gp_theta/neg_mll" in open(metrics[0]).readline()
+
+
+@pytest.mark.parametrize(
+    "field, value",
+    [
+        ("optimizer", "sgd"),
+        ("max_iter", 0),
+        ("max_iter", 2.5),
+        ("lr", -1.0),
+        ("lbfgs_max_iter", 0),
+        ("lbfgs_lr", float("nan")),
+        ("patience", True),
+        ("min_delta", -1.0),
+        ("seed", -3),
+        ("init_lengthscale", 0.0),
+        ("noise_lower_bound", 0.0),
+        ("init_noise", 1e-9),
+        ("jitter", ()),
+        ("jitter", (1e-4, 1e-6)),
+        ("progress_bar", "yes"),
+    ],
+)
+def test_bad_settings_name_the_field(field: str, value) -> None:
+    with pytest.raises(ValueError, match=rf"GPFitSettings\.{field}"):
+        GPFitSettings(**{field: value})
+
+
+def test_settings_from_dict() -> None:
+    s = GPFitSettings.from_dict({"optimizer": "adam", "jitter": [1e-6, 1e-3]})
+    assert s.jitter == (1e-6, 1e-3) and s.to_dict()["jitter"] == [1e-6, 1e-3]
+    with pytest.raises(ValueError, match="unknown GPFitSettings field.*'lerning_rate'"):
+        GPFitSettings.from_dict({"lerning_rate": 0.1})
+
+
+def test_bad_data_rejected() -> None:
+    x, y = known_function(20, seed=5)
+    with pytest.raises(ValueError, match=r"input_names \['a', 'b'\]"):
+        fit_gp(x, y, ["a", "b"], ["f"], QUIET)
+    with pytest.raises(ValueError, match="distinct"):
+        fit_gp(x, y, ["a", "a", "c"], ["f"], QUIET)
+    x_bad = x.clone()
+    x_bad[3, 1] = float("nan")
+    with pytest.raises(ValueError, match="GP inputs x has 1 non-finite"):
+        fit_gp(x_bad, y, ["a", "b", "c"], ["f"], QUIET)
+    with pytest.raises(ValueError, match="rows"):
+        fit_gp(x, y[:10], ["a", "b", "c"], ["f"], QUIET)
+
+
+def _fail_cholesky(monkeypatch, failures: int | None) -> list[float]:
+    """Make the first ``failures`` Cholesky calls (all, if None) report failure; return the jitters seen."""
+    real = torch.linalg.cholesky_ex
+    seen: list[float] = []
+    calls = {"n": 0}
+
+    def fake(a, *args, **kwargs):
+        calls["n"] += 1
+        seen.append(float(a.diagonal(dim1=-2, dim2=-1).max()))
+        chol, info = real(a, *args, **kwargs)
+        if failures is None or calls["n"] <= failures:
+            info = torch.ones_like(info)
+        return chol, info
+
+    monkeypatch.setattr(torch.linalg, "cholesky_ex", fake)
+    return seen
+
+
+def test_cholesky_failure_raises_naming_gp_and_jitter(monkeypatch) -> None:
+    x, y = known_function(30, seed=6)
+    _fail_cholesky(monkeypatch, failures=None)
+    settings = GPFitSettings(jitter=(1e-6, 1e-3), progress_bar=False)
+    with pytest.raises(RuntimeError, match=r"GP 'gp_alpha': Cholesky .* \[1e-06, 0.001\]"):
+        fit_gp(x, y, ["a", "b", "c"], ["f"], settings, name="gp_alpha")
+
+
+def test_cholesky_failure_escalates_then_succeeds(monkeypatch) -> None:
+    x, y = known_function(30, seed=6)
+    # GPyTorch tries 1 + cholesky_max_tries (3) factorisations per level: fail the default level only.
+    _fail_cholesky(monkeypatch, failures=4)
+    gp = fit_gp(x, y, ["a", "b", "c"], ["f"], GPFitSettings(lbfgs_max_iter=2, progress_bar=False))
+    assert gp.mll_history[-1] > gp.mll_history[0]
