@@ -10,15 +10,12 @@ import torch
 from torch import Tensor
 
 from gpbal.control.eic import EICController
-from gpbal.robots.bikebot import BIKEBOT_MISMATCH, Bikebot, BikebotModel, BikebotParams, G
+from gpbal.robots.bikebot import BIKEBOT_MISMATCH, EIC_GAINS, Bikebot, BikebotModel, BikebotParams, G
 from gpbal.sim.engine import Rollout, simulate
 from gpbal.sim.integrators import integrate, rk4_step
 from gpbal.trajectories import Circle, Sinusoid, StraightLine, Trajectory
 
-#: EIC gains for the bikebot (see the module report): outer loop s^2 + k1 s + k0 with poles -0.5 +- 0.5j, far
-#: below the non-minimum-phase zero sqrt(m h g / J_t) ~ 3.9 rad/s; inner loop slow enough (eps = 0.25) that
-#: the +-0.6 rad steering does not saturate on a few degrees of roll error; k_d^2 > 4 k_p (Lemma 2).
-BIKE_GAINS = dict(k0=0.5, k1=1.0, k_p=4.0, k_d=6.0, eps=0.25)
+BIKE_GAINS = EIC_GAINS
 
 
 @pytest.fixture(autouse=True)

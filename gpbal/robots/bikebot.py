@@ -19,8 +19,8 @@ positive phi is a lean to the left, into a counter-clockwise turn; gravity makes
 
 There are no published numbers for the Rutgers bikebot; the defaults are DESIGN.md's stand-in, the riderless
 robotised e-bike "Balanceassist v1" of the public BicycleParameters data set. In the model, mass only enters
-through ``J_t / (m_b h_b) = h_b + J_b / (m_b h_b)`` (an effective pendulum length, 0.66 m by default), so a
-mass error that is not matched by ``J_b`` is what the EIC baseline can feel.
+through ``J_t / (m_b h_b) = h_b + J_b / (m_b h_b)`` (an effective pendulum length, 0.66 m by default): a mass
+error matters only through the ``J_b / (m_b h_b)`` part of it.
 
 Plant-only deviations (neutral in the vendor model): ``steer_offset``, a zero-point error of the steering
 actuator (the fork sits at ``u_d + steer_offset``), plus the engine-side ``delay_steps``.
@@ -29,6 +29,16 @@ Speeds near zero: the bikebot's roll authority scales with ``v_c^2``, so inverti
 ``v_c^2``; the model floors the speed at ``params.v_min`` there (the resulting steering is clipped by the
 actuator limits anyway). ``from_x`` maps ``theta2`` to ``v_c = |theta2| >= 0``, so the coordinate round trip
 holds for forward motion (``v_c >= 0``) with ``psi`` wrapped to ``(-pi, pi]``.
+
+EIC gains (:data:`EIC_GAINS`): the steering authority is small. At 2 m/s, ``|steer| <= 0.6`` rad can hold at
+most ~14 deg of roll (``g sin phi = v^2 cos(caster) tan(0.6) / l``), and the roll loop has a
+non-minimum-phase zero at ``sqrt(m_b h_b g / J_t)`` ~ 3.9 rad/s (to lean left the bike must first steer
+right). The Furuta's high-gain ``eps = 0.1`` (inner poles near 22 rad/s) saturates the steering on a degree of
+roll error, and the bike falls within 2 s. ``k0 = 0.5, k1 = 1`` puts the outer poles at ``-0.5 +- 0.5j``, well
+below that zero. ``k_p = 4, k_d = 6, eps = 0.25`` puts the inner poles at -3 and -21 rad/s and satisfies
+``k_d^2 > 4 k_p`` (Lemma 2). A batched grid over ``k0, k1, eps, (k_p, k_d)`` chose them: no falls on the line,
+sinusoid and circle, nominal and ``vendor_gap`` with two-step delay, from 0.3 m / 5 deg / 3 deg off the
+reference.
 """
 
 from __future__ import annotations
@@ -113,6 +123,10 @@ BIKEBOT_MISMATCH: dict[str, dict] = {
         "delay_steps": 1,
     },
 }
+
+
+#: EIC baseline gains for this bikebot (module docstring: why these).
+EIC_GAINS: dict[str, float] = {"k0": 0.5, "k1": 1.0, "k_p": 4.0, "k_d": 6.0, "eps": 0.25}
 
 
 class BikebotModel(DynamicsModel):
