@@ -54,7 +54,9 @@ def gps() -> dict[str, TrainedGP]:
 @pytest.fixture()
 def ckpt(tmp_path, gps) -> str:
     path = str(tmp_path / "sub" / "gp.pt")
-    save_gp_checkpoint(path, gps, robot="furuta", config={"gp": {"n_train": 60, "inputs": ["a"]}}, data_hash="abc")
+    save_gp_checkpoint(
+        path, gps, robot="furuta", config={"gp": {"n_train": 60, "inputs": ["a"]}}, data_hash="abc"
+    )
     return path
 
 
@@ -64,11 +66,13 @@ def test_round_trip_predicts_identically(ckpt, gps) -> None:
     xq = torch.randn(33, 4, dtype=D64)
     for key, gp in gps.items():
         new = loaded[key]
-        for a, b in zip(gp.predict(xq, include_noise=True), new.predict(xq, include_noise=True)):
+        for a, b in zip(gp.predict(xq, include_noise=True), new.predict(xq, include_noise=True), strict=True):
             assert torch.equal(a, b)
-        for a, b in zip(gp.predictor().predict_with_jacobian(xq), new.predictor().predict_with_jacobian(xq)):
+        for a, b in zip(
+            gp.predictor().predict_with_jacobian(xq), new.predictor().predict_with_jacobian(xq), strict=True
+        ):
             assert torch.equal(a, b)
-        for a, b in zip(gp.predict_gpytorch(xq), new.predict_gpytorch(xq)):
+        for a, b in zip(gp.predict_gpytorch(xq), new.predict_gpytorch(xq), strict=True):
             assert torch.equal(a, b)
         assert new.kernel_params() == gp.kernel_params()
         assert (new.input_names, new.output_names, new.name) == (gp.input_names, gp.output_names, gp.name)
@@ -135,7 +139,9 @@ def test_other_zip_archive(tmp_path) -> None:
 def test_foreign_torch_files(tmp_path) -> None:
     tensors = tmp_path / "weights.pt"
     torch.save({"layer.weight": torch.zeros(2)}, tensors)
-    with pytest.raises(ValueError, match=rf"{tensors} is a torch file but not a gpbal GP checkpoint \(format tag None"):
+    with pytest.raises(
+        ValueError, match=rf"{tensors} is a torch file but not a gpbal GP checkpoint \(format tag None"
+    ):
         load_gp_checkpoint(str(tensors))
     module = tmp_path / "module.pt"
     torch.save(torch.nn.Linear(2, 2), module)  # a pickled object: refused by weights_only

@@ -14,6 +14,15 @@ D64 = torch.float64
 QUIET = GPFitSettings(progress_bar=False)
 
 
+@pytest.fixture(autouse=True, scope="module")
+def _one_thread():
+    # Small matrices: intra-op threads only add overhead (and stall badly on a loaded machine).
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
+
+
 def known_function(n: int, seed: int) -> tuple[torch.Tensor, torch.Tensor]:
     g = torch.Generator().manual_seed(seed)
     x = torch.rand(n, 3, generator=g, dtype=D64) * torch.tensor([4.0, 4.0, 40.0], dtype=D64) - 2.0
@@ -51,7 +60,13 @@ def test_known_function_is_recovered(fitted) -> None:
 @pytest.mark.parametrize("optimizer", ["adam", "adam+lbfgs"])
 def test_other_optimizers_run(optimizer: str) -> None:
     x, y = known_function(80, seed=3)
-    gp = fit_gp(x, y, ["a", "b", "c"], ["f"], GPFitSettings(optimizer=optimizer, max_iter=40, lr=0.1, progress_bar=False))
+    gp = fit_gp(
+        x,
+        y,
+        ["a", "b", "c"],
+        ["f"],
+        GPFitSettings(optimizer=optimizer, max_iter=40, lr=0.1, progress_bar=False),
+    )
     assert gp.mll_history[-1] > gp.mll_history[0]
     assert gp.settings["optimizer"] == optimizer
 
@@ -148,4 +163,24 @@ def test_cholesky_failure_escalates_then_succeeds(monkeypatch) -> None:
     # GPyTorch tries 1 + cholesky_max_tries (3) factorisations per level: fail the default level only.
     _fail_cholesky(monkeypatch, failures=4)
     gp = fit_gp(x, y, ["a", "b", "c"], ["f"], GPFitSettings(lbfgs_max_iter=2, progress_bar=False))
+    assert gp.mll_history[-1] > gp.mll_history[0]
+
+
+def test_divergent_step_is_recovered(monkeypatch) -> None:
+    import gpbal.gp.fit as fit_module
+
+    real = fit_module.MLLModule.loss
+    calls = {"n": 0}
+
+    def flaky(self):
+        calls["n"] += 1
+        if calls["n"] == 3:  # inside the first L-BFGS line search
+            raise fit_module._Diverged("negative MLL is nan")
+        return real(self)
+
+    monkeypatch.setattr(fit_module.MLLModule, "loss", flaky)
+    x, y = known_function(40, seed=7)
+    with pytest.warns(RuntimeWarning, match="GP 'f': lbfgs step diverged at epoch 0.*restored the best"):
+        gp = fit_gp(x, y, ["a", "b", "c"], ["f"], GPFitSettings(lbfgs_max_iter=4, progress_bar=False))
+    assert all(torch.isfinite(torch.tensor(gp.mll_history)))
     assert gp.mll_history[-1] > gp.mll_history[0]

@@ -12,12 +12,23 @@ from gpbal.gp.predictor import cholesky_with_jitter
 D64 = torch.float64
 
 
+@pytest.fixture(autouse=True, scope="module")
+def _one_thread():
+    # Small matrices: intra-op threads only add overhead (and stall badly on a loaded machine).
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
+
+
 def make_gp(n: int = 40, d: int = 3, p: int = 2, seed: int = 0) -> TrainedGP:
     """Fixed raw-unit hyper-parameters on inputs of very different scales (exercises the transforms)."""
     g = torch.Generator().manual_seed(seed)
     scale = torch.logspace(-1, 1, d, dtype=D64)
     x = torch.randn(n, d, generator=g, dtype=D64) * scale + 0.5
-    y = torch.stack([torch.sin(x @ torch.ones(d, dtype=D64) / scale.sum() * (j + 1)) * (10.0**j) for j in range(p)], -1)
+    y = torch.stack(
+        [torch.sin(x @ torch.ones(d, dtype=D64) / scale.sum() * (j + 1)) * (10.0**j) for j in range(p)], -1
+    )
     y = y + 0.01 * torch.randn(n, p, generator=g, dtype=D64) + 2.0
     ls = torch.stack([scale * (0.7 + 0.4 * j) for j in range(p)])
     outs = torch.tensor([0.8 * 10.0 ** (2 * j) for j in range(p)], dtype=D64)
@@ -69,7 +80,9 @@ def rel_err(a: torch.Tensor, b: torch.Tensor) -> float:
 @pytest.mark.parametrize("n", [50, 300])
 def test_predictor_matches_gpytorch_posterior(n: int) -> None:
     gp = make_gp(n=n, d=5, p=2, seed=n)
-    xq = gp.train_x[torch.arange(64) % n] + 0.2 * torch.randn(64, 5, dtype=D64, generator=torch.Generator().manual_seed(2))
+    xq = gp.train_x[torch.arange(64) % n] + 0.2 * torch.randn(
+        64, 5, dtype=D64, generator=torch.Generator().manual_seed(2)
+    )
     for noisy in (False, True):
         mean, var = gp.predictor()(xq, include_noise=noisy)
         mean_ref, var_ref = gp.predict_gpytorch(xq, include_noise=noisy)

@@ -108,7 +108,9 @@ def save_gp_checkpoint(
     if not isinstance(robot, str) or not robot:
         raise ValueError(f"robot must be a non-empty string, got {robot!r}")
     if not isinstance(gps, dict) or not gps or not all(isinstance(g, TrainedGP) for g in gps.values()):
-        raise ValueError(f"gps must be a non-empty dict of TrainedGP, got {type(gps).__name__} {list(gps or [])}")
+        raise ValueError(
+            f"gps must be a non-empty dict of TrainedGP, got {type(gps).__name__} {list(gps or [])}"
+        )
     if not isinstance(config, dict):
         raise ValueError(f"config must be a dict, got {type(config).__name__}")
     _check_plain(config, "config")
@@ -144,7 +146,9 @@ def read_gp_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
         raise FileNotFoundError(f"GP checkpoint not found: {path}")
     if not zipfile.is_zipfile(path):
         # torch.save writes a zip archive; anything else is truncated, corrupt, legacy or not torch at all.
-        raise ValueError(f"{path} is not a readable torch file (truncated, corrupt or foreign): not a torch zip archive")
+        raise ValueError(
+            f"{path} is not a readable torch file (truncated, corrupt or foreign): not a torch zip archive"
+        )
     try:
         payload = torch.load(path, map_location="cpu", weights_only=True)
     except pickle.UnpicklingError as err:
@@ -153,10 +157,14 @@ def read_gp_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
             f"{path} is not a gpbal GP checkpoint: it holds objects a weights-only load refuses ({detail})"
         ) from None
     except (RuntimeError, EOFError, OSError, zipfile.BadZipFile, ValueError, KeyError) as err:
-        raise ValueError(f"{path} is not a readable torch file (truncated, corrupt or foreign): {err}") from err
+        raise ValueError(
+            f"{path} is not a readable torch file (truncated, corrupt or foreign): {err}"
+        ) from err
     if not isinstance(payload, dict) or payload.get("format") != FORMAT:
         tag = payload.get("format") if isinstance(payload, dict) else type(payload).__name__
-        raise ValueError(f"{path} is a torch file but not a gpbal GP checkpoint (format tag {tag!r}, want {FORMAT!r})")
+        raise ValueError(
+            f"{path} is a torch file but not a gpbal GP checkpoint (format tag {tag!r}, want {FORMAT!r})"
+        )
     if payload.get("format_version") != FORMAT_VERSION:
         raise ValueError(
             f"{path}: GP checkpoint format version {payload.get('format_version')!r} is not supported "
@@ -166,7 +174,9 @@ def read_gp_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
     if missing or not isinstance(payload["gps"], dict) or not payload["gps"]:
         raise ValueError(f"{path}: GP checkpoint is incomplete (missing {missing or ['gps entries']})")
     if _digest({k: payload[k] for k in _CHECKED_KEYS}) != payload["checksum"]:
-        raise ValueError(f"{path}: GP checkpoint is corrupt (checksum mismatch: contents changed after saving)")
+        raise ValueError(
+            f"{path}: GP checkpoint is corrupt (checksum mismatch: contents changed after saving)"
+        )
     return payload
 
 
@@ -199,7 +209,7 @@ def load_gp_checkpoint(path: str | os.PathLike, expected_robot: str | None = Non
 
 
 def load_gp(path: str | os.PathLike, robot: str | None = None) -> dict[str, TrainedGP]:
-    """Load a pipeline checkpoint holding ``"gp_alpha"`` and ``"gp_theta"`` (checked), optionally for ``robot``."""
+    """Load a pipeline checkpoint; it must hold ``"gp_alpha"`` and ``"gp_theta"`` (and be for ``robot``)."""
     gps = load_gp_checkpoint(path, expected_robot=robot)
     missing = [k for k in ("gp_alpha", "gp_theta") if k not in gps]
     if missing:

@@ -32,6 +32,10 @@ from gpbal.gp.transforms import Standardizer
 __all__ = ["GPFitSettings", "MLLModule", "fit_gp"]
 
 
+class _Diverged(RuntimeError):
+    """The loss or kernel became non-finite at the current hyper-parameters."""
+
+
 class MLLModule(pl.LightningModule):
     """Negative exact marginal log likelihood (per datum, summed over outputs) as a Lightning loss."""
 
@@ -46,6 +50,7 @@ class MLLModule(pl.LightningModule):
         self.jitter_level = 0  # index into (default, *settings.jitter)
         self.history: list[float] = []
         self.best_loss, self.best_state = float("inf"), None
+        self.divergences = 0
 
     def configure_optimizers(self) -> list[torch.optim.Optimizer]:
         params = list(self.model.parameters())
@@ -62,23 +67,28 @@ class MLLModule(pl.LightningModule):
         levels = (None, *self.settings.jitter)
         last_err: Exception | None = None
         for level in range(self.jitter_level, len(levels)):
-            jitter = levels[level]
             try:
-                with gpytorch.settings.max_cholesky_size(EXACT_SIZE), gpytorch.settings.cholesky_jitter(double_value=jitter):
+                with (
+                    gpytorch.settings.max_cholesky_size(EXACT_SIZE),
+                    gpytorch.settings.cholesky_jitter(double_value=levels[level]),
+                ):
                     out = self.model(*self.model.train_inputs)
                     value = -self.mll(out, self.model.train_targets).sum()
-                self.jitter_level = level
-                return value
             except NanError as err:  # NaN hyper-parameters: more jitter cannot help
-                raise RuntimeError(f"GP '{self.name}': kernel matrix became NaN during training ({err})") from err
+                raise _Diverged(str(err)) from err
             except NotPSDError as err:
                 last_err = err
+                continue
+            if not torch.isfinite(value):
+                raise _Diverged(f"negative MLL is {float(value)}")
+            self.jitter_level = level
+            return value
         raise RuntimeError(
             f"GP '{self.name}': Cholesky of K + sigma^2 I failed with every jitter tried "
             f"(default, then {list(self.settings.jitter)}, each x10 x100 by GPyTorch): {last_err}"
         )
 
-    def training_step(self, batch: Any, batch_idx: int) -> Tensor:
+    def training_step(self, batch: Any, batch_idx: int) -> Tensor | None:
         opt = self.optimizers()[0 if self.phases[self.phase_index] == "adam" else 1]
         snapshot = {k: v.detach().clone() for k, v in self.model.state_dict().items()}
 
@@ -88,22 +98,52 @@ class MLLModule(pl.LightningModule):
             self.manual_backward(value)
             return value
 
-        # Both optimisers return the loss at the pre-step parameters, i.e. at `snapshot`.
-        loss = opt.step(closure=closure)
-        value = float(loss.detach())
+        try:
+            # Both optimisers return the loss at the pre-step parameters, i.e. at `snapshot`.
+            value = float(opt.step(closure=closure).detach())
+        except _Diverged as err:
+            self._recover(opt, snapshot, str(err))
+            return None
         self.history.append(-value)
         self.log(f"{self.name}/neg_mll", value, prog_bar=True, on_step=False, on_epoch=True)
-        if not np.isfinite(value):
-            self.trainer.should_stop = True
-            return loss.detach()
-        if value < self.best_loss - self.settings.min_delta:
-            self.stale = 0
-        else:
-            self.stale += 1
+        self.stale = 0 if value < self.best_loss - self.settings.min_delta else self.stale + 1
         if value < self.best_loss:
             self.best_loss, self.best_state = value, snapshot
         self._maybe_next_phase()
-        return loss.detach()
+        return torch.tensor(value)
+
+    def _recover(self, opt: Any, snapshot: dict[str, Tensor], why: str) -> None:
+        """A step left the finite region (a line search overshooting into overflow, typically): go back
+        to the best parameters, forget the optimiser's history, halve its step and carry on; after
+        three such events the phase ends."""
+        self.divergences += 1
+        self.model.load_state_dict(self.best_state if self.best_state is not None else snapshot)
+        inner = getattr(opt, "optimizer", opt)
+        inner.state.clear()
+        for group in inner.param_groups:
+            group["lr"] *= 0.5
+        phase = self.phases[self.phase_index]
+        warnings.warn(
+            f"GP '{self.name}': {phase} step diverged at epoch {len(self.history)} ({why[:120]}); "
+            "restored the best parameters and halved the step",
+            RuntimeWarning,
+            stacklevel=2,
+        )
+        if self.divergences % 3 == 0:
+            self.stale = self.settings.patience  # end this phase
+        self._maybe_next_phase()
+
+    def finish(self) -> None:
+        """Keep the final parameters if they beat the best pre-step ones (the last step is never scored)."""
+        try:
+            with torch.no_grad():
+                final = float(self.loss())
+        except _Diverged:
+            final = float("inf")
+        if final < self.best_loss:
+            self.best_loss = final
+            self.best_state = {k: v.detach().clone() for k, v in self.model.state_dict().items()}
+            self.history.append(-final)
 
     def _maybe_next_phase(self) -> None:
         phase = self.phases[self.phase_index]
@@ -171,6 +211,7 @@ def fit_gp(
         model.train()
         module = MLLModule(model, settings, name)
         _run_trainer(module, settings, logger)
+        module.finish()
     if module.best_state is None:
         raise RuntimeError(f"GP '{name}': training produced no finite marginal likelihood")
     model.load_state_dict(module.best_state)

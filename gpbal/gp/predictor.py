@@ -7,11 +7,10 @@ Implements (7a)-(7b) per output j with the SE kernel k(x, x') = s_j exp(-|S_j^(1
 
 plus dmu_j/dx = -sum_i alpha_ji k_ji S_j (x - x_i) in closed form. Everything is built from batched
 matmuls over the ``p`` outputs; a query batch costs one ``p x Q x N`` kernel block, no ``Q x Q``
-covariance. ``L^-1`` is cached explicitly so the variance is a GEMM rather than a triangular solve
-(several times faster on CPU for Q in the thousands, see benchmarks/gp_predict.py); the cost is a
-slightly larger rounding error, still ~1e-10 relative against GPyTorch for the conditioning the noise
-floor allows. All operations are plain differentiable torch ops, so the MPC can backpropagate through
-mean, variance and Jacobian with respect to the query.
+covariance. The variance uses one triangular solve with the cached factor (half the flops of a GEMM
+with an explicit ``L^-1``, and measured faster on this CPU at N = 800, Q = 7168). All operations are
+plain differentiable torch ops, so the MPC can backpropagate through mean, variance and Jacobian
+with respect to the query.
 """
 
 from __future__ import annotations
@@ -38,7 +37,9 @@ def cholesky_with_jitter(a: Tensor, jitters: tuple[float, ...], what: str) -> tu
         chol, info = torch.linalg.cholesky_ex(a + jitter * eye if jitter else a)
         if not bool(info.any()):
             return chol, float(jitter)
-    raise RuntimeError(f"{what}: Cholesky of K + sigma^2 I failed even with jitter up to {max(jitters, default=0.0)}")
+    raise RuntimeError(
+        f"{what}: Cholesky of K + sigma^2 I failed even with jitter up to {max(jitters, default=0.0)}"
+    )
 
 
 def _sq_dist(a: Tensor, b: Tensor, b_sq: Tensor) -> Tensor:
@@ -81,14 +82,16 @@ class GPPredictor(nn.Module):
         p, d = lengthscale.shape
         if len(input_names) != d or len(output_names) != p:
             raise ValueError(f"names {input_names}/{output_names} do not match lengthscale shape {(p, d)}")
-        self.input_names, self.output_names, self.jitter = list(input_names), list(output_names), float(jitter)
+        self.input_names, self.output_names, self.jitter = (
+            list(input_names),
+            list(output_names),
+            float(jitter),
+        )
         scaled = train_z.unsqueeze(0) / lengthscale.unsqueeze(1)
-        eye = torch.eye(chol.shape[-1], dtype=chol.dtype).expand_as(chol)
         self.register_buffer("train_scaled", scaled.contiguous())  # p x N x d, inputs / lengthscale
         self.register_buffer("train_sq", scaled.pow(2).sum(-1))  # p x N
         self.register_buffer("alpha", alpha.contiguous())  # p x N
         self.register_buffer("chol", chol.contiguous())  # p x N x N
-        self.register_buffer("chol_inv_t", torch.linalg.solve_triangular(chol, eye, upper=False).mT.contiguous())
         self.register_buffer("outputscale", outputscale.reshape(p))
         self.register_buffer("noise", noise.reshape(p))
         self.register_buffer("lengthscale", lengthscale)  # standardised units
@@ -156,13 +159,15 @@ class GPPredictor(nn.Module):
         batch = x.shape[:-1]
         xq = x.to(self.alpha.dtype).reshape(1, -1, self.num_inputs)
         s = (xq - self.x_mean) * self.query_scale.unsqueeze(1)
-        k = self.outputscale.reshape(-1, 1, 1) * torch.exp(-0.5 * _sq_dist(s, self.train_scaled, self.train_sq))
+        k = self.outputscale.reshape(-1, 1, 1) * torch.exp(
+            -0.5 * _sq_dist(s, self.train_scaled, self.train_sq)
+        )
         return s, k, batch
 
     def _variance(self, k: Tensor, include_noise: bool) -> Tensor:
         """``p x Q`` variance (standardised units) from the kernel block."""
-        v = torch.bmm(k, self.chol_inv_t)
-        var = (self.outputscale.unsqueeze(-1) - v.pow(2).sum(-1)).clamp_min(0.0)
+        v = torch.linalg.solve_triangular(self.chol, k.mT, upper=False)  # p x N x Q
+        var = (self.outputscale.unsqueeze(-1) - v.pow(2).sum(-2)).clamp_min(0.0)
         return var + self.noise.unsqueeze(-1) if include_noise else var
 
     def _out(self, t: Tensor, batch: torch.Size) -> Tensor:
@@ -214,7 +219,9 @@ class GPPredictor(nn.Module):
         """Mean ``... x p`` and its Jacobian ``... x p x d`` (raw units), without the variance."""
         s, k, batch = self._kernel(x)
         mu_z, jac = self._mean_jac(s, k)
-        return self._out(mu_z, batch) * self.y_std + self.y_mean, jac.reshape(*batch, self.num_outputs, self.num_inputs)
+        return self._out(mu_z, batch) * self.y_std + self.y_mean, jac.reshape(
+            *batch, self.num_outputs, self.num_inputs
+        )
 
     def _mean_jac(self, s: Tensor, k: Tensor) -> tuple[Tensor, Tensor]:
         """Standardised mean ``p x Q`` and raw Jacobian ``Q x p x d``.

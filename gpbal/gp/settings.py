@@ -16,7 +16,7 @@ class GPFitSettings:
     """How to maximise the marginal likelihood.
 
     Attributes:
-        optimizer: ``"lbfgs"`` (default), ``"adam"`` or ``"adam+lbfgs"`` (Adam, then L-BFGS from where it stopped).
+        optimizer: ``"lbfgs"``, ``"adam"`` or ``"adam+lbfgs"`` (Adam, then L-BFGS from where it stopped).
         max_iter: maximum Adam epochs (one full-batch step each).
         lr: Adam learning rate (hyper-parameters are in log-ish raw-parameter space).
         lbfgs_max_iter: maximum L-BFGS epochs; each runs ``lbfgs_inner_iter`` L-BFGS iterations.
@@ -25,7 +25,7 @@ class GPFitSettings:
         patience: epochs without an improvement larger than ``min_delta`` that end a phase.
         min_delta: improvement of the negative MLL per datum that counts as progress.
         seed: seed for the (forked) torch RNG during the fit.
-        init_lengthscale: initial ARD lengthscale in standardised units (None: sqrt(d)).
+        init_lengthscale: initial ARD lengthscale in standardised units (None: 1).
         init_outputscale: initial signal variance (standardised).
         init_noise: initial noise variance (standardised).
         noise_lower_bound: ``GreaterThan`` bound on the noise variance (standardised).
@@ -66,11 +66,15 @@ class GPFitSettings:
             raise ValueError(f"GPFitSettings.min_delta must be a finite number >= 0, got {self.min_delta!r}")
         if self.init_noise <= self.noise_lower_bound:
             raise ValueError(
-                f"GPFitSettings.init_noise={self.init_noise} must exceed noise_lower_bound={self.noise_lower_bound}"
+                f"GPFitSettings.init_noise={self.init_noise} must exceed "
+                f"noise_lower_bound={self.noise_lower_bound}"
             )
         jit = tuple(self.jitter) if isinstance(self.jitter, (list, tuple)) else None
         if not jit or not all(_real(j) and j > 0 for j in jit) or list(jit) != sorted(jit):
-            raise ValueError(f"GPFitSettings.jitter must be a non-empty increasing tuple of positive numbers, got {self.jitter!r}")
+            raise ValueError(
+                "GPFitSettings.jitter must be a non-empty increasing tuple of positive numbers, "
+                f"got {self.jitter!r}"
+            )
         object.__setattr__(self, "jitter", tuple(float(j) for j in jit))
         if not isinstance(self.progress_bar, bool):
             raise ValueError(f"GPFitSettings.progress_bar must be a bool, got {self.progress_bar!r}")

@@ -90,7 +90,9 @@ class TrainedGP:
         xt, yt = as_tensor(x, "x"), as_tensor(y, "y")
         p, d = yt.shape[1], xt.shape[1]
         if len(input_names) != d or len(output_names) != p:
-            raise ValueError(f"names {input_names}/{output_names} do not match x {tuple(xt.shape)}, y {tuple(yt.shape)}")
+            raise ValueError(
+                f"names {input_names}/{output_names} do not match x {tuple(xt.shape)}, y {tuple(yt.shape)}"
+            )
         x_t, y_t = Standardizer.from_data(xt), Standardizer.from_data(yt)
         y_var = y_t.std.pow(2)
         ls = torch.as_tensor(lengthscale, dtype=torch.float64).expand(p, d) / x_t.std

@@ -51,7 +51,9 @@ class Standardizer(nn.Module):
             A fitted :class:`Standardizer` in ``data``'s dtype.
         """
         if data.ndim != 2 or data.shape[0] < 1:
-            raise ValueError(f"Standardizer.from_data expects N x d data with N >= 1, got shape {tuple(data.shape)}")
+            raise ValueError(
+                f"Standardizer.from_data expects N x d data with N >= 1, got shape {tuple(data.shape)}"
+            )
         out = cls(data.shape[1], dtype=data.dtype)
         mean = data.mean(dim=0)
         # Population std (unbiased=False) so N = 1 still gives a finite value.
