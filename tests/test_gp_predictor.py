@@ -154,3 +154,32 @@ def test_predictor_is_cached_and_detached() -> None:
     pred = gp.predictor()
     assert gp.predictor() is pred and isinstance(pred, GPPredictor)
     assert all(not b.requires_grad for b in pred.buffers())
+
+
+def test_raw_hyperparameters_match_kernel_params() -> None:
+    gp = make_gp()
+    pred, params = gp.predictor(), gp.kernel_params()
+    for j, out in enumerate(gp.output_names):
+        ls = torch.tensor([params[out]["lengthscale"][n] for n in gp.input_names], dtype=D64)
+        torch.testing.assert_close(pred.raw_lengthscale[j], ls, rtol=1e-12, atol=0)
+        assert pred.raw_outputscale[j].item() == pytest.approx(params[out]["outputscale"], rel=1e-12)
+        assert pred.raw_noise[j].item() == pytest.approx(params[out]["noise"], rel=1e-12)
+
+
+def test_score_matches_hand_formulas() -> None:
+    gp = make_gp()
+    g = torch.Generator().manual_seed(5)
+    x_test = gp.train_x[:20] + 0.1 * torch.randn(20, 3, generator=g, dtype=D64)
+    y_test = gp.predict(x_test)[0] + torch.randn(20, 2, generator=g, dtype=D64) * torch.tensor([0.05, 5.0])
+    score = gp.score(x_test.numpy(), y_test.numpy())
+    mean, var = gp.predict(x_test, include_noise=True)
+    for j, out in enumerate(gp.output_names):
+        e, v, y = (y_test - mean)[:, j].numpy(), var[:, j].numpy(), y_test[:, j].numpy()
+        assert score[out]["rmse"] == pytest.approx(np.sqrt(np.mean(e**2)), rel=1e-12)
+        assert score[out]["r2"] == pytest.approx(1 - np.sum(e**2) / np.sum((y - y.mean()) ** 2), rel=1e-12)
+        assert score[out]["nll"] == pytest.approx(
+            np.mean(0.5 * np.log(2 * np.pi * v) + 0.5 * e**2 / v), rel=1e-12
+        )
+        assert score[out]["coverage_2sigma"] == pytest.approx(np.mean(np.abs(e) <= 2 * np.sqrt(v)))
+    with pytest.raises(ValueError, match="y_test shape"):
+        gp.score(x_test, y_test[:, :1])

@@ -6,8 +6,11 @@ and then L-BFGS (``optimizer="adam+lbfgs"``) and stop each phase on a plateau of
 
 Each evaluation of the loss factorises ``K + sigma^2 I``; if that fails we retry with escalating
 ``gpytorch.settings.cholesky_jitter`` (the level is kept once raised) and raise a ``RuntimeError``
-naming the GP and the jitters if the last one fails too. The parameters with the best loss seen are
-restored at the end, so a diverging last step never ends up in the checkpoint.
+naming the GP and the jitters if the last one fails too. A step that makes the kernel or the loss
+non-finite (an L-BFGS line search overshooting into overflow, seen on noisy data) is undone: the best
+parameters are restored, the optimiser's history dropped and its step halved, with a RuntimeWarning.
+The parameters with the best loss seen are kept at the end, so a bad last step never reaches a
+checkpoint.
 """
 
 from __future__ import annotations
@@ -180,7 +183,7 @@ def fit_gp(
 
     Raises:
         ValueError: on inconsistent shapes/names or non-finite data.
-        RuntimeError: if the Cholesky fails at every jitter level.
+        RuntimeError: if the Cholesky fails at every jitter level, or no finite likelihood was reached.
     """
     settings = GPFitSettings() if settings is None else settings
     if not isinstance(settings, GPFitSettings):

@@ -136,7 +136,8 @@ class GPPredictor(nn.Module):
             alpha = torch.cholesky_solve(train_y.mT.unsqueeze(-1), chol).squeeze(-1)
         return cls(
             train_z, alpha, chol, lengthscale.detach(), outputscale.detach(), noise.detach(),
-            x_transform.mean, x_transform.std, y_transform.mean, y_transform.std,
+            x_transform.mean.clone(), x_transform.std.clone(),
+            y_transform.mean.clone(), y_transform.std.clone(),
             input_names, output_names, jitter,
         )  # fmt: skip
 
@@ -149,6 +150,21 @@ class GPPredictor(nn.Module):
     def num_outputs(self) -> int:
         return int(self.alpha.shape[0])
 
+    @property
+    def raw_lengthscale(self) -> Tensor:
+        """``p x d`` lengthscales in raw input units (S_j = diag(1 / l_j^2) in (7))."""
+        return 1.0 / self.query_scale
+
+    @property
+    def raw_outputscale(self) -> Tensor:
+        """``p`` signal variances sigma_f^2 in raw output units squared."""
+        return self.outputscale * self.y_std.pow(2)
+
+    @property
+    def raw_noise(self) -> Tensor:
+        """``p`` noise variances sigma^2 in raw output units squared."""
+        return self.noise * self.y_std.pow(2)
+
     def _kernel(self, x: Tensor) -> tuple[Tensor, Tensor, torch.Size]:
         """Scaled queries ``p x Q x d`` and kernel block ``p x Q x N`` for raw ``... x d`` queries."""
         if x.shape[-1] != self.num_inputs:
@@ -157,7 +173,7 @@ class GPPredictor(nn.Module):
                 f"got shape {tuple(x.shape)}"
             )
         batch = x.shape[:-1]
-        xq = x.to(self.alpha.dtype).reshape(1, -1, self.num_inputs)
+        xq = x.to(dtype=self.alpha.dtype, device=self.alpha.device).reshape(1, -1, self.num_inputs)
         s = (xq - self.x_mean) * self.query_scale.unsqueeze(1)
         k = self.outputscale.reshape(-1, 1, 1) * torch.exp(
             -0.5 * _sq_dist(s, self.train_scaled, self.train_sq)
