@@ -142,8 +142,10 @@ def save_gp_checkpoint(
 def read_gp_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
     """Load and validate the raw payload (no models built). Errors name ``path`` and the problem."""
     path = os.fspath(path)
-    if not os.path.isfile(path):
+    if not os.path.exists(path):
         raise FileNotFoundError(f"GP checkpoint not found: {path}")
+    if not os.path.isfile(path):
+        raise ValueError(f"{path} is not a GP checkpoint file (it is a directory or special file)")
     if not zipfile.is_zipfile(path):
         # torch.save writes a zip archive; anything else is truncated, corrupt, legacy or not torch at all.
         raise ValueError(

@@ -82,11 +82,9 @@ class GPPredictor(nn.Module):
         p, d = lengthscale.shape
         if len(input_names) != d or len(output_names) != p:
             raise ValueError(f"names {input_names}/{output_names} do not match lengthscale shape {(p, d)}")
-        self.input_names, self.output_names, self.jitter = (
-            list(input_names),
-            list(output_names),
-            float(jitter),
-        )
+        self.input_names = list(input_names)
+        self.output_names = list(output_names)
+        self.jitter = float(jitter)
         scaled = train_z.unsqueeze(0) / lengthscale.unsqueeze(1)
         self.register_buffer("train_scaled", scaled.contiguous())  # p x N x d, inputs / lengthscale
         self.register_buffer("train_sq", scaled.pow(2).sum(-1))  # p x N

@@ -17,6 +17,11 @@ class GPFitSettings:
 
     Attributes:
         optimizer: ``"lbfgs"``, ``"adam"`` or ``"adam+lbfgs"`` (Adam, then L-BFGS from where it stopped).
+            Measured on four synthetic d = 5 targets (smooth, wiggly, noisy, near-linear) x 3 seeds x
+            N = 200, 800: L-BFGS alone (lengthscale init 1) matched Adam(100 epochs, lr 0.1) + L-BFGS in
+            held-out R^2 and coverage in all 24 cases, with the MLL per datum within 5e-3 (within 2e-2
+            on the near-linear target, whose lengthscales run off to infinity), in about half the time.
+            Adam alone (lr 0.1, 1000 epochs) had not converged (0.2 nats/datum short). Hence the default.
         max_iter: maximum Adam epochs (one full-batch step each).
         lr: Adam learning rate (hyper-parameters are in log-ish raw-parameter space).
         lbfgs_max_iter: maximum L-BFGS epochs; each runs ``lbfgs_inner_iter`` L-BFGS iterations.
