@@ -104,6 +104,7 @@ def test_multi_output_and_csv_logger(tmp_path) -> None:
         ("jitter", ()),
         ("jitter", (1e-4, 1e-6)),
         ("progress_bar", "yes"),
+        ("num_threads", 0),
     ],
 )
 def test_bad_settings_name_the_field(field: str, value) -> None:
@@ -184,3 +185,14 @@ def test_divergent_step_is_recovered(monkeypatch) -> None:
         gp = fit_gp(x, y, ["a", "b", "c"], ["f"], GPFitSettings(lbfgs_max_iter=4, progress_bar=False))
     assert all(torch.isfinite(torch.tensor(gp.mll_history)))
     assert gp.mll_history[-1] > gp.mll_history[0]
+
+
+def test_num_threads_is_restored() -> None:
+    x, y = known_function(30, seed=8)
+    torch.set_num_threads(2)
+    try:
+        settings = GPFitSettings(num_threads=1, lbfgs_max_iter=2, progress_bar=False)
+        fit_gp(x, y, ["a", "b", "c"], ["f"], settings)
+        assert torch.get_num_threads() == 2
+    finally:
+        torch.set_num_threads(1)

@@ -204,6 +204,34 @@ def fit_gp(
     name = name or "+".join(output_names)
     start = time.perf_counter()
     x_t, y_t = Standardizer.from_data(xt), Standardizer.from_data(yt)
+    threads = torch.get_num_threads()
+    if settings.num_threads is not None:
+        torch.set_num_threads(settings.num_threads)
+    try:
+        module = _fit_module(xt, yt, x_t, y_t, settings, logger, name)
+    finally:
+        torch.set_num_threads(threads)
+    model = module.model
+    model.load_state_dict(module.best_state)
+    model.eval()
+    return TrainedGP(
+        model=model, x_transform=x_t, y_transform=y_t, train_x=xt, train_y=yt,
+        input_names=list(input_names), output_names=list(output_names), name=name,
+        fit_seconds=time.perf_counter() - start, mll_history=list(module.history),
+        settings=settings.to_dict(),
+    )  # fmt: skip
+
+
+def _fit_module(
+    xt: Tensor,
+    yt: Tensor,
+    x_t: Standardizer,
+    y_t: Standardizer,
+    settings: GPFitSettings,
+    logger: Any,
+    name: str,
+) -> MLLModule:
+    """Build the model in standardised units and run the Lightning loop; returns the finished module."""
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(settings.seed)
         model = build_model(
@@ -217,14 +245,7 @@ def fit_gp(
         module.finish()
     if module.best_state is None:
         raise RuntimeError(f"GP '{name}': training produced no finite marginal likelihood")
-    model.load_state_dict(module.best_state)
-    model.eval()
-    return TrainedGP(
-        model=model, x_transform=x_t, y_transform=y_t, train_x=xt, train_y=yt,
-        input_names=list(input_names), output_names=list(output_names), name=name,
-        fit_seconds=time.perf_counter() - start, mll_history=list(module.history),
-        settings=settings.to_dict(),
-    )  # fmt: skip
+    return module
 
 
 def _run_trainer(module: MLLModule, settings: GPFitSettings, logger: Any) -> None:

@@ -36,6 +36,9 @@ class GPFitSettings:
         noise_lower_bound: ``GreaterThan`` bound on the noise variance (standardised).
         jitter: escalating Cholesky jitters tried after GPyTorch's default fails.
         progress_bar: show Lightning's progress bar.
+        num_threads: torch intra-op threads during the fit (restored afterwards); None leaves torch's
+            setting. On this shared 2-core machine under load, 1 thread fitted N = 50 in 0.3 s against
+            8 s with 2 (every small op waits for a descheduled OpenMP thread).
     """
 
     optimizer: str = "lbfgs"
@@ -53,6 +56,7 @@ class GPFitSettings:
     noise_lower_bound: float = 1e-6
     jitter: tuple[float, ...] = (1e-6, 1e-4, 1e-2)
     progress_bar: bool = True
+    num_threads: int | None = None
 
     def __post_init__(self) -> None:
         if self.optimizer not in _OPTIMIZERS:
@@ -81,6 +85,14 @@ class GPFitSettings:
                 f"got {self.jitter!r}"
             )
         object.__setattr__(self, "jitter", tuple(float(j) for j in jit))
+        if self.num_threads is not None and (
+            isinstance(self.num_threads, bool)
+            or not isinstance(self.num_threads, int)
+            or self.num_threads < 1
+        ):
+            raise ValueError(
+                f"GPFitSettings.num_threads must be None or a positive int, got {self.num_threads!r}"
+            )
         if not isinstance(self.progress_bar, bool):
             raise ValueError(f"GPFitSettings.progress_bar must be a bool, got {self.progress_bar!r}")
 
