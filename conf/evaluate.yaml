@@ -6,6 +6,7 @@ defaults:
   - controller: eic
   - trajectory: ${robot}_default
   - sim: default
+  - gp: default
   - logger: wandb
   - _self_
 

@@ -4,6 +4,7 @@ defaults:
   - robot: furuta
   - data: ${robot}
   - sim: default
+  - gp: default
   - logger: wandb
   - _self_
 

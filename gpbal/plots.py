@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import os
+import warnings
 
 import matplotlib
 
@@ -80,7 +81,9 @@ def plot_error_bands(robot: Robot, ro: Rollout, path: str, label: str = "") -> s
     fig, ax = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
     for a, e, scale, name in ((ax[0], signed_th, th_s, "e_theta"), (ax[1], signed_al, al_s, "e_alpha")):
         e = np.where(valid, scale * e, np.nan)
-        mu, sd = np.nanmean(e, 0), np.nanstd(e, 0)
+        with warnings.catch_warnings():  # instants after every run has fallen are all-NaN: plotted as gaps
+            warnings.simplefilter("ignore", RuntimeWarning)
+            mu, sd = np.nanmean(e, 0), np.nanstd(e, 0)
         a.plot(ro.t, mu, label=f"mean {name}")
         a.fill_between(ro.t, mu - sd, mu + sd, alpha=0.3, label="± std")
         a.set_ylabel(f"{name} ({_unit(scale)})")

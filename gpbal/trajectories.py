@@ -35,7 +35,6 @@ class Trajectory(abc.ABC):
     """A desired trajectory for the ``m`` actuated coordinates."""
 
     m: int
-    robots: tuple[str, ...]
 
     @abc.abstractmethod
     def __call__(self, t: Tensor) -> Reference:

@@ -74,7 +74,7 @@ def test_defaults_and_robot_attributes():
     assert robot.fall_angle == pytest.approx(math.radians(60))
     assert torch.equal(robot.angle_resolution, torch.zeros(3, dtype=torch.float64))
     assert torch.equal(robot.u_high, torch.tensor([0.6, 3.0])) and torch.equal(robot.u_low, -robot.u_high)
-    assert robot.delay_steps == 0
+    assert robot.delay_s == 0.0
 
 
 def test_mismatch_presets():
@@ -82,7 +82,7 @@ def test_mismatch_presets():
     robot = Bikebot("vendor_gap")
     assert robot.nominal.p == BikebotParams()  # the vendor model never sees the gap
     assert robot.plant.p.h_b > robot.nominal.p.h_b and robot.plant.p.steer_offset != 0
-    assert robot.delay_steps == 1
+    assert robot.delay_s == 0.02
     assert Bikebot("vendor_gap", params={"l": 1.0}).plant.p.l == 1.0  # overrides reach both models
 
 

@@ -95,7 +95,7 @@ def test_encoder_sensor_quantises_and_differentiates():
 
 def test_actuation_delay_shifts_input():
     robot = Furuta(mismatch="hardware")
-    assert robot.delay_steps == 1
+    assert robot.delay_s == 0.02
     s0 = torch.zeros(1, 4)
     ro = simulate(robot, EICController(), CompositeSine(), s0, duration=0.2, progress=False)
     assert np.all(ro.u[0, 0] == 0.0)  # the first period still holds the initial (zero) input

@@ -144,12 +144,29 @@ class LoggerConfig:
 
 
 @dataclass
+class GPConfig:
+    #: GPFitSettings fields (validated by GPFitSettings.from_dict, which names an unknown key)
+    fit: dict[str, Any] = field(default_factory=dict)
+    frame: str = "none"
+
+    def __post_init__(self) -> None:
+        from gpbal.gp.settings import GPFitSettings
+
+        if self.frame not in ("none", "heading"):
+            raise ValueError(f"gp.frame={self.frame!r} unknown; choose 'none' or 'heading'")
+        try:
+            GPFitSettings.from_dict(dict(self.fit))
+        except (TypeError, ValueError) as err:
+            raise ValueError(f"gp.fit: {err}") from err
+
+
+@dataclass
 class TrainConfig:
     robot: RobotConfig = MISSING
     data: DataConfig = MISSING
     sim: SimConfig = field(default_factory=SimConfig)
     logger: LoggerConfig = field(default_factory=LoggerConfig)
-    gp: Any = None
+    gp: GPConfig = field(default_factory=GPConfig)
     seed: int = 0
     experiment: str | None = None
 
@@ -172,6 +189,7 @@ def register_configs() -> None:
     cs.store(group="sim", name="sim_schema", node=SimConfig)
     cs.store(group="logger", name="logger_schema", node=LoggerConfig)
     cs.store(group="data", name="data_schema", node=DataConfig)
+    cs.store(group="gp", name="gp_schema", node=GPConfig)
 
 
 def validate(cfg: DictConfig) -> Any:

@@ -43,6 +43,20 @@ def build_tracker(cfg: DictConfig, out_dir: str, job_type: str) -> Tracker:
                         tags=list(lg.tags), job_type=job_type)
 
 
+def lightning_logger(cfg: DictConfig, tracker: Tracker, out_dir: str):
+    """The Lightning logger matching ``logger.kind``: the tracker's own wandb run, a CSVLogger, or None."""
+    kind = cfg.logger.kind
+    if kind == "wandb":
+        from pytorch_lightning.loggers import WandbLogger
+
+        return WandbLogger(experiment=tracker.run)
+    if kind == "csv":
+        from pytorch_lightning.loggers import CSVLogger
+
+        return CSVLogger(save_dir=out_dir, name="lightning")
+    return None
+
+
 def collect_or_load(cfg: DictConfig, robot: Robot, out_dir: str | None, progress: bool = True) -> Dataset:
     """The sample pool: ``data.path`` if given (checked to be for this robot), else collected by
     ``data.collector`` and, when ``out_dir`` is set, written to ``<out_dir>/dataset.npz``."""

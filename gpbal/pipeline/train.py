@@ -1,4 +1,5 @@
-"""``train.py``: collect (or load) the data pool, summarise it, fit the GPs and write the checkpoint."""
+"""``train.py``: collect (or load) the data pool, split it by swing/trial, fit gp_alpha and gp_theta by marginal
+likelihood, score them on held-out segments and write ``gp.ckpt`` + ``train_metrics.json``."""
 
 from __future__ import annotations
 
@@ -6,27 +7,97 @@ import logging
 import os
 
 import torch
-from omegaconf import DictConfig
+from omegaconf import DictConfig, OmegaConf
 
 from gpbal.config.schema import validate
+from gpbal.data.dataset import Dataset
+from gpbal.gp import GPFitSettings, TrainedGP, data_hash, fit_gp, save_gp_checkpoint
 from gpbal.io import write_json
-from gpbal.pipeline.common import build_robot, build_tracker, collect_or_load
+from gpbal.pipeline.common import build_robot, build_tracker, collect_or_load, lightning_logger
+from gpbal.robots.base import Robot
 
 log = logging.getLogger(__name__)
 
 
+def gp_training_arrays(robot: Robot, ds: Dataset, inputs: list[str], frame_name: str) -> dict[str, tuple]:
+    """``{"gp_alpha": (x, y, in_names, out_names), "gp_theta": ...}`` for a dataset, in the chosen frame."""
+    frame = robot.input_frame(frame_name)
+    z = torch.as_tensor(ds.x)
+    y_theta = torch.as_tensor(ds.y_theta)
+    if frame is not None:
+        y_theta = frame.theta_to_frame(z, y_theta)
+        z = frame.to_frame(z)
+    missing = [c for c in inputs if c not in ds.x_names]
+    if missing:
+        raise ValueError(f"robot.gp_inputs names unknown column(s) {missing}; the data has {ds.x_names}")
+    x = z[:, [ds.x_names.index(c) for c in inputs]]
+    return {
+        "gp_alpha": (x, torch.as_tensor(ds.y_alpha), list(inputs), list(ds.y_alpha_names)),
+        "gp_theta": (x, y_theta, list(inputs), list(ds.y_theta_names)),
+    }
+
+
+def fit_models(cfg: DictConfig, robot: Robot, ds: Dataset, logger=None) -> tuple[dict[str, TrainedGP], dict]:
+    """Split ``ds`` (``data.n_train`` / ``data.n_test`` by segment), fit both GPs, score them held out.
+
+    Returns the GPs and a metrics dict ``{gp_name: {"heldout": {...}, "kernel": {...}, "fit_seconds": s}}``.
+    """
+    settings = GPFitSettings.from_dict(OmegaConf.to_container(cfg.gp.fit, resolve=True))
+    inputs = list(cfg.robot.gp_inputs) or ds.x_names
+    train, test = ds.split(int(cfg.data.n_train), int(cfg.data.n_test), seed=int(cfg.data.split_seed))
+    tr = gp_training_arrays(robot, train, inputs, cfg.gp.frame)
+    te = gp_training_arrays(robot, test, inputs, cfg.gp.frame)
+    gps, metrics = {}, {}
+    for name, (x, y, in_names, out_names) in tr.items():
+        log.info("fitting %s on %d points, inputs %s", name, x.shape[0], in_names)
+        gp = fit_gp(x, y, in_names, out_names, settings=settings, logger=logger, name=name)
+        gps[name] = gp
+        metrics[name] = {
+            "heldout": gp.score(te[name][0], te[name][1]),
+            "kernel": gp.kernel_params(),
+            "fit_seconds": gp.fit_seconds,
+            "n_train": int(x.shape[0]),
+            "final_mll_per_datum": gp.mll_history[-1] if gp.mll_history else None,
+        }
+        for out, sc in metrics[name]["heldout"].items():
+            log.info("%s/%s held out: R2 %.4f, RMSE %.4g, NLL %.3f, 2-sigma coverage %.3f, fit %.1f s",
+                     name, out, sc["r2"], sc["rmse"], sc["nll"], sc["coverage_2sigma"], gp.fit_seconds)
+    metrics["split"] = {"n_train": len(train), "n_test": len(test), "train_segments": train.n_segments,
+                        "test_segments": test.n_segments, "inputs": inputs, "frame": cfg.gp.frame}
+    return gps, metrics
+
+
+def checkpoint_config(cfg: DictConfig) -> dict:
+    """The part of the config that determines the GPs (stored in, and hashed for, the checkpoint)."""
+    return OmegaConf.to_container(OmegaConf.masked_copy(cfg, ["robot", "data", "gp", "sim"]), resolve=True)
+
+
+def train_and_save(cfg: DictConfig, robot: Robot, ds: Dataset, path: str, logger=None) -> tuple[dict, dict]:
+    """Fit the GPs on ``ds`` and write the checkpoint to ``path``; returns ``(gps, metrics)``."""
+    gps, metrics = fit_models(cfg, robot, ds, logger=logger)
+    arrays = [gps["gp_alpha"].train_x.numpy(), gps["gp_alpha"].train_y.numpy(), gps["gp_theta"].train_y.numpy()]
+    save_gp_checkpoint(path, gps, robot.name, checkpoint_config(cfg), data_hash(*arrays))
+    return gps, metrics
+
+
 def run_train(cfg: DictConfig, out_dir: str) -> dict:
-    """Collect data for ``cfg.robot`` and write ``dataset.npz`` and ``train_metrics.json`` into ``out_dir``."""
+    """Collect data for ``cfg.robot``, fit the GPs; write ``dataset.npz``, ``gp.ckpt``, ``train_metrics.json``."""
     torch.set_default_dtype(torch.float64)
     validate(cfg)
     robot = build_robot(cfg)
+    robot.input_frame(cfg.gp.frame)  # fail on a frame this robot does not have, before any work
     tracker = build_tracker(cfg, out_dir, job_type="train")
     ds = collect_or_load(cfg, robot, out_dir)
     summary = ds.summary()
-    metrics = {"robot": robot.name, "data": summary}
-    write_json(os.path.join(out_dir, "train_metrics.json"), metrics)
-    tracker.log_metrics({"data": {k: v for k, v in summary.items() if isinstance(v, (int, float))}})
-    tracker.finish()
     log.info("data: %d samples, %d segments, mean segment %.2f s", summary["samples"], summary["segments"],
              summary["mean_segment_duration_s"])
+    _, gp_metrics = train_and_save(cfg, robot, ds, os.path.join(out_dir, "gp.ckpt"),
+                                   logger=lightning_logger(cfg, tracker, out_dir))
+    metrics = {"robot": robot.name, "data": summary, **gp_metrics, "checkpoint": os.path.join(out_dir, "gp.ckpt")}
+    write_json(os.path.join(out_dir, "train_metrics.json"), metrics)
+    flat = {f"{g}/{o}/{k}": v for g in ("gp_alpha", "gp_theta") for o, sc in gp_metrics[g]["heldout"].items()
+            for k, v in sc.items()}
+    tracker.log_metrics({"data": {k: v for k, v in summary.items() if isinstance(v, (int, float))}, **flat})
+    tracker.finish()
     return metrics
+

@@ -116,7 +116,7 @@ class Robot(abc.ABC):
         fall_angle: a run fails when any ``|alpha1|`` exceeds this (rad).
         angle_resolution: encoder resolution of the measured positions ``[theta1, alpha1]`` (rad or m per count,
             ``m + n``), used by the quantised sensor; 0 means exact.
-        delay_steps: actuation delay in control periods (part of the mismatch preset).
+        delay_s: actuation delay in seconds (part of the mismatch preset); the engine rounds it to control periods.
         theta_metric, alpha_metric: ``(name, scale)`` of the reported RMSE of ``||e_theta1||`` and ``||e_alpha1||``
             (the scale converts SI to the reported unit, e.g. degrees).
     """
@@ -131,7 +131,7 @@ class Robot(abc.ABC):
     u_high: Tensor
     fall_angle: float
     angle_resolution: Tensor
-    delay_steps: int = 0
+    delay_s: float = 0.0
     theta_metric: tuple[str, float] = ("rmse_theta", 1.0)
     alpha_metric: tuple[str, float] = ("rmse_alpha_deg", 180.0 / math.pi)
 
@@ -146,6 +146,15 @@ class Robot(abc.ABC):
     @abc.abstractmethod
     def from_x(self, x: Tensor) -> Tensor:
         """Paper coordinates ``B x (2m+2n)`` -> internal plant state ``B x S`` (for initial conditions)."""
+
+    def input_frame(self, name: str):
+        """The symmetry frame ``name`` the GPs may be learned in (``"none"``: world coordinates, ``None``).
+
+        Robots with a symmetry (the bikebot's heading) override this.
+        """
+        if name == "none":
+            return None
+        raise ValueError(f"gp.frame={name!r} is not available for robot {self.name!r}; use 'none'")
 
     def clip_input(self, u: Tensor) -> Tensor:
         """Actuator saturation; ``B x m`` -> ``B x m``."""

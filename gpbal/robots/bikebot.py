@@ -23,7 +23,7 @@ through ``J_t / (m_b h_b) = h_b + J_b / (m_b h_b)`` (an effective pendulum lengt
 error matters only through the ``J_b / (m_b h_b)`` part of it.
 
 Plant-only deviations (neutral in the vendor model): ``steer_offset``, a zero-point error of the steering
-actuator (the fork sits at ``u_d + steer_offset``), plus the engine-side ``delay_steps``.
+actuator (the fork sits at ``u_d + steer_offset``), plus the engine-side actuation delay ``delay_s``.
 
 Speeds near zero: the bikebot's roll authority scales with ``v_c^2``, so inverting for the steering divides by
 ``v_c^2``; the model floors the speed at ``params.v_min`` there (the resulting steering is clipped by the
@@ -106,7 +106,7 @@ class BikebotParams:
         return self.m_b * self.h_b**2 + self.J_b
 
 
-#: Plant deviations from the vendor model. ``delay_steps`` is engine-side (control periods of actuation lag).
+#: Plant deviations from the vendor model. ``delay_s`` is engine-side (actuation lag in seconds).
 BIKEBOT_MISMATCH: dict[str, dict] = {
     "none": {},
     # The computer, batteries and actuators a robotised bike carries sit high on the frame: the mass centre
@@ -120,7 +120,7 @@ BIKEBOT_MISMATCH: dict[str, dict] = {
         "h_b": 0.532 * 1.15,
         "J_b": 2.29 * 1.20,
         "steer_offset": 0.01,
-        "delay_steps": 1,
+        "delay_s": 0.02,
     },
 }
 
@@ -257,6 +257,8 @@ class Bikebot(Robot):
     """The bikebot: plant with mismatch, vendor model, steering and drive limits, fall at 60 deg roll."""
 
     name = "bikebot"
+    theta_metric = ("rmse_position_m", 1.0)
+    alpha_metric = ("rmse_roll_deg", 180.0 / math.pi)
     m = 2
     n = 1
 
@@ -273,7 +275,7 @@ class Bikebot(Robot):
                 f"robot.params has an unknown key for bikebot ({err}); known keys: {known}"
             ) from err
         gap = dict(BIKEBOT_MISMATCH[mismatch])
-        self.delay_steps = int(gap.pop("delay_steps", 0))
+        self.delay_s = float(gap.pop("delay_s", 0.0))
         self.mismatch = mismatch
         self.params = nominal
         self.nominal = BikebotModel(nominal)

@@ -56,7 +56,7 @@ class FurutaParams:
                 raise ValueError(f"robot.params.{name} must be > 0, got {getattr(self, name)}")
 
 
-#: Plant deviations from the vendor model (DESIGN.md §3). ``delay_steps`` and the encoder are engine-side.
+#: Plant deviations from the vendor model (DESIGN.md §3). ``delay_s`` (actuation delay, s) and the encoder are engine-side.
 FURUTA_MISMATCH: dict[str, dict] = {
     "none": {},
     # Quanser's own efficiencies eta_g eta_m = 0.9 x 0.69, which its ABCD model for the controller omits.
@@ -64,7 +64,7 @@ FURUTA_MISMATCH: dict[str, dict] = {
     # The "vendor gap": efficiencies, the SRV02 gearbox inertia and damping the ROTPEN model leaves out.
     "vendor_gap": {"eta": 0.9 * 0.69, "J_eq": 2.08e-3, "B_eq": 0.004},
     # vendor_gap plus Coulomb friction and a one-sample actuation delay.
-    "hardware": {"eta": 0.9 * 0.69, "J_eq": 2.08e-3, "B_eq": 0.004, "tau_c": 0.01, "delay_steps": 1},
+    "hardware": {"eta": 0.9 * 0.69, "J_eq": 2.08e-3, "B_eq": 0.004, "tau_c": 0.01, "delay_s": 0.02},
 }
 
 
@@ -147,7 +147,8 @@ class FurutaModel(DynamicsModel):
         return a.unsqueeze(1), z_f.new_zeros(z_f.shape[0], 0)
 
     def energy(self, x: Tensor) -> Tensor:
-        """Total mechanical energy (``B``), zero at rest hanging... used by the conservation test."""
+        """Total mechanical energy (``B``); the potential is zero with the pendulum horizontal. Conserved when
+        damping, back-EMF and input vanish (the conservation test)."""
         p = self.p
         th_d, al, al_d = x[:, 1], x[:, 2], x[:, 3]
         D1, D2, D3, _, _ = self._terms(x)
@@ -174,7 +175,7 @@ class Furuta(Robot):
             known = sorted(asdict(FurutaParams()))
             raise ValueError(f"robot.params has an unknown key for furuta ({err}); known keys: {known}") from err
         gap = dict(FURUTA_MISMATCH[mismatch])
-        self.delay_steps = int(gap.pop("delay_steps", 0))
+        self.delay_s = float(gap.pop("delay_s", 0.0))
         self.mismatch = mismatch
         self.params = nominal
         self.nominal = FurutaModel(nominal)

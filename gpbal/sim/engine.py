@@ -114,7 +114,10 @@ def simulate(
     sensor.reset(x)
     y = sensor(x)
     controller.reset(robot, trajectory, y, dt)
-    delay = [torch.zeros(B, robot.m, dtype=s.dtype) for _ in range(robot.delay_steps)]
+    delay_steps = int(round(robot.delay_s / dt))
+    if abs(delay_steps * dt - robot.delay_s) > 1e-9:
+        raise ValueError(f"actuation delay {robot.delay_s} s is not a whole number of control periods dt={dt}")
+    delay = [torch.zeros(B, robot.m, dtype=s.dtype) for _ in range(delay_steps)]
 
     frozen = robot.failed(x, fall_angle)
     fail_time = torch.where(frozen, 0.0, math.nan).to(s.dtype)

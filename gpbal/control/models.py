@@ -1,0 +1,138 @@
+"""What the learning controller knows about the robot: ``gp_theta`` and ``gp_alpha`` as functions of the
+paper's input tuple ``z = (theta, alpha, alpha2_dot, u_f)`` (``... x (3m + 2n)``, columns named as in the
+dataset).
+
+- :class:`GPControlModel` wraps the two trained GPs (each may use a subset of the columns, chosen per robot
+  in config, and optionally a robot-supplied symmetry frame, see :class:`InputFrame`).
+- :class:`OracleControlModel` puts the plant's analytic ``f_theta`` and ``kappa_alpha`` in their place (zero
+  variance), to separate model error from formulation error.
+"""
+
+from __future__ import annotations
+
+import abc
+
+import torch
+from torch import Tensor
+
+from gpbal.robots.base import DynamicsModel
+
+
+class InputFrame(abc.ABC):
+    """A symmetry of the dynamics the GPs can be learned in (e.g. the bikebot's heading frame)."""
+
+    @abc.abstractmethod
+    def to_frame(self, z: Tensor) -> Tensor:
+        """``... x d_z`` inputs -> the same columns expressed in the frame."""
+
+    @abc.abstractmethod
+    def theta_from_frame(self, z: Tensor, mean: Tensor, var: Tensor) -> tuple[Tensor, Tensor]:
+        """Frame outputs (``... x m`` mean, ``... x m`` variance) -> world mean ``... x m`` and covariance
+        ``... x m x m``."""
+
+    @abc.abstractmethod
+    def theta_to_frame(self, z: Tensor, y_theta: Tensor) -> Tensor:
+        """World targets ``... x m`` -> frame targets (used to build the training set)."""
+
+
+class ControlModel(abc.ABC):
+    """``gp_theta`` (theta2_dot) and ``gp_alpha`` (kappa_alpha) on full inputs ``z``."""
+
+    m: int
+    n: int
+    #: True when the model has no predictive uncertainty (the oracle): the MPC then skips (27b).
+    deterministic: bool = False
+
+    @abc.abstractmethod
+    def theta_accel(self, z: Tensor) -> tuple[Tensor, Tensor]:
+        """Mean ``... x m`` and covariance ``... x m x m`` of ``theta2_dot`` at ``z`` (``... x (3m+2n)``)."""
+
+    def theta_accel_jac(self, z: Tensor, h: float = 1e-5) -> tuple[Tensor, Tensor, Tensor]:
+        """Mean, covariance and ``d mean / d theta`` (``... x m x 2m``).
+
+        The default is a central difference in each theta column (differentiable; ``O(h^2)``, ~1e-10 in
+        float64 for these smooth models); GP models override it with the closed form.
+        """
+        mean, cov = self.theta_accel(z)
+        cols = []
+        for i in range(2 * self.m):
+            dz = torch.zeros_like(z)
+            dz[..., i] = h
+            cols.append((self.theta_accel(z + dz)[0] - self.theta_accel(z - dz)[0]) / (2 * h))
+        return mean, cov, torch.stack(cols, dim=-1)
+
+    @abc.abstractmethod
+    def kappa(self, z: Tensor) -> tuple[Tensor, Tensor]:
+        """Mean and variance (each ``... x n``) of ``kappa_alpha`` at ``z``."""
+
+
+class OracleControlModel(ControlModel):
+    """The plant's own analytic model in place of the GPs (variances zero)."""
+
+    deterministic = True
+
+    def __init__(self, model: DynamicsModel) -> None:
+        self.model = model
+        self.m, self.n = model.m, model.n
+
+    def _split(self, z: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+        m, n = self.m, self.n
+        zf = z.reshape(-1, z.shape[-1])
+        return zf[:, : 2 * m + 2 * n], zf[:, 2 * m + 2 * n : 2 * m + 3 * n], zf[:, 2 * m + 3 * n :]
+
+    def theta_accel(self, z: Tensor) -> tuple[Tensor, Tensor]:
+        x, a2dot, u_f = self._split(z)
+        u_d = self.model.inverse_alpha(x, a2dot, u_f)
+        mean = self.model.f_theta(x, torch.cat([u_d, u_f], dim=1)).reshape(*z.shape[:-1], self.m)
+        return mean, mean.new_zeros(*mean.shape, self.m)
+
+    def kappa(self, z: Tensor) -> tuple[Tensor, Tensor]:
+        x, a2dot, u_f = self._split(z)
+        k = self.model.kappa_alpha(x, a2dot, u_f).reshape(*z.shape[:-1], self.n)
+        return k, torch.zeros_like(k)
+
+
+class GPControlModel(ControlModel):
+    """Two trained GPs, each on its own subset of the ``z`` columns.
+
+    Args:
+        gp_theta, gp_alpha: :class:`~gpbal.gp.predictor.GPPredictor` (``input_names`` name ``z`` columns).
+        z_names: the ``3m + 2n`` column names of ``z`` (the dataset's ``x_names``).
+        m, n: robot dimensions.
+        frame: optional symmetry frame the GPs were trained in.
+    """
+
+    def __init__(self, gp_theta, gp_alpha, z_names: list[str], m: int, n: int,
+                 frame: InputFrame | None = None) -> None:
+        if len(z_names) != 3 * m + 2 * n:
+            raise ValueError(f"z_names {z_names} should have 3m+2n = {3 * m + 2 * n} entries")
+        for gp in (gp_theta, gp_alpha):
+            missing = [c for c in gp.input_names if c not in z_names]
+            if missing:
+                raise ValueError(f"GP inputs {missing} are not columns of z {z_names}")
+        if gp_theta.num_outputs != m or gp_alpha.num_outputs != n:
+            raise ValueError(f"gp_theta must have {m} outputs and gp_alpha {n}")
+        self.gp_theta, self.gp_alpha, self.frame = gp_theta, gp_alpha, frame
+        self.m, self.n, self.z_names = m, n, list(z_names)
+        self.idx_theta = torch.tensor([z_names.index(c) for c in gp_theta.input_names])
+        self.idx_alpha = torch.tensor([z_names.index(c) for c in gp_alpha.input_names])
+
+    def _frame(self, z: Tensor) -> Tensor:
+        return self.frame.to_frame(z) if self.frame is not None else z
+
+    def theta_accel(self, z: Tensor) -> tuple[Tensor, Tensor]:
+        mean, var = self.gp_theta(self._frame(z)[..., self.idx_theta])
+        if self.frame is not None:
+            return self.frame.theta_from_frame(z, mean, var)
+        return mean, torch.diag_embed(var)
+
+    def theta_accel_jac(self, z: Tensor, h: float = 1e-5) -> tuple[Tensor, Tensor, Tensor]:
+        if self.frame is not None:  # the frame's rotation depends on theta2: chain rule by differences
+            return super().theta_accel_jac(z, h)
+        mean, var, jac = self.gp_theta.predict_with_jacobian(z[..., self.idx_theta])
+        full = jac.new_zeros(*jac.shape[:-1], z.shape[-1])
+        full[..., self.idx_theta] = jac
+        return mean, torch.diag_embed(var), full[..., : 2 * self.m]
+
+    def kappa(self, z: Tensor) -> tuple[Tensor, Tensor]:
+        return self.gp_alpha(self._frame(z)[..., self.idx_alpha])

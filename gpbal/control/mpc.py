@@ -1,0 +1,283 @@
+"""The MPC of Section IV-B, (25)-(34), batched over independent problems and solved through autograd.
+
+Per problem, given the measured ``theta(k)``, ``alpha(k)``, the balance-profile start ``alpha_dk`` and the
+reference preview ``theta_d(k..k+H+1)``, the decision variables ``w(k..k+H)`` (``n``) and ``u_f(k..k+H)``
+(``m-n``) drive
+
+- the desired internal trajectory (25b): ``alpha_d(i+1) = F_n alpha_d(i) + G_n w(i)``;
+- the mean (27a) ``mu(i+1) = F_m mu(i) + G_m mu_gp(mu(i), alpha_d(i), w(i), u_f(i))`` and covariance (27b)
+  ``Sigma(i+1) = F_m Sigma F_m^T + G_m (J Sigma J^T + Sigma_gp) G_m^T`` with ``J = d mu_gp / d theta``.
+
+Cost (31)-(33): ``||alpha_dk||^2_Q2 + sum_i [||e_mu(i)||^2_Q1 + tr(Q1 Sigma(i)) + ||w||^2_R + ||u_f||^2_R]
++ ||e_mu(H+1)||^2_Q3 + tr(Q3 Sigma(H+1)) + nu ||Sigma_alpha(k)||``, where ``Sigma_alpha(k)`` is gp_alpha's
+variance at ``(theta(k), alpha(k), v(k), u_f(k))`` and ``v(k)`` the inverse-dynamics input (17) that ``w(k)``
+implies.
+
+Departures from the paper (each measured; see README "Design decisions"):
+
+- ``alpha_dk`` is not a free decision variable: it is the previous plan's ``alpha_d(k|k-1)`` (the shifted
+  plan), so ``alpha_d`` is continuous. With ``alpha_dk`` free, model (11) treats a jump of ``alpha_d`` as
+  free and the optimiser exploits it (DESIGN.md §6).
+- The terminal weight covers the extended state ``[e_theta, alpha_d]``: ``Q3`` is the Riccati solution of the
+  linearised extended model (the linearisation (38) plus (25b)), which Lemma 3 asks for; the paper's given
+  ``Q3`` on ``e_theta`` alone is available (``terminal="given"``).
+- A stage weight ``Q_alpha`` on ``alpha_d`` (small) and a soft bound ``|alpha_d1| <= alpha_d_max`` keep the
+  plan inside the data region.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from torch import Tensor
+
+from gpbal.control.models import ControlModel
+from gpbal.control.optim import SolveResult, batched_lbfgs
+
+
+@dataclass
+class MPCSettings:
+    """Weights and solver settings (diagonal weights as lists).
+
+    Attributes:
+        horizon: ``H``; the plan has ``H + 1`` inputs and predicts ``H + 2`` states.
+        q1: ``2m`` diagonal of ``Q1`` on ``[e_theta1, e_theta2]``.
+        q2: ``2n`` diagonal of ``Q2`` on ``alpha_dk``.
+        q_alpha: ``2n`` stage weight on ``alpha_d(i)`` (also the Riccati state weight).
+        q3: ``2m`` diagonal of the paper's ``Q3`` (used when ``terminal == "given"``).
+        r_w, r_uf: input weights ``R`` on ``w`` and ``u_f``.
+        nu: weight of ``||Sigma_alpha(k)||`` (33).
+        terminal: ``"riccati"`` (extended-state DARE) or ``"given"`` (``q3`` on ``e_theta``).
+        covariance: propagate (27b) and add the ``tr(Q Sigma)`` terms.
+        alpha_d_max, alpha_d_weight: soft bound on ``|alpha_d1|`` (rad) and its weight.
+        max_iter, history, gtol: batched L-BFGS settings.
+        k_p, k_d, eps: the inverse-dynamics gains of (17), needed for ``v(k)`` in the nu-term.
+    """
+
+    horizon: int = 27
+    q1: tuple = (1000.0, 10.0)
+    q2: tuple = (100.0, 100.0)
+    q_alpha: tuple = (1.0, 0.1)
+    q3: tuple = (1000.0, 100.0)
+    r_w: float = 1.0
+    r_uf: float = 1.0
+    nu: float = 1.0
+    terminal: str = "riccati"
+    covariance: bool = True
+    alpha_d_max: float = 0.5
+    alpha_d_weight: float = 1e4
+    max_iter: int = 30
+    history: int = 8
+    gtol: float = 1e-6
+    #: compile the cost (forward + backward) with torch.compile: ~10x faster per evaluation at B = 96 after
+    #: a one-off compile of ~90 s (measured, oracle Furuta, H = 27); off for short runs and tests
+    compile: bool = False
+    k_p: float = 5.0
+    k_d: float = 5.0
+    eps: float = 0.1
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.horizon, int) or self.horizon < 1:
+            raise ValueError(f"controller.horizon must be an integer >= 1, got {self.horizon!r}")
+        if self.terminal not in ("riccati", "given"):
+            raise ValueError(f"controller.terminal={self.terminal!r}; choose 'riccati' or 'given'")
+        for name in ("q1", "q2", "q_alpha", "q3"):
+            if any(v < 0 for v in getattr(self, name)):
+                raise ValueError(f"controller.{name} must be >= 0, got {list(getattr(self, name))}")
+        for name in ("r_w", "r_uf", "nu", "alpha_d_weight"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"controller.{name} must be >= 0, got {getattr(self, name)}")
+        for name in ("alpha_d_max", "eps", "k_p", "k_d"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"controller.{name} must be > 0, got {getattr(self, name)}")
+        if not isinstance(self.max_iter, int) or self.max_iter < 1:
+            raise ValueError(f"controller.max_iter must be an integer >= 1, got {self.max_iter!r}")
+
+
+def double_integrator(k: int, dt: float) -> tuple[Tensor, Tensor]:
+    """``F_k`` (``2k x 2k``) and ``G_k`` (``2k x k``) of (26)."""
+    eye = torch.eye(k, dtype=torch.float64)
+    F = torch.block_diag(eye, eye)
+    F[:k, k:] = dt * eye
+    G = torch.cat([torch.zeros(k, k, dtype=torch.float64), dt * eye])
+    return F, G
+
+
+def solve_dare(A: Tensor, B: Tensor, Q: Tensor, R: Tensor, iters: int = 5000, tol: float = 1e-10) -> Tensor:
+    """Discrete algebraic Riccati equation ``P = Q + A'PA - A'PB (R + B'PB)^-1 B'PA`` by value iteration.
+
+    Args:
+        A: ``s x s``, B: ``s x c``, Q: ``s x s`` (PSD), R: ``c x c`` (PD); ``(A, B)`` stabilisable.
+
+    Returns:
+        ``s x s`` stabilising solution ``P``.
+    """
+    P = Q.clone()
+    for _ in range(iters):
+        BtP = B.T @ P
+        K = torch.linalg.solve(R + BtP @ B, BtP @ A)
+        P_new = Q + A.T @ P @ (A - B @ K)
+        P_new = 0.5 * (P_new + P_new.T)
+        if torch.allclose(P_new, P, rtol=tol, atol=tol):
+            return P_new
+        P = P_new
+    raise RuntimeError("solve_dare did not converge; is (A, B) stabilisable?")
+
+
+@dataclass
+class Plan:
+    """Solution of one batched MPC solve.
+
+    Attributes:
+        w: ``B x (H+1) x n``; u_f: ``B x (H+1) x (m-n)``.
+        alpha_d: ``B x (H+2) x 2n`` planned balance profile (index 0 is ``alpha_dk``).
+        theta: ``B x (H+2) x 2m`` predicted mean; sigma: ``B x (H+2) x 2m x 2m`` covariance.
+        result: per-problem solver diagnostics.
+    """
+
+    w: Tensor
+    u_f: Tensor
+    alpha_d: Tensor
+    theta: Tensor
+    sigma: Tensor
+    result: SolveResult
+
+
+class GPMPC:
+    """Batched MPC over a :class:`~gpbal.control.models.ControlModel` (robot-agnostic: m, n from the model)."""
+
+    def __init__(self, model: ControlModel, settings: MPCSettings, dt: float) -> None:
+        self.model, self.s, self.dt = model, settings, dt
+        m, n = model.m, model.n
+        self.m, self.n = m, n
+        if len(settings.q1) != 2 * m or len(settings.q3) != 2 * m:
+            raise ValueError(f"controller.q1 / q3 need 2m = {2 * m} entries, got {settings.q1} / {settings.q3}")
+        if len(settings.q2) != 2 * n or len(settings.q_alpha) != 2 * n:
+            raise ValueError(f"controller.q2 / q_alpha need 2n = {2 * n} entries")
+        self.Fm, self.Gm = double_integrator(m, dt)
+        self.Fn, self.Gn = double_integrator(n, dt)
+        self.Q1 = torch.diag(torch.tensor(settings.q1, dtype=torch.float64))
+        self.Q2 = torch.diag(torch.tensor(settings.q2, dtype=torch.float64))
+        self.Qa = torch.diag(torch.tensor(settings.q_alpha, dtype=torch.float64))
+        self.P_terminal: Tensor | None = None  # (2m+2n) square, set by set_terminal
+        self.with_cov = settings.covariance and not model.deterministic
+        self._cost = torch.compile(self.cost, dynamic=False) if settings.compile else self.cost
+
+    @property
+    def n_dec(self) -> int:
+        """Decision variables per step: ``w`` (n) then ``u_f`` (m - n)."""
+        return self.m
+
+    def set_terminal(self, z_lin: Tensor) -> Tensor:
+        """Terminal weight from the linearisation (38) of the extended model at ``z_lin`` (``3m+2n``).
+
+        Returns the ``(2m+2n) x (2m+2n)`` weight on ``[e_theta, alpha_d]``.
+        """
+        m, n, s = self.m, self.n, self.s
+        if s.terminal == "given":
+            P = torch.zeros(2 * m + 2 * n, 2 * m + 2 * n, dtype=torch.float64)
+            P[: 2 * m, : 2 * m] = torch.diag(torch.tensor(s.q3, dtype=torch.float64))
+        else:
+            J = self._full_jacobian(z_lin)  # m x (3m+2n), columns (theta, alpha, alpha2_dot, u_f)
+            J_theta, J_alpha = J[:, : 2 * m], J[:, 2 * m : 2 * m + 2 * n]
+            J_w, J_uf = J[:, 2 * m + 2 * n : 2 * m + 3 * n], J[:, 2 * m + 3 * n :]
+            A = torch.zeros(2 * m + 2 * n, 2 * m + 2 * n, dtype=torch.float64)
+            A[: 2 * m, : 2 * m] = self.Fm + self.Gm @ J_theta
+            A[: 2 * m, 2 * m :] = self.Gm @ J_alpha
+            A[2 * m :, 2 * m :] = self.Fn
+            Bm = torch.zeros(2 * m + 2 * n, m, dtype=torch.float64)
+            Bm[: 2 * m, :n] = self.Gm @ J_w
+            Bm[: 2 * m, n:] = self.Gm @ J_uf
+            Bm[2 * m :, :n] = self.Gn
+            Q = torch.block_diag(self.Q1, self.Qa)
+            R = torch.diag(torch.tensor([s.r_w] * n + [s.r_uf] * (m - n), dtype=torch.float64))
+            P = solve_dare(A, Bm, Q, R)
+        self.P_terminal = P
+        return P
+
+    def _full_jacobian(self, z: Tensor, h: float = 1e-5) -> Tensor:
+        """``m x (3m+2n)`` Jacobian of the theta-acceleration mean at one point, by central differences."""
+        cols = []
+        for i in range(z.numel()):
+            dz = torch.zeros_like(z)
+            dz[i] = h
+            cols.append((self.model.theta_accel((z + dz)[None])[0] - self.model.theta_accel((z - dz)[None])[0])[0]
+                        / (2 * h))
+        return torch.stack(cols, dim=1)
+
+    # ------------------------------------------------------------------------------------------- cost
+    def rollout(self, dec: Tensor, theta0: Tensor, alpha_dk: Tensor, with_cov: bool) -> tuple[Tensor, ...]:
+        """Predict (25b), (27) under decisions ``dec`` (``B x (H+1) x m``).
+
+        Returns ``theta`` (``B x (H+2) x 2m``), ``sigma`` (``B x (H+2) x 2m x 2m``) and ``alpha_d``
+        (``B x (H+2) x 2n``).
+        """
+        m, n = self.m, self.n
+        B, H1 = dec.shape[0], dec.shape[1]
+        mu, ad = theta0, alpha_dk
+        sig = theta0.new_zeros(B, 2 * m, 2 * m)
+        mus, sigs, ads = [mu], [sig], [ad]
+        for i in range(H1):
+            w, u_f = dec[:, i, :n], dec[:, i, n:]
+            z = torch.cat([mu, ad, w, u_f], dim=1)
+            if with_cov:
+                acc, cov_gp, J = self.model.theta_accel_jac(z)
+                inner = J @ sig @ J.mT + cov_gp
+                sig = self.Fm @ sig @ self.Fm.T + self.Gm @ inner @ self.Gm.T
+            else:
+                acc, _ = self.model.theta_accel(z)
+            mu = mu @ self.Fm.T + acc @ self.Gm.T
+            ad = ad @ self.Fn.T + w @ self.Gn.T
+            mus.append(mu)
+            sigs.append(sig)
+            ads.append(ad)
+        return torch.stack(mus, 1), torch.stack(sigs, 1), torch.stack(ads, 1)
+
+    def cost(self, flat: Tensor, theta0: Tensor, alpha0: Tensor, alpha_dk: Tensor, ref: Tensor) -> Tensor:
+        """Per-problem cost (33) of decisions ``flat`` (``B x (H+1)m``); ``ref`` is ``B x (H+2) x 2m``."""
+        s, m, n = self.s, self.m, self.n
+        B = flat.shape[0]
+        dec = flat.reshape(B, -1, m)
+        theta, sigma, ad = self.rollout(dec, theta0, alpha_dk, with_cov=self.with_cov)
+        e = theta - ref
+        stage = (e[:, :-1] @ self.Q1 * e[:, :-1]).sum((1, 2)) + (ad[:, :-1] @ self.Qa * ad[:, :-1]).sum((1, 2))
+        stage = stage + s.r_w * dec[..., :n].pow(2).sum((1, 2)) + s.r_uf * dec[..., n:].pow(2).sum((1, 2))
+        z_end = torch.cat([e[:, -1], ad[:, -1]], dim=1)
+        terminal = (z_end @ self.P_terminal * z_end).sum(1)
+        total = stage + terminal + (alpha_dk @ self.Q2 * alpha_dk).sum(1)
+        if self.with_cov:
+            total = total + torch.einsum("ij,btji->b", self.Q1, sigma[:, :-1])
+            total = total + torch.einsum("ij,bji->b", self.P_terminal[: 2 * m, : 2 * m], sigma[:, -1])
+        excess = (ad[..., :n].abs() - s.alpha_d_max).clamp_min(0.0)
+        total = total + s.alpha_d_weight * excess.pow(2).sum((1, 2))
+        if s.nu > 0 and not self.model.deterministic:
+            # v(k) of (17) with r = 0: the variance gp_alpha sees when w(k) is applied now.
+            e_a = alpha0 - alpha_dk
+            v = dec[:, 0, :n] - (s.k_d / s.eps) * e_a[:, n:] - (s.k_p / s.eps**2) * e_a[:, :n]
+            _, var_a = self.model.kappa(torch.cat([theta0, alpha0, v, dec[:, 0, n:]], dim=1))
+            total = total + s.nu * var_a.max(dim=1).values  # ||diag(var)||_2 = its largest entry
+        return total
+
+    def solve(self, theta0: Tensor, alpha0: Tensor, alpha_dk: Tensor, ref: Tensor, dec0: Tensor) -> Plan:
+        """One batched solve.
+
+        Args:
+            theta0: ``B x 2m`` measured theta(k); alpha0: ``B x 2n`` measured alpha(k).
+            alpha_dk: ``B x 2n`` start of the balance profile.
+            ref: ``B x (H+2) x 2m`` reference ``[theta_1d, theta_2d]`` at ``k .. k+H+1``.
+            dec0: ``B x (H+1) x m`` warm start ``[w, u_f]``.
+
+        Returns:
+            :class:`Plan`.
+        """
+        if self.P_terminal is None:
+            raise RuntimeError("GPMPC.set_terminal must be called before solve")
+        B = theta0.shape[0]
+        res = batched_lbfgs(lambda f: self._cost(f, theta0, alpha0, alpha_dk, ref), dec0.reshape(B, -1),
+                            max_iter=self.s.max_iter, history=self.s.history, gtol=self.s.gtol)
+        dec = res.x.reshape(B, -1, self.m)
+        with torch.no_grad():
+            theta, sigma, ad = self.rollout(dec, theta0, alpha_dk, with_cov=self.with_cov)
+        return Plan(w=dec[..., : self.n], u_f=dec[..., self.n :], alpha_d=ad, theta=theta, sigma=sigma,
+                    result=res)
