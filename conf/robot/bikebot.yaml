@@ -10,3 +10,11 @@ x0_std: [0.1, 0.1, 0.05, 0.05, 0.02, 0.02]   # X, Y, X_dot, Y_dot, phi, phi_dot
 eic_gains: {k0: 0.5, k1: 1.0, k_p: 4.0, k_d: 6.0, eps: 0.25}
 # Invariant to (X, Y) (DESIGN.md §4); the paper's full set adds X, Y.
 gp_inputs: [X_dot, Y_dot, phi, phi_dot, phi_ddot, v_dot]
+mpc:
+  q1: [100.0, 100.0, 10.0, 10.0]
+  q2: [100.0, 100.0]
+  q_alpha: [1.0, 0.1]
+  q3: [100.0, 100.0, 10.0, 10.0]
+  r_w: 1.0
+  r_uf: 1.0
+  alpha_d_max: 0.25

@@ -8,3 +8,13 @@ x0_std: [0.05, 0.05, 0.03, 0.05]   # theta, theta_dot, alpha, alpha_dot about th
 eic_gains: {k0: 4.0, k1: 4.0, k_p: 5.0, k_d: 5.0, eps: 0.1}
 # The Furuta's dynamics do not depend on theta1 (DESIGN.md §4); the paper's full set adds "theta".
 gp_inputs: [theta_dot, alpha, alpha_dot, alpha_ddot]
+# MPC weights. The paper's Q1 = Q3 = diag(1000, 100), R = 10 fought the non-minimum-phase transient in a
+# prototype (DESIGN.md §6); Q1 = diag(1000, 10), R = 1 with the extended-state Riccati terminal weight worked.
+mpc:
+  q1: [1000.0, 10.0]
+  q2: [100.0, 100.0]
+  q_alpha: [1.0, 0.1]
+  q3: [1000.0, 100.0]
+  r_w: 1.0
+  r_uf: 1.0
+  alpha_d_max: 0.5

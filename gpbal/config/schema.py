@@ -37,6 +37,19 @@ class EICGains:
 
 
 @dataclass
+class MPCWeights:
+    """Per-robot MPC weights (diagonals), interpolated into the controller config."""
+
+    q1: list[float] = MISSING
+    q2: list[float] = MISSING
+    q_alpha: list[float] = MISSING
+    q3: list[float] = MISSING
+    r_w: float = 1.0
+    r_uf: float = 1.0
+    alpha_d_max: float = 0.5
+
+
+@dataclass
 class RobotConfig:
     name: str = MISSING
     mismatch: str = "none"
@@ -44,6 +57,7 @@ class RobotConfig:
     #: std of the initial-condition perturbation in paper coordinates (2m+2n), about the reference at t = 0
     x0_std: list[float] = MISSING
     eic_gains: EICGains = field(default_factory=EICGains)
+    mpc: MPCWeights = field(default_factory=MPCWeights)
     #: GP input columns (names from the dataset); the paper feeds all of theta, the default drops what the
     #: physics ignores (DESIGN.md §4)
     gp_inputs: list[str] = field(default_factory=list)
@@ -70,6 +84,34 @@ class EICConfig:
     def __post_init__(self) -> None:
         _positive("controller", k0=self.k0, k1=self.k1, k_p=self.k_p, k_d=self.k_d, eps=self.eps,
                   fd_step=self.fd_step)
+
+
+@dataclass
+class RobustConfig:
+    """Auxiliary input r of (22); constants estimated from the GP and data (gpbal/theory)."""
+
+    enabled: bool = False
+    delta: float = 0.05  # Lemma 1 confidence: the bound holds with probability >= 1 - delta
+    xi: float = 0.1  # boundary layer of (22)
+
+    def __post_init__(self) -> None:
+        if not 0 < self.delta < 1:
+            raise ValueError(f"controller.robust.delta must be in (0, 1), got {self.delta}")
+        _positive("controller.robust", xi=self.xi)
+
+
+@dataclass
+class LearningConfig:
+    """GP inverse dynamics + MPC (``model: gp``) or the same with the plant's analytic model (``oracle``)."""
+
+    name: str = "gpmpc"
+    model: str = "gp"
+    mpc: Any = MISSING  # a gpbal.control.mpc.MPCSettings node (_target_), validated by MPCSettings itself
+    robust: RobustConfig = field(default_factory=RobustConfig)
+
+    def __post_init__(self) -> None:
+        if self.model not in ("gp", "oracle"):
+            raise ValueError(f"controller.model={self.model!r} unknown; choose 'gp' or 'oracle'")
 
 
 @dataclass
@@ -177,6 +219,8 @@ class EvaluateConfig(TrainConfig):
     trajectory: Any = MISSING
     eval: EvalSettings = field(default_factory=EvalSettings)
     checkpoint: str | None = None
+    #: where evaluate.py caches GPs it trains itself (keyed by a hash of the data + GP config)
+    cache_dir: str = "outputs/cache"
 
 
 def register_configs() -> None:
@@ -186,6 +230,7 @@ def register_configs() -> None:
     cs.store(name="evaluate_schema", node=EvaluateConfig)
     cs.store(group="robot", name="robot_schema", node=RobotConfig)
     cs.store(group="controller", name="eic_schema", node=EICConfig)
+    cs.store(group="controller", name="learning_schema", node=LearningConfig)
     cs.store(group="sim", name="sim_schema", node=SimConfig)
     cs.store(group="logger", name="logger_schema", node=LoggerConfig)
     cs.store(group="data", name="data_schema", node=DataConfig)

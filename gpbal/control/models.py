@@ -15,24 +15,7 @@ import abc
 import torch
 from torch import Tensor
 
-from gpbal.robots.base import DynamicsModel
-
-
-class InputFrame(abc.ABC):
-    """A symmetry of the dynamics the GPs can be learned in (e.g. the bikebot's heading frame)."""
-
-    @abc.abstractmethod
-    def to_frame(self, z: Tensor) -> Tensor:
-        """``... x d_z`` inputs -> the same columns expressed in the frame."""
-
-    @abc.abstractmethod
-    def theta_from_frame(self, z: Tensor, mean: Tensor, var: Tensor) -> tuple[Tensor, Tensor]:
-        """Frame outputs (``... x m`` mean, ``... x m`` variance) -> world mean ``... x m`` and covariance
-        ``... x m x m``."""
-
-    @abc.abstractmethod
-    def theta_to_frame(self, z: Tensor, y_theta: Tensor) -> Tensor:
-        """World targets ``... x m`` -> frame targets (used to build the training set)."""
+from gpbal.robots.base import DynamicsModel, InputFrame
 
 
 class ControlModel(abc.ABC):

@@ -65,6 +65,10 @@ class MPCSettings:
     nu: float = 1.0
     terminal: str = "riccati"
     covariance: bool = True
+    #: ``exact``: the first-order propagation ``(F + G J) Sigma (F + G J)^T + G Sigma_gp G^T``; ``paper``: (27b)
+    #: as printed, ``F Sigma F^T + G (J Sigma J^T + Sigma_gp) G^T``, which drops the cross terms ``F Sigma J^T G^T``
+    #: (27 % low against Monte Carlo after 3 steps in tests/test_mpc.py)
+    covariance_form: str = "exact"
     alpha_d_max: float = 0.5
     alpha_d_weight: float = 1e4
     max_iter: int = 30
@@ -80,6 +84,8 @@ class MPCSettings:
     def __post_init__(self) -> None:
         if not isinstance(self.horizon, int) or self.horizon < 1:
             raise ValueError(f"controller.horizon must be an integer >= 1, got {self.horizon!r}")
+        if self.covariance_form not in ("exact", "paper"):
+            raise ValueError(f"controller.covariance_form={self.covariance_form!r}; choose 'exact' or 'paper'")
         if self.terminal not in ("riccati", "given"):
             raise ValueError(f"controller.terminal={self.terminal!r}; choose 'riccati' or 'given'")
         for name in ("q1", "q2", "q_alpha", "q3"):
@@ -223,8 +229,11 @@ class GPMPC:
             z = torch.cat([mu, ad, w, u_f], dim=1)
             if with_cov:
                 acc, cov_gp, J = self.model.theta_accel_jac(z)
-                inner = J @ sig @ J.mT + cov_gp
-                sig = self.Fm @ sig @ self.Fm.T + self.Gm @ inner @ self.Gm.T
+                if self.s.covariance_form == "paper":  # (27b) as printed: no theta / gp cross terms
+                    sig = self.Fm @ sig @ self.Fm.T + self.Gm @ (J @ sig @ J.mT + cov_gp) @ self.Gm.T
+                else:  # linearisation of theta(i+1) = F theta + G mu_gp(theta): (F + G J) Sigma (F + G J)^T
+                    A = self.Fm + self.Gm @ J
+                    sig = A @ sig @ A.mT + self.Gm @ cov_gp @ self.Gm.T
             else:
                 acc, _ = self.model.theta_accel(z)
             mu = mu @ self.Fm.T + acc @ self.Gm.T

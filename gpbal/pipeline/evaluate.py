@@ -7,6 +7,7 @@ import logging
 import os
 import time
 
+import numpy as np
 import torch
 from omegaconf import DictConfig
 
@@ -14,6 +15,7 @@ from gpbal.config.schema import validate
 from gpbal.io import write_json, write_npz
 from gpbal.metrics import aggregate, per_run_metrics
 from gpbal.pipeline.common import build, build_robot, build_tracker
+from gpbal.pipeline.controllers import build_controller
 from gpbal.plots import rollout_figures
 from gpbal.sim.engine import simulate
 from gpbal.sim.initial import initial_states
@@ -23,8 +25,22 @@ log = logging.getLogger(__name__)
 
 
 def controller_name(cfg: DictConfig) -> str:
-    target = str(cfg.controller.get("_target_", "controller"))
-    return cfg.controller.get("name") or target.rsplit(".", 1)[-1]
+    return str(cfg.controller.get("name") or cfg.controller.get("_target_", "controller").rsplit(".", 1)[-1])
+
+
+def controller_diagnostics(ro) -> dict:
+    """MPC diagnostics over all control steps of the runs that had not fallen (empty for the EIC)."""
+    if "mpc_cost" not in ro.info:
+        return {}
+    valid = ro.valid_mask()
+    out = {}
+    for key in ("mpc_cost", "mpc_grad_norm", "mpc_iterations", "mpc_converged", "sigma_alpha"):
+        v = ro.info[key].reshape(*valid.shape, -1).max(-1)[valid]
+        out[key] = {"mean": float(v.mean()), "median": float(np.median(v)), "p95": float(np.percentile(v, 95))}
+    st = ro.info["solve_time_s"][:, :, ...].reshape(*valid.shape, -1)[0, :, 0]
+    out["solve_time_ms"] = {"mean": 1e3 * float(st.mean()), "median": 1e3 * float(np.median(st)),
+                            "p95": 1e3 * float(np.percentile(st, 95))}
+    return {"mpc": out}
 
 
 def run_evaluate(cfg: DictConfig, out_dir: str) -> dict:
@@ -36,8 +52,7 @@ def run_evaluate(cfg: DictConfig, out_dir: str) -> dict:
     trajectory.check_robot(robot.name, robot.m)
     ev, sim = obj.eval, obj.sim
     s0, run_seeds = initial_states(robot, trajectory, obj.robot.x0_std, ev.n_runs, ev.seeds)
-    ctrl_node = {k: v for k, v in cfg.controller.items() if k != "name"}
-    controller = build(DictConfig(ctrl_node), "controller")
+    controller, controller_info = build_controller(cfg, robot)
     sensor = make_sensor(sim.sensor, robot.m, robot.n, robot.angle_resolution, sim.dt)
     traj_name = type(trajectory).__name__
     label = f"{controller_name(cfg)} / {traj_name} / mismatch={robot.mismatch if hasattr(robot, 'mismatch') else ''}"
@@ -61,9 +76,11 @@ def run_evaluate(cfg: DictConfig, out_dir: str) -> dict:
                     "failed": ro.failed.tolist()},
         "timing": {"wall_s": wall, "robot_steps_per_s": s0.shape[0] * ro.t.size / wall,
                    "control_step_ms": 1e3 * wall / ro.t.size},
+        "controller_info": controller_info,
         "duration_s": ev.duration,
         "dt": sim.dt,
     }
+    results.update(controller_diagnostics(ro))
     write_npz(os.path.join(out_dir, "rollouts.npz"), ro.to_npz_dict())
     write_json(os.path.join(out_dir, "results.json"), results)
     figures = rollout_figures(robot, ro, out_dir, label=label) if ev.figures else {}

@@ -87,6 +87,23 @@ class DynamicsModel(abc.ABC):
         """
 
 
+class InputFrame(abc.ABC):
+    """A symmetry of the dynamics the GPs can be learned in (e.g. the bikebot's heading frame)."""
+
+    @abc.abstractmethod
+    def to_frame(self, z: Tensor) -> Tensor:
+        """``... x d_z`` inputs -> the same columns expressed in the frame."""
+
+    @abc.abstractmethod
+    def theta_from_frame(self, z: Tensor, mean: Tensor, var: Tensor) -> tuple[Tensor, Tensor]:
+        """Frame outputs (``... x m`` mean, ``... x m`` variance) -> world mean ``... x m`` and covariance
+        ``... x m x m``."""
+
+    @abc.abstractmethod
+    def theta_to_frame(self, z: Tensor, y_theta: Tensor) -> Tensor:
+        """World targets ``... x m`` -> frame targets (used to build the training set)."""
+
+
 @dataclass(frozen=True)
 class StateSpec:
     """Names of the paper-coordinate columns; used for datasets, plots and GP input selection."""
@@ -147,7 +164,7 @@ class Robot(abc.ABC):
     def from_x(self, x: Tensor) -> Tensor:
         """Paper coordinates ``B x (2m+2n)`` -> internal plant state ``B x S`` (for initial conditions)."""
 
-    def input_frame(self, name: str):
+    def input_frame(self, name: str) -> InputFrame | None:
         """The symmetry frame ``name`` the GPs may be learned in (``"none"``: world coordinates, ``None``).
 
         Robots with a symmetry (the bikebot's heading) override this.

@@ -49,7 +49,7 @@ from dataclasses import asdict, dataclass, replace
 import torch
 from torch import Tensor
 
-from gpbal.robots.base import DynamicsModel, Robot, StateSpec
+from gpbal.robots.base import DynamicsModel, InputFrame, Robot, StateSpec
 
 G = 9.81
 
@@ -300,3 +300,48 @@ class Bikebot(Robot):
         """
         psi, v = BikebotModel.heading(x)
         return torch.stack([x[:, 0], x[:, 1], psi, v, x[:, 4], x[:, 5]], dim=1)
+
+    def input_frame(self, name: str) -> InputFrame | None:
+        """``"heading"``: the GPs learn in the frame rotated by the heading (:class:`HeadingFrame`)."""
+        if name == "heading":
+            return HeadingFrame()
+        return super().input_frame(name)
+
+
+def _rotate(v: Tensor, c: Tensor, s: Tensor) -> Tensor:
+    """Rotate planar vectors ``... x 2`` by the angle with cosine ``c`` and sine ``s`` (each ``...``)."""
+    return torch.stack([c * v[..., 0] - s * v[..., 1], s * v[..., 0] + c * v[..., 1]], dim=-1)
+
+
+class HeadingFrame(InputFrame):
+    """The bikebot's rotation symmetry about the vertical (DESIGN.md §4).
+
+    The dynamics (63)-(65) are invariant to rotating the plane: in the frame rotated by ``-psi``,
+    ``psi = atan2(Y_dot, X_dot)``, the velocity is ``(v, 0)`` and the acceleration is ``(a_t, a_n)``, whatever the
+    heading. GPs learned there need not extrapolate in ``psi`` when the test path (the circle) visits headings
+    the training sinusoids (headings within a cone around 0) never did. This uses a symmetry, not a physical
+    model: nothing of (63)-(65) enters the GP.
+
+    Columns of ``z``: ``[X, Y, X_dot, Y_dot, phi, phi_dot, phi_ddot, v_dot]``.
+    """
+
+    def _cs(self, z: Tensor) -> tuple[Tensor, Tensor]:
+        v = torch.sqrt(z[..., 2] ** 2 + z[..., 3] ** 2).clamp_min(1e-9)
+        return z[..., 2] / v, z[..., 3] / v
+
+    def to_frame(self, z: Tensor) -> Tensor:
+        """``... x 8`` world inputs -> the same columns with positions and velocity rotated by ``-psi``."""
+        c, s = self._cs(z)
+        return torch.cat([_rotate(z[..., 0:2], c, -s), _rotate(z[..., 2:4], c, -s), z[..., 4:]], dim=-1)
+
+    def theta_to_frame(self, z: Tensor, y_theta: Tensor) -> Tensor:
+        """World ``(X_ddot, Y_ddot)`` (``... x 2``) -> ``(a_t, a_n)``."""
+        c, s = self._cs(z)
+        return _rotate(y_theta, c, -s)
+
+    def theta_from_frame(self, z: Tensor, mean: Tensor, var: Tensor) -> tuple[Tensor, Tensor]:
+        """Frame mean ``... x 2`` and variances ``... x 2`` -> world mean and covariance ``... x 2 x 2``."""
+        c, s = self._cs(z)
+        rot = torch.stack([torch.stack([c, -s], -1), torch.stack([s, c], -1)], -2)  # ... x 2 x 2
+        cov = rot @ torch.diag_embed(var) @ rot.mT
+        return _rotate(mean, c, s), cov

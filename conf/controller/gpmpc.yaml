@@ -1,0 +1,25 @@
+# The paper's learning controller: GP inverse dynamics (16)-(17) + batched gradient-based MPC (25)-(34).
+defaults:
+  - learning_schema
+name: gpmpc
+model: gp            # gp | oracle (the plant's analytic f_theta, kappa_alpha in place of the GPs)
+mpc:
+  _target_: gpbal.control.mpc.MPCSettings
+  horizon: 27        # paper: H = 27 at dt = 20 ms
+  q1: ${robot.mpc.q1}
+  q2: ${robot.mpc.q2}
+  q_alpha: ${robot.mpc.q_alpha}
+  q3: ${robot.mpc.q3}
+  r_w: ${robot.mpc.r_w}
+  r_uf: ${robot.mpc.r_uf}
+  nu: 1.0            # paper: nu = 1
+  terminal: riccati  # riccati (extended-state DARE, Lemma 3) | given (q3 on e_theta)
+  covariance: true   # propagate (27b) and add tr(Q Sigma)
+  alpha_d_max: ${robot.mpc.alpha_d_max}
+  max_iter: 30
+  k_p: 5.0           # paper: k_p = k_d = 5, eps = 0.1
+  k_d: 5.0
+  eps: 0.1
+  compile: false
+robust:
+  enabled: false

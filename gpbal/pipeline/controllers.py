@@ -1,0 +1,87 @@
+"""Build the configured controller: EIC by ``instantiate``; the learning controller from a GP checkpoint
+(given, cached, or trained now) or from the plant's analytic model (oracle)."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import os
+
+from omegaconf import DictConfig, OmegaConf
+
+from gpbal.control.base import Controller
+from gpbal.control.learning import LearningController
+from gpbal.control.models import ControlModel, GPControlModel, OracleControlModel
+from gpbal.gp import load_gp
+from gpbal.pipeline.common import build, collect_or_load
+from gpbal.pipeline.train import checkpoint_config, train_and_save
+from gpbal.robots.base import Robot
+
+log = logging.getLogger(__name__)
+
+
+def is_learning(cfg: DictConfig) -> bool:
+    return "mpc" in cfg.controller
+
+
+def cache_key(cfg: DictConfig) -> str:
+    """Hash of what determines the GPs: robot (plant, mismatch, inputs), data collection and GP settings.
+
+    Evaluation-only robot fields (initial-condition spread, MPC weights) are left out so sweeps over them
+    reuse one checkpoint.
+    """
+    c = checkpoint_config(cfg)
+    for k in ("x0_std", "mpc"):
+        c["robot"].pop(k, None)
+    c["sim"] = {"plant_dt": c["sim"]["plant_dt"]}
+    return hashlib.sha256(json.dumps(c, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def resolve_checkpoint(cfg: DictConfig, robot: Robot) -> str:
+    """``checkpoint=PATH`` if given; else a cached checkpoint for this data + GP config, trained if missing."""
+    if cfg.checkpoint:
+        if not os.path.exists(cfg.checkpoint):
+            raise ValueError(f"checkpoint={cfg.checkpoint} does not exist")
+        return cfg.checkpoint
+    path = os.path.join(cfg.cache_dir, f"{robot.name}-{cache_key(cfg)}", "gp.ckpt")
+    if os.path.exists(path):
+        log.info("reusing cached GPs %s", path)
+        return path
+    log.info("no checkpoint given: training GPs into %s", path)
+    ds = collect_or_load(cfg, robot, os.path.dirname(path))
+    train_and_save(cfg, robot, ds, path)
+    return path
+
+
+def load_control_model(path: str, robot: Robot) -> tuple[ControlModel, dict]:
+    """GP control model from a checkpoint made for ``robot`` (input frame from the checkpoint's config)."""
+    from gpbal.gp.checkpoint import read_gp_checkpoint
+
+    gps = load_gp(path, robot=robot.name)
+    meta = read_gp_checkpoint(path)
+    frame_name = meta["config"].get("gp", {}).get("frame", "none")
+    z_names = robot.spec.x_names + [f"{a}_ddot" for a in robot.spec.alpha1] + list(robot.spec.u_f)
+    model = GPControlModel(gps["gp_theta"].predictor(), gps["gp_alpha"].predictor(), z_names, robot.m, robot.n,
+                           frame=robot.input_frame(frame_name))
+    return model, {"checkpoint": path, "data_hash": meta.get("data_hash"), "frame": frame_name,
+                   "n_train": int(gps["gp_alpha"].train_x.shape[0])}
+
+
+def build_controller(cfg: DictConfig, robot: Robot) -> tuple[Controller, dict]:
+    """The controller of ``cfg.controller`` and a dict describing what it was built from."""
+    node = OmegaConf.to_container(cfg.controller, resolve=True)
+    node.pop("name", None)
+    if not is_learning(cfg):
+        return build(OmegaConf.create(node), "controller"), {}
+    settings = build(cfg.controller.mpc, "controller.mpc")
+    if cfg.controller.model == "oracle":
+        model, info = OracleControlModel(robot.plant), {"model": "oracle (plant's analytic model)"}
+    else:
+        model, info = load_control_model(resolve_checkpoint(cfg, robot), robot)
+    robust = None
+    if cfg.controller.robust.enabled:
+        from gpbal.theory.robust import robust_term_for
+
+        robust = robust_term_for(model, settings, cfg.controller.robust, robot)
+    return LearningController(model, settings, robust=robust), info

@@ -1,0 +1,146 @@
+"""MPC against known answers: finite-horizon LQ optimum (Riccati), autograd vs finite differences,
+linearised propagation vs Monte Carlo, batched vs separate solves."""
+
+import pytest
+import torch
+
+from gpbal.control.models import ControlModel, GPControlModel
+from gpbal.control.mpc import GPMPC, MPCSettings, double_integrator, solve_dare
+from gpbal.gp import TrainedGP
+
+DT = 0.02
+
+
+class LinearModel(ControlModel):
+    """theta2_dot = K z (m = n = 1, z = [theta1, theta2, alpha1, alpha2, alpha2_dot])."""
+
+    m, n, deterministic = 1, 1, True
+
+    def __init__(self):
+        self.K = torch.tensor([[0.0, -0.5, -20.0, -0.3, -0.05]])
+
+    def theta_accel(self, z):
+        mean = z @ self.K.T
+        return mean, mean.new_zeros(*mean.shape, 1)
+
+    def kappa(self, z):
+        return z[..., :1] * 0, z[..., :1] * 0
+
+
+def settings(**kw):
+    base = dict(horizon=10, q1=(100.0, 1.0), q2=(0.0, 0.0), q_alpha=(1.0, 0.1), r_w=0.5, nu=0.0,
+                alpha_d_max=100.0, max_iter=200, gtol=1e-10)
+    base.update(kw)
+    return MPCSettings(**base)
+
+
+def extended_system(model):
+    F, G = double_integrator(1, DT)
+    K = model.K[0]
+    A = torch.zeros(4, 4)
+    A[:2, :2] = F + G @ K[None, :2]
+    A[:2, 2:] = G @ K[None, 2:4]
+    A[2:, 2:] = F
+    Bm = torch.zeros(4, 1)
+    Bm[:2, 0] = (G * K[4])[:, 0]
+    Bm[2:, 0] = G[:, 0]
+    return A, Bm
+
+
+def test_lq_problem_reaches_riccati_optimum():
+    model = LinearModel()
+    s = settings()
+    mpc = GPMPC(model, s, DT)
+    P = mpc.set_terminal(torch.zeros(5))
+    A, Bm = extended_system(model)
+    Q = torch.diag(torch.tensor([100.0, 1.0, 1.0, 0.1]))
+    R = torch.tensor([[0.5]])
+    assert torch.allclose(P, solve_dare(A, Bm, Q, R), rtol=1e-6)
+    # Finite-horizon Riccati recursion from the terminal weight: the optimal cost is x0' P0 x0.
+    Pk = P
+    for _ in range(s.horizon + 1):
+        K = torch.linalg.solve(R + Bm.T @ Pk @ Bm, Bm.T @ Pk @ A)
+        Pk = Q + A.T @ Pk @ (A - Bm @ K)
+    x0 = torch.tensor([[0.3, -0.2, 0.05, 0.1]])
+    optimum = float(x0 @ Pk @ x0.T)
+    plan = mpc.solve(x0[:, :2], x0[:, 2:], x0[:, 2:], torch.zeros(1, s.horizon + 2, 2), torch.zeros(1, 11, 1))
+    assert abs(float(plan.result.cost[0]) - optimum) <= 0.01 * optimum
+    assert abs(float(plan.result.cost[0]) - optimum) <= 1e-6 * optimum  # in fact to solver precision
+
+
+def test_batched_solve_equals_separate_solves():
+    model = LinearModel()
+    mpc = GPMPC(model, settings(max_iter=15), DT)
+    mpc.set_terminal(torch.zeros(5))
+    g = torch.Generator().manual_seed(0)
+    B = 4
+    th, al = torch.randn(B, 2, generator=g), 0.1 * torch.randn(B, 2, generator=g)
+    ref = torch.randn(B, 12, 2, generator=g)
+    dec0 = torch.randn(B, 11, 1, generator=g)
+    together = mpc.solve(th, al, al, ref, dec0)
+    for b in range(B):
+        alone = mpc.solve(th[b : b + 1], al[b : b + 1], al[b : b + 1], ref[b : b + 1], dec0[b : b + 1])
+        assert torch.allclose(alone.w[0], together.w[b], rtol=1e-9, atol=1e-12)
+        assert int(alone.result.iterations[0]) == int(together.result.iterations[b])
+
+
+@pytest.fixture(scope="module")
+def gp_model():
+    torch.set_default_dtype(torch.float64)
+    g = torch.Generator().manual_seed(1)
+    x = torch.randn(60, 5, generator=g) * torch.tensor([1.0, 1.0, 0.3, 1.0, 3.0])
+    y_t = (torch.sin(x[:, 1:2]) - 20 * x[:, 2:3] + 0.2 * x[:, 4:5]) + 0.05 * torch.randn(60, 1, generator=g)
+    y_a = (0.5 * x[:, 4:5] + x[:, 2:3]) + 0.05 * torch.randn(60, 1, generator=g)
+    names = ["theta", "theta_dot", "alpha", "alpha_dot", "alpha_ddot"]
+    gp_t = TrainedGP.from_hyperparameters(x, y_t, names, ["theta_ddot"], [5.0, 1.5, 0.5, 1.5, 4.0], 30.0, 0.01)
+    gp_a = TrainedGP.from_hyperparameters(x, y_a, names, ["kappa_alpha"], [5.0, 2.0, 0.5, 2.0, 4.0], 4.0, 0.01)
+    return GPControlModel(gp_t.predictor(), gp_a.predictor(), names, 1, 1)
+
+
+def test_cost_gradient_matches_finite_differences(gp_model):
+    s = settings(horizon=6, nu=5.0, covariance=True, alpha_d_max=0.2, alpha_d_weight=100.0)
+    mpc = GPMPC(gp_model, s, DT)
+    mpc.set_terminal(torch.zeros(5))
+    g = torch.Generator().manual_seed(2)
+    th, al = 0.3 * torch.randn(2, 2, generator=g), 0.1 * torch.randn(2, 2, generator=g)
+    ref = 0.2 * torch.randn(2, 8, 2, generator=g)
+    args = (th, al, al + 0.05, ref)
+    f = (2 * torch.randn(2, 7, generator=g)).requires_grad_(True)
+    (grad,) = torch.autograd.grad(mpc.cost(f, *args).sum(), f)
+    h = 1e-6
+    fd = torch.zeros_like(f)
+    for j in range(f.shape[1]):
+        e = torch.zeros_like(f)
+        e[:, j] = h
+        fd[:, j] = (mpc.cost(f + e, *args) - mpc.cost(f - e, *args)) / (2 * h)
+    assert torch.allclose(grad, fd, rtol=1e-5, atol=1e-6)
+
+
+def test_linearised_propagation_matches_monte_carlo(gp_model):
+    """(27): mean and covariance of theta over 3 steps against 20000 sampled GP rollouts."""
+    s = settings(horizon=2, covariance=True)
+    mpc = GPMPC(gp_model, s, DT * 5)  # longer steps make the covariance visible
+    theta0 = torch.tensor([[0.2, 0.5]])
+    ad0 = torch.tensor([[0.02, -0.1]])
+    dec = torch.tensor([[[0.5], [-0.3], [0.2]]])
+    mu, sigma, ad = mpc.rollout(dec, theta0, ad0, with_cov=True)
+    S = 20000
+    g = torch.Generator().manual_seed(3)
+    th = theta0.expand(S, 2).clone()
+    for i in range(3):
+        z = torch.cat([th, ad[:, i].expand(S, 2), dec[:, i].expand(S, 1)], dim=1)
+        mean, cov = gp_model.theta_accel(z)
+        acc = mean + cov[..., 0].sqrt() * torch.randn(S, 1, generator=g)
+        th = th @ mpc.Fm.T + acc @ mpc.Gm.T
+    emp_mean, emp_cov = th.mean(0), torch.cov(th.T)
+    assert torch.allclose(emp_mean, mu[0, -1], atol=4 * emp_cov.diagonal().sqrt().max() / S**0.5 + 1e-6)
+    assert torch.allclose(emp_cov, sigma[0, -1], rtol=0.08, atol=1e-7)
+
+
+def test_settings_validation_names_field():
+    with pytest.raises(ValueError, match="controller.horizon"):
+        MPCSettings(horizon=0)
+    with pytest.raises(ValueError, match="controller.terminal"):
+        MPCSettings(terminal="lyap")
+    with pytest.raises(ValueError, match="q1"):
+        GPMPC(LinearModel(), MPCSettings(q1=(1.0, 1.0, 1.0)), DT)
