@@ -1,0 +1,20 @@
+# @package _global_
+# Table I in simulation: python evaluate.py -m experiment=table1
+# then: python -m gpbal.compare multirun/table1/<time>
+defaults:
+  - override /robot: furuta
+experiment: table1
+eval:
+  n_runs: 32
+  seeds: [0, 1, 2]
+  duration: 20.0
+  figures: true
+controller:
+  mpc:
+    compile: true     # one-off ~90 s compile per job, then ~10x faster cost evaluations
+hydra:
+  sweeper:
+    params:
+      robot.mismatch: none,vendor_gap
+      trajectory: composite_sine,square_wave
+      controller: eic,gpmpc,oracle

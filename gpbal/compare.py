@@ -1,0 +1,122 @@
+"""Turn a sweep directory into the paper's tables: ``python -m gpbal.compare multirun/table1/<time>``.
+
+Reads every ``results.json`` below the directory, groups runs by (robot, mismatch, trajectory), and writes
+``table.md`` and ``table.csv`` beside them: mean ± std of the tracking and balance RMSEs, falls, the ratio
+to the EIC baseline of the same group, and the paper's own (hardware) numbers.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import io
+import json
+import os
+import sys
+
+from gpbal.io import atomic_write
+from gpbal.paper import PAPER
+
+TRAJ_KEYS = {"CompositeSine": "composite_sine", "SquareWave": "square_wave", "StraightLine": "straight",
+             "Sinusoid": "sinusoid", "Circle": "circle"}
+METRICS = {"furuta": ("rmse_theta_deg", "rmse_alpha_deg"), "bikebot": ("rmse_position_m", "rmse_roll_deg")}
+
+
+def load_results(root: str) -> list[dict]:
+    """All ``results.json`` under ``root`` (each with its directory as ``_dir``)."""
+    rows = []
+    for dirpath, _, files in os.walk(root):
+        if "results.json" in files:
+            with open(os.path.join(dirpath, "results.json")) as fh:
+                res = json.load(fh)
+            res["_dir"] = os.path.relpath(dirpath, root)
+            rows.append(res)
+    if not rows:
+        raise ValueError(f"no results.json found under {root}")
+    return rows
+
+
+def _fmt(mean, std) -> str:
+    if mean is None:
+        return "—"
+    return f"{mean:.3g} ± {std:.2g}" if std is not None else f"{mean:.3g}"
+
+
+def table_rows(results: list[dict]) -> list[dict]:
+    """One row per result, with the EIC ratio and the paper's numbers."""
+    order = {"eic": 0, "gpmpc": 1, "oracle": 2}
+    results = sorted(results, key=lambda r: (r["robot"], r.get("mismatch", ""), r["trajectory"],
+                                             order.get(r["controller"], 9), r["_dir"]))
+    eic = {(r["robot"], r.get("mismatch"), r["trajectory"]): r for r in results if r["controller"] == "eic"}
+    rows = []
+    for r in results:
+        th, al = METRICS.get(r["robot"], tuple(list(r["metrics"])[:2]))
+        traj = TRAJ_KEYS.get(r["trajectory"], r["trajectory"])
+        base = eic.get((r["robot"], r.get("mismatch"), r["trajectory"]))
+        paper = PAPER.get(r["robot"], {}).get((traj, r["controller"]), {})
+        row = {
+            "robot": r["robot"], "mismatch": r.get("mismatch", ""), "trajectory": traj,
+            "controller": r["controller"], "runs": r["n_runs"], "falls": r["n_failed"],
+        }
+        for key in (th, al):
+            m = r["metrics"].get(key, {})
+            row[key] = m.get("mean")
+            row[f"{key}_std"] = m.get("std")
+            b = base["metrics"].get(key, {}).get("mean") if base else None
+            row[f"{key}_vs_eic"] = (m.get("mean") / b) if (b and m.get("mean") is not None) else None
+            p = paper.get(key)
+            row[f"paper_{key}"] = p[0] if p else None
+            row[f"paper_{key}_std"] = p[1] if p else None
+        row["solve_ms"] = (r.get("mpc") or {}).get("solve_time_ms", {}).get("median")
+        row["dir"] = r["_dir"]
+        rows.append(row)
+    return rows
+
+
+def markdown(rows: list[dict]) -> str:
+    """The rows as a markdown table."""
+    if not rows:
+        return ""
+    th, al = METRICS.get(rows[0]["robot"], ("theta", "alpha"))
+    head = ["mismatch", "trajectory", "controller", "falls", th, "× EIC", al, "× EIC", f"paper {th}",
+            f"paper {al}", "solve ms"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for r in rows:
+        ratio = [f"{r[f'{k}_vs_eic']:.2f}" if r[f"{k}_vs_eic"] is not None else "—" for k in (th, al)]
+        cells = [r["mismatch"], r["trajectory"], r["controller"], f"{r['falls']}/{r['runs']}",
+                 _fmt(r[th], r[f"{th}_std"]), ratio[0], _fmt(r[al], r[f"{al}_std"]), ratio[1],
+                 _fmt(r[f"paper_{th}"], r[f"paper_{th}_std"]), _fmt(r[f"paper_{al}"], r[f"paper_{al}_std"]),
+                 f"{r['solve_ms']:.0f}" if r["solve_ms"] else "—"]
+        lines.append("| " + " | ".join(str(c) for c in cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def compare(root: str) -> str:
+    """Write ``table.md`` / ``table.csv`` under ``root`` and return the markdown."""
+    rows = table_rows(load_results(root))
+    md = ""
+    for robot in sorted({r["robot"] for r in rows}):
+        md += f"\n### {robot}\n\n" + markdown([r for r in rows if r["robot"] == robot])
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=sorted({k for r in rows for k in r}))
+    writer.writeheader()
+    writer.writerows(rows)
+    atomic_write(os.path.join(root, "table.md"), lambda fh: fh.write(md.encode()))
+    atomic_write(os.path.join(root, "table.csv"), lambda fh: fh.write(buf.getvalue().encode()))
+    return md
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("sweep_dir", help="a Hydra multirun directory (or any directory of results.json)")
+    args = parser.parse_args(argv)
+    try:
+        print(compare(args.sweep_dir))
+    except ValueError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

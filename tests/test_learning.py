@@ -1,0 +1,95 @@
+"""The learning controller: oracle closed loop, and train -> checkpoint -> evaluate round trips."""
+
+import json
+import os
+
+import numpy as np
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+from hydra.core.global_hydra import GlobalHydra
+
+from gpbal.compare import compare
+from gpbal.config.schema import register_configs
+from gpbal.control.learning import LearningController
+from gpbal.control.models import OracleControlModel
+from gpbal.control.mpc import MPCSettings
+from gpbal.metrics import aggregate, per_run_metrics
+from gpbal.pipeline.evaluate import run_evaluate
+from gpbal.pipeline.train import run_train
+from gpbal.robots.furuta import Furuta
+from gpbal.sim.engine import simulate
+from gpbal.sim.initial import initial_states
+from gpbal.trajectories import CompositeSine
+
+CONF = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "conf")
+SHORT = ["eval.duration=0.3", "eval.n_runs=2", "eval.progress=false", "logger=none", "eval.figures=false"]
+FAST = ["controller.mpc.horizon=8", "controller.mpc.max_iter=4", *SHORT]
+
+
+def test_oracle_balances_from_perturbed_starts():
+    robot = Furuta()
+    traj = CompositeSine()
+    s0, _ = initial_states(robot, traj, [0.05, 0.05, 0.03, 0.05], n_runs=2, seeds=[0])
+    ctrl = LearningController(OracleControlModel(robot.plant), MPCSettings(horizon=15, max_iter=8))
+    ro = simulate(robot, ctrl, traj, s0, duration=1.5, progress=False)
+    assert not ro.failed.any()
+    agg = aggregate(per_run_metrics(robot, ro), ro.failed)
+    assert agg["rmse_alpha_deg"]["mean"] < 2.0
+    assert agg["rmse_theta_deg"]["mean"] < 15.0  # 1.5 s: dominated by the initial transient
+    assert np.all(ro.info["mpc_iterations"] >= 1)
+
+
+@pytest.fixture()
+def cfg_of():
+    register_configs()
+    GlobalHydra.instance().clear()
+    with initialize_config_dir(config_dir=CONF, version_base="1.3"):
+        yield lambda name, overrides: compose(name, overrides=overrides)
+    GlobalHydra.instance().clear()
+
+
+def test_train_checkpoint_evaluate_roundtrip(cfg_of, tmp_path):
+    small = ["data.n_train=120", "data.n_test=60", "data.collector.n_swings=24", "gp.fit.progress_bar=false"]
+    metrics = run_train(cfg_of("train", ["logger=none", *small]), str(tmp_path / "train"))
+    for gp in ("gp_alpha", "gp_theta"):
+        (score,) = metrics[gp]["heldout"].values()
+        assert score["r2"] > 0.8
+        assert set(metrics[gp]["kernel"]) and metrics[gp]["fit_seconds"] > 0
+    ckpt = tmp_path / "train" / "gp.ckpt"
+    assert ckpt.exists()
+    torch.load(ckpt, weights_only=True)  # tensors and plain containers only
+    res = run_evaluate(cfg_of("evaluate", ["controller=gpmpc", f"checkpoint={ckpt}", *FAST]), str(tmp_path / "ev"))
+    assert res["controller"] == "gpmpc" and res["n_failed"] == 0
+    assert res["controller_info"]["n_train"] == 120
+    assert {"mpc_cost", "mpc_grad_norm", "mpc_iterations", "solve_time_ms"} <= set(res["mpc"])
+    with np.load(tmp_path / "ev" / "rollouts.npz") as z:
+        assert z["info_w"].shape[:2] == (2, 15)
+
+
+def test_evaluate_without_checkpoint_trains_once_and_caches(cfg_of, tmp_path):
+    small = ["data.n_train=100", "data.n_test=50", "data.collector.n_swings=20", "gp.fit.progress_bar=false",
+             f"cache_dir={tmp_path / 'cache'}"]
+    run_evaluate(cfg_of("evaluate", ["controller=gpmpc", *small, *FAST]), str(tmp_path / "a"))
+    (entry,) = os.listdir(tmp_path / "cache")
+    stamp = os.path.getmtime(tmp_path / "cache" / entry / "gp.ckpt")
+    run_evaluate(cfg_of("evaluate", ["controller=gpmpc", *small, *FAST, "robot.mpc.r_w=2.0"]), str(tmp_path / "b"))
+    assert os.listdir(tmp_path / "cache") == [entry]  # MPC weights do not change the GP cache key
+    assert os.path.getmtime(tmp_path / "cache" / entry / "gp.ckpt") == stamp
+    run_evaluate(cfg_of("evaluate", ["controller=eic", *SHORT]), str(tmp_path / "c"))
+    md = compare(str(tmp_path))
+    assert "gpmpc" in md and "eic" in md
+    assert (tmp_path / "table.csv").exists()
+    rows = json.loads((tmp_path / "a" / "results.json").read_text())
+    assert rows["controller_info"]["checkpoint"].startswith(str(tmp_path / "cache"))
+
+
+def test_checkpoint_for_another_robot_is_rejected(cfg_of, tmp_path):
+    from gpbal.gp import TrainedGP, save_gp_checkpoint
+
+    x, y = torch.randn(10, 2), torch.randn(10, 1)
+    gp = TrainedGP.from_hyperparameters(x, y, ["a", "b"], ["y"], [1.0, 1.0], 1.0, 0.1)
+    path = tmp_path / "other.ckpt"
+    save_gp_checkpoint(path, {"gp_alpha": gp, "gp_theta": gp}, "bikebot", {}, "0")
+    with pytest.raises(ValueError, match="bikebot"):
+        run_evaluate(cfg_of("evaluate", ["controller=gpmpc", f"checkpoint={path}", *FAST]), str(tmp_path / "e"))
