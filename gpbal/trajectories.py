@@ -106,17 +106,28 @@ class StraightLine(_Planar):
 
 
 class Sinusoid(_Planar):
-    """``X_d = v t``, ``Y_d = A sin(2 pi t / T)`` (paper: v = 2 m/s, T = 3.5 s, A in 0.2..0.5 m)."""
+    """``X_d = v t``, ``Y_d = A sin(2 pi t / T)`` (paper: v = 2 m/s, T = 3.5 s, A in 0.2..0.5 m).
 
-    def __init__(self, speed: float = 2.0, amplitude: float | Tensor = 0.4, period: float = 3.5) -> None:
+    Optionally the forward speed is modulated, ``X_d_dot = v + a_v sin(2 pi t / T_v)`` (``speed_amplitude``
+    ``a_v``, ``speed_period`` ``T_v``; default off), which data collection uses to excite the tangential
+    acceleration.
+    """
+
+    def __init__(self, speed: float = 2.0, amplitude: float | Tensor = 0.4, period: float = 3.5,
+                 speed_amplitude: float | Tensor = 0.0, speed_period: float = 5.0) -> None:
+        if period <= 0 or speed_period <= 0:
+            raise ValueError(f"trajectory.period and speed_period must be > 0, got {period}, {speed_period}")
         self.speed, self.amplitude, self.period = speed, amplitude, period
+        self.speed_amplitude, self.speed_period = speed_amplitude, speed_period
 
     def xy(self, t):
-        v, a = _param(self.speed, t), _param(self.amplitude, t)
-        w = 2 * math.pi / self.period
+        v, a, av = _param(self.speed, t), _param(self.amplitude, t), _param(self.speed_amplitude, t)
+        w, wv = 2 * math.pi / self.period, 2 * math.pi / self.speed_period
         zero = torch.zeros_like(t)
         y = a * torch.sin(w * t)
-        return (v * t, v + zero, zero), (y, a * w * torch.cos(w * t), -(w**2) * y)
+        x = v * t + (av / wv) * (1 - torch.cos(wv * t))
+        return (x, v + av * torch.sin(wv * t) + zero, av * wv * torch.cos(wv * t) + zero), \
+            (y, a * w * torch.cos(w * t), -(w**2) * y)
 
 
 class Circle(_Planar):

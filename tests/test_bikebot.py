@@ -72,7 +72,7 @@ def test_defaults_and_robot_attributes():
     assert (robot.name, robot.m, robot.n, robot.x_dim) == ("bikebot", 2, 1, 6)
     assert robot.spec.x_names == ["X", "Y", "X_dot", "Y_dot", "phi", "phi_dot"]
     assert robot.fall_angle == pytest.approx(math.radians(60))
-    assert torch.equal(robot.angle_resolution, torch.zeros(3, dtype=torch.float64))
+    assert torch.all(robot.angle_resolution > 0) and robot.angle_resolution.numel() == 3
     assert torch.equal(robot.u_high, torch.tensor([0.6, 3.0])) and torch.equal(robot.u_low, -robot.u_high)
     assert robot.delay_s == 0.0
 

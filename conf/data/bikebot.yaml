@@ -7,9 +7,14 @@ collector:
   duration: 7.0
   speed: 2.0
   period: 3.5
+  # Departure from the paper's constant 2 m/s: at constant speed the X acceleration stays at noise level
+  # (gp_theta X_ddot held-out R2 0.82); a +-0.3 m/s speed modulation (period 5 s) excites it.
+  speed_amplitude: 0.3
+  speed_period: 5.0
   x0_std: [0.1, 0.1, 0.05, 0.05, 0.02, 0.02]
   eic: ${robot.eic_gains}
   log_dt: 0.01
+  quantize: true    # measured through the robot's sensor resolution (0.1 mm, 0.2 mrad)
 seed: 0
 n_train: 800
 n_test: 400

@@ -102,6 +102,7 @@ class OpenLoopCollector:
         log_dt: logging / excitation period (paper: 100 Hz).
         plant_dt: RK4 step.
         quantize: measure positions through the robot's encoders.
+        diff_half_width: the derivative stencil uses ``2 w`` samples (``w = 3``: 60 ms at 100 Hz).
     """
 
     n_swings: int = 80
@@ -115,6 +116,7 @@ class OpenLoopCollector:
     log_dt: float = 0.01
     plant_dt: float = 0.001
     quantize: bool = True
+    diff_half_width: int = 3
 
     def __post_init__(self) -> None:
         for name in ("n_swings", "max_duration", "gate", "log_dt", "plant_dt"):
@@ -145,7 +147,7 @@ class OpenLoopCollector:
             "max_swing_duration_s": float(durations.max()),
             "seed": seed,
         }
-        return rollout_to_dataset(robot, ro, meta=meta)
+        return rollout_to_dataset(robot, ro, half_width=self.diff_half_width, meta=meta)
 
 
 @dataclass
@@ -156,19 +158,26 @@ class TrackingTrialsCollector:
         amplitudes: ``A_y`` per trial (paper: 0.2 .. 0.5 m, seven trials).
         duration: seconds per trial (paper: about 7 s).
         speed, period: ``v_d`` and ``T_y`` (paper: 2 m/s, 3.5 s).
+        speed_amplitude, speed_period: optional forward-speed modulation (see :class:`Sinusoid`).
         x0_std: perturbation of the initial state in paper coordinates (``2m+2n``).
         eic: EIC gains (k0, k1, k_p, k_d, eps).
+        quantize: measure positions through the robot's sensor resolution.
+        diff_half_width: derivative stencil half width; the bikebot's slow roll (~4 rad/s) allows 10 samples
+            (0.1 s), which cuts the noise of the differentiated accelerations ~3.6x against 6 samples.
     """
 
     amplitudes: tuple = (0.2, 0.25, 0.3, 0.35, 0.4, 0.45, 0.5)
     duration: float = 7.0
     speed: float = 2.0
     period: float = 3.5
+    speed_amplitude: float = 0.0
+    speed_period: float = 5.0
     x0_std: tuple = (0.1, 0.1, 0.05, 0.05, 0.02, 0.02)
     eic: dict | None = None
     log_dt: float = 0.01
     plant_dt: float = 0.001
     quantize: bool = False
+    diff_half_width: int = 5
 
     def __post_init__(self) -> None:
         if len(self.amplitudes) < 2:
@@ -181,7 +190,8 @@ class TrackingTrialsCollector:
         g = torch.Generator().manual_seed(seed)
         amps = torch.tensor(self.amplitudes, dtype=torch.float64)
         B = amps.numel()
-        traj = Sinusoid(speed=self.speed, amplitude=amps, period=self.period)
+        traj = Sinusoid(speed=self.speed, amplitude=amps, period=self.period,
+                        speed_amplitude=self.speed_amplitude, speed_period=self.speed_period)
         ref = traj(torch.zeros(B, 1, dtype=torch.float64))
         x0 = torch.zeros(B, robot.x_dim, dtype=torch.float64)
         x0[:, : robot.m], x0[:, robot.m : 2 * robot.m] = ref.pos[:, 0], ref.vel[:, 0]
@@ -194,4 +204,4 @@ class TrackingTrialsCollector:
         ro = simulate(robot, ctrl, traj, robot.from_x(x0), self.duration, dt=self.log_dt, plant_dt=self.plant_dt,
                       sensor=_sensor(robot, self.log_dt, self.quantize), progress=progress, desc="EIC trials")
         meta = {"collector": "tracking_trials", "trials": B, "trials_fallen": int(ro.failed.sum()), "seed": seed}
-        return rollout_to_dataset(robot, ro, meta=meta)
+        return rollout_to_dataset(robot, ro, half_width=self.diff_half_width, meta=meta)

@@ -65,7 +65,7 @@ def load_control_model(path: str, robot: Robot) -> tuple[ControlModel, dict]:
     model = GPControlModel(gps["gp_theta"].predictor(), gps["gp_alpha"].predictor(), z_names, robot.m, robot.n,
                            frame=robot.input_frame(frame_name))
     return model, {"checkpoint": path, "data_hash": meta.get("data_hash"), "frame": frame_name,
-                   "n_train": int(gps["gp_alpha"].train_x.shape[0])}
+                   "n_train": int(gps["gp_alpha"].train_x.shape[0]), "_gps": gps}
 
 
 def build_controller(cfg: DictConfig, robot: Robot) -> tuple[Controller, dict]:
@@ -79,9 +79,15 @@ def build_controller(cfg: DictConfig, robot: Robot) -> tuple[Controller, dict]:
         model, info = OracleControlModel(robot.plant), {"model": "oracle (plant's analytic model)"}
     else:
         model, info = load_control_model(resolve_checkpoint(cfg, robot), robot)
+    gps = info.pop("_gps", None)
     robust = None
     if cfg.controller.robust.enabled:
         from gpbal.theory.robust import robust_term_for
 
-        robust = robust_term_for(model, settings, cfg.controller.robust, robot)
+        if gps is None:
+            raise ValueError("controller.robust.enabled needs controller.model=gp")
+        ga = gps["gp_alpha"]
+        robust = robust_term_for(model, settings, cfg.controller.robust, robot, ga.train_x, ga.train_y)
+        info["robust"] = {"beta": robust.beta, "c2": robust.c[2], "lambda_min_a_kappa": robust.lam,
+                          "xi": robust.xi}
     return LearningController(model, settings, robust=robust), info

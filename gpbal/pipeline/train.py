@@ -19,7 +19,8 @@ from gpbal.robots.base import Robot
 log = logging.getLogger(__name__)
 
 
-def gp_training_arrays(robot: Robot, ds: Dataset, inputs: list[str], frame_name: str) -> dict[str, tuple]:
+def gp_training_arrays(robot: Robot, ds: Dataset, inputs: list[str], frame_name: str,
+                       drop_constant: bool = True) -> dict[str, tuple]:
     """``{"gp_alpha": (x, y, in_names, out_names), "gp_theta": ...}`` for a dataset, in the chosen frame."""
     frame = robot.input_frame(frame_name)
     z = torch.as_tensor(ds.x)
@@ -31,6 +32,14 @@ def gp_training_arrays(robot: Robot, ds: Dataset, inputs: list[str], frame_name:
     if missing:
         raise ValueError(f"robot.gp_inputs names unknown column(s) {missing}; the data has {ds.x_names}")
     x = z[:, [ds.x_names.index(c) for c in inputs]]
+    # A symmetry frame can make a column constant (the heading frame's lateral velocity is 0): drop it,
+    # since a GP cannot learn a lengthscale for an input that never varies.
+    keep = [j for j in range(x.shape[1])
+            if not drop_constant or float(x[:, j].std()) > 1e-9 * (1.0 + float(x[:, j].abs().mean()))]
+    if len(keep) < len(inputs):
+        log.info("dropping constant GP input(s) %s in frame %r", [inputs[j] for j in range(len(inputs))
+                                                                  if j not in keep], frame_name)
+    inputs, x = [inputs[j] for j in keep], x[:, keep]
     return {
         "gp_alpha": (x, torch.as_tensor(ds.y_alpha), list(inputs), list(ds.y_alpha_names)),
         "gp_theta": (x, y_theta, list(inputs), list(ds.y_theta_names)),
@@ -46,7 +55,7 @@ def fit_models(cfg: DictConfig, robot: Robot, ds: Dataset, logger=None) -> tuple
     inputs = list(cfg.robot.gp_inputs) or ds.x_names
     train, test = ds.split(int(cfg.data.n_train), int(cfg.data.n_test), seed=int(cfg.data.split_seed))
     tr = gp_training_arrays(robot, train, inputs, cfg.gp.frame)
-    te = gp_training_arrays(robot, test, inputs, cfg.gp.frame)
+    te = gp_training_arrays(robot, test, tr["gp_alpha"][2], cfg.gp.frame, drop_constant=False)
     gps, metrics = {}, {}
     for name, (x, y, in_names, out_names) in tr.items():
         log.info("fitting %s on %d points, inputs %s", name, x.shape[0], in_names)
@@ -63,7 +72,7 @@ def fit_models(cfg: DictConfig, robot: Robot, ds: Dataset, logger=None) -> tuple
             log.info("%s/%s held out: R2 %.4f, RMSE %.4g, NLL %.3f, 2-sigma coverage %.3f, fit %.1f s",
                      name, out, sc["r2"], sc["rmse"], sc["nll"], sc["coverage_2sigma"], gp.fit_seconds)
     metrics["split"] = {"n_train": len(train), "n_test": len(test), "train_segments": train.n_segments,
-                        "test_segments": test.n_segments, "inputs": inputs, "frame": cfg.gp.frame}
+                        "test_segments": test.n_segments, "inputs": tr["gp_alpha"][2], "frame": cfg.gp.frame}
     return gps, metrics
 
 

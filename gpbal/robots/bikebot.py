@@ -285,7 +285,10 @@ class Bikebot(Robot):
         self.u_high = torch.tensor([nominal.steer_max, nominal.accel_max], dtype=torch.float64)
         self.fall_angle = math.radians(60.0)
         # Position in metres, roll in radians; exact unless a sensor model is configured.
-        self.angle_resolution = torch.zeros(3, dtype=torch.float64)
+        # Measurement resolution of (X, Y, phi): 0.1 mm positions (odometry fused with RTK) and 0.2 mrad roll (IMU);
+        # used by the quantised sensor and in data collection, so the numerically differentiated labels
+        # carry realistic noise instead of being exact.
+        self.angle_resolution = torch.tensor([1e-4, 1e-4, 2e-4], dtype=torch.float64)
 
     def to_x(self, s: Tensor) -> Tensor:
         """Internal ``[X, Y, psi, v_c, phi, phi_dot]`` -> ``[X, Y, X_dot, Y_dot, phi, phi_dot]`` (B x 6)."""
