@@ -23,7 +23,9 @@ def per_run_metrics(robot: Robot, ro: Rollout, steady_fraction: float = 0.25) ->
     - ``alpha_metric``: RMS of ``||e_alpha1||``;
     - ``e_ss``: largest ``||e||`` (``e = [e_theta, e_alpha]``, SI) over the final ``steady_fraction``;
       ``e_ss_theta1`` / ``e_ss_alpha1`` the same for the position parts;
-    - ``effort_rms``: RMS of ``||u||``.
+    - ``effort_rms``: RMS of ``||u||``;
+    - ``alpha1_steady``: mean of the first balance coordinate over the final ``steady_fraction`` (robot units;
+      on the bikebot's circle it is the steady roll, known in closed form: atan(v^2 / (g R))).
     """
     m, n = robot.m, robot.n
     e_th, e_al = tracking_errors(robot, ro)
@@ -40,6 +42,10 @@ def per_run_metrics(robot: Robot, ro: Rollout, steady_fraction: float = 0.25) ->
         out = np.where(valid & steady[None], v, -np.inf).max(1)
         return np.where(np.isfinite(out), out, np.nan)
 
+    def steady_mean(v: np.ndarray) -> np.ndarray:
+        w = (valid & steady[None]).astype(float)
+        return np.where(w.sum(1) > 0, (v * w).sum(1) / np.maximum(w.sum(1), 1), np.nan)
+
     e_full = np.linalg.norm(np.concatenate([e_th, e_al], -1), axis=-1)
     th_name, th_scale = robot.theta_metric
     al_name, al_scale = robot.alpha_metric
@@ -50,6 +56,7 @@ def per_run_metrics(robot: Robot, ro: Rollout, steady_fraction: float = 0.25) ->
         "e_ss_theta1": steady_max(np.linalg.norm(e_th[..., :m], axis=-1)),
         "e_ss_alpha1": steady_max(np.linalg.norm(e_al[..., :n], axis=-1)),
         "effort_rms": rms(np.linalg.norm(ro.u, axis=-1)),
+        "alpha1_steady": al_scale * steady_mean(ro.state[..., 2 * m]),
     }
 
 

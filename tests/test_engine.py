@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from gpbal.control.base import ControlOutput, Controller
+from gpbal.control.base import Controller, ControlOutput
 from gpbal.control.eic import EICController
 from gpbal.metrics import aggregate, per_run_metrics
 from gpbal.robots.furuta import Furuta

@@ -5,7 +5,7 @@ import math
 import pytest
 import torch
 
-from gpbal.robots.furuta import G, Furuta, FurutaModel, FurutaParams
+from gpbal.robots.furuta import Furuta, FurutaModel, FurutaParams, G
 from gpbal.sim.integrators import integrate
 
 

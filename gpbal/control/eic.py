@@ -18,7 +18,7 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
-from gpbal.control.base import ControlOutput, Controller
+from gpbal.control.base import Controller, ControlOutput
 from gpbal.robots.base import DynamicsModel, Robot
 from gpbal.trajectories import Trajectory
 
@@ -59,7 +59,7 @@ class EICController(Controller):
         self.trajectory = trajectory
 
     def _bem(self, y: Tensor, t: Tensor) -> tuple[Tensor, Tensor, Tensor]:
-        """``alpha_1e`` (``B x n``), ``u_f`` (``B x (m-n)``) and ``z_f`` (``B x m``) at state ``y``, times ``t`` (``B``)."""
+        """``alpha_1e`` (``B x n``), ``u_f`` (``B x (m-n)``), ``z_f`` (``B x m``) at state ``y`` and times ``t`` (B)."""
         th1, th2, _, _ = self.robot.split(y)
         ref = self.trajectory(t[:, None])
         z_f = ref.acc[:, 0] - self.k1 * (th2 - ref.vel[:, 0]) - self.k0 * (th1 - ref.pos[:, 0])

@@ -16,7 +16,7 @@ import time
 import torch
 from torch import Tensor
 
-from gpbal.control.base import ControlOutput, Controller
+from gpbal.control.base import Controller, ControlOutput
 from gpbal.control.models import ControlModel
 from gpbal.control.mpc import GPMPC, MPCSettings
 from gpbal.control.robust import RobustTerm

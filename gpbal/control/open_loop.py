@@ -8,7 +8,7 @@ import math
 import torch
 from torch import Tensor
 
-from gpbal.control.base import ControlOutput, Controller
+from gpbal.control.base import Controller, ControlOutput
 from gpbal.robots.base import Robot
 from gpbal.trajectories import Trajectory
 
@@ -27,7 +27,7 @@ class MultiSineExcitation(Controller):
     def __init__(self, amplitudes: list[list[float]], frequencies: list[list[float]], gate: float = math.pi / 3,
                  phase: Tensor | None = None) -> None:
         if len(amplitudes) != len(frequencies) or any(
-            len(a) != len(w) for a, w in zip(amplitudes, frequencies)
+            len(a) != len(w) for a, w in zip(amplitudes, frequencies, strict=True)
         ):
             raise ValueError(f"amplitudes {amplitudes} and frequencies {frequencies} must have the same shape")
         self.amplitudes, self.frequencies, self.gate = amplitudes, frequencies, gate
@@ -35,15 +35,17 @@ class MultiSineExcitation(Controller):
 
     def reset(self, robot: Robot, trajectory: Trajectory | None, y0: Tensor, dt: float) -> None:
         if len(self.amplitudes) != robot.m:
-            raise ValueError(f"excitation has {len(self.amplitudes)} input channels, robot {robot.name} has m={robot.m}")
+            raise ValueError(
+                f"excitation has {len(self.amplitudes)} input channels, robot {robot.name} has m={robot.m}"
+            )
         self.robot = robot
         B = y0.shape[0]
         self._phase = torch.zeros(B, dtype=y0.dtype) if self.phase is None else self.phase.to(y0)
 
     def step(self, t: float, y: Tensor) -> ControlOutput:
         tt = t + self._phase
-        cols = [sum(a * torch.sin(w * tt) for a, w in zip(amps, freqs))
-                for amps, freqs in zip(self.amplitudes, self.frequencies)]
+        cols = [sum(a * torch.sin(w * tt) for a, w in zip(amps, freqs, strict=True))
+                for amps, freqs in zip(self.amplitudes, self.frequencies, strict=True)]
         u = torch.stack(cols, dim=1)
         _, _, al1, _ = self.robot.split(y)
         inside = (al1.abs() <= self.gate).all(dim=1, keepdim=True)

@@ -84,7 +84,7 @@ def batched_lbfgs(
     converged = ~active
     iterations = torch.zeros(B, dtype=torch.long)
     n_stored = 0
-    for it in range(max_iter):
+    for _ in range(max_iter):
         if not active.any():
             break
         # Two-loop recursion; slots ordered newest -> oldest, invalid slots contribute nothing.
@@ -96,7 +96,7 @@ def batched_lbfgs(
             q = q - a[:, None] * Y[j]
             alphas.append(a)
         r = gamma[:, None] * q
-        for j, a in zip(reversed(order), reversed(alphas)):
+        for j, a in zip(reversed(order), reversed(alphas), strict=True):
             b = torch.where(valid[j], rho[j] * (Y[j] * r).sum(1), 0.0)
             r = r + S[j] * (a - b)[:, None]
         d = -r

@@ -125,6 +125,7 @@ class Dataset:
             for name, col in zip(
                 self.x_names + self.y_alpha_names + self.y_theta_names,
                 np.concatenate([self.x, self.y_alpha, self.y_theta], axis=1).T,
+                strict=True,
             )
         } if len(self) else {}
         return {

@@ -67,7 +67,7 @@ class DynamicsModel(abc.ABC):
         """
 
     def kappa_alpha(self, x: Tensor, alpha2_dot: Tensor, u_f: Tensor) -> Tensor:
-        """The function gp_alpha learns (15): ``kappa_alpha = f_alpha^{-1}(theta, alpha, alpha2_dot, u_f) - alpha2_dot``.
+        """The function gp_alpha learns (15): ``kappa_alpha = f_alpha^{-1}(theta, alpha, a2dot, u_f) - a2dot``.
 
         Returns ``B x n``.
         """

@@ -56,7 +56,8 @@ class FurutaParams:
                 raise ValueError(f"robot.params.{name} must be > 0, got {getattr(self, name)}")
 
 
-#: Plant deviations from the vendor model (DESIGN.md §3). ``delay_s`` (actuation delay, s) and the encoder are engine-side.
+#: Plant deviations from the vendor model (DESIGN.md §3). ``delay_s`` (actuation delay, s) and the
+#: encoder are engine-side.
 FURUTA_MISMATCH: dict[str, dict] = {
     "none": {},
     # Quanser's own efficiencies eta_g eta_m = 0.9 x 0.69, which its ABCD model for the controller omits.

@@ -65,7 +65,7 @@ class EncoderSensor(Sensor):
     def __call__(self, x: Tensor) -> Tensor:
         if self._q_prev is None:
             raise RuntimeError("EncoderSensor.reset must be called before the first measurement")
-        m, n = self.m, self.n
+        m = self.m
         q = self._positions(x)
         if self._first:  # the sample taken at reset: no difference to form yet
             self._first = False
