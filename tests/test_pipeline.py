@@ -46,7 +46,8 @@ def test_evaluate_writes_results_and_rollouts(cfg_of, tmp_path):
 
 
 def test_train_collects_and_summarises(cfg_of, tmp_path):
-    cfg = cfg_of("train", ["logger=none", "data.collector.n_swings=20"])
+    cfg = cfg_of("train", ["logger=none", "data.collector.n_swings=20", "data.n_train=150", "data.n_test=50",
+                          "gp.fit.progress_bar=false"])
     metrics = run_train(cfg, str(tmp_path))
     ds = Dataset.load(str(tmp_path / "dataset.npz"))
     written = json.loads((tmp_path / "train_metrics.json").read_text())

@@ -108,7 +108,7 @@ class Dataset:
         if train_idx.size < n_train:
             raise ValueError(
                 f"data.n_train={n_train} but only {train_idx.size} samples in the training segments "
-                f"(pool {len(self)} samples, {segs.size} segments): collect more (data.n_segments)"
+                f"(pool {len(self)} samples, {segs.size} segments): lower data.n_train or collect more swings/trials"
             )
         if test_idx.size < n_test:
             raise ValueError(f"n_test={n_test} but only {test_idx.size} held-out samples")
