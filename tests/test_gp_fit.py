@@ -14,13 +14,6 @@ D64 = torch.float64
 QUIET = GPFitSettings(progress_bar=False)
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_thread():
-    # Small matrices: intra-op threads only add overhead (and stall badly on a loaded machine).
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
 
 
 def known_function(n: int, seed: int) -> tuple[torch.Tensor, torch.Tensor]:

@@ -12,13 +12,6 @@ from gpbal.gp.predictor import cholesky_with_jitter
 D64 = torch.float64
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_thread():
-    # Small matrices: intra-op threads only add overhead (and stall badly on a loaded machine).
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
 
 
 def make_gp(n: int = 40, d: int = 3, p: int = 2, seed: int = 0) -> TrainedGP:

@@ -6,11 +6,8 @@ import os
 import numpy as np
 import pytest
 import torch
-from hydra import compose, initialize_config_dir
-from hydra.core.global_hydra import GlobalHydra
 
 from gpbal.compare import compare
-from gpbal.config.schema import register_configs
 from gpbal.control.learning import LearningController
 from gpbal.control.models import OracleControlModel
 from gpbal.control.mpc import MPCSettings
@@ -22,7 +19,6 @@ from gpbal.sim.engine import simulate
 from gpbal.sim.initial import initial_states
 from gpbal.trajectories import CompositeSine
 
-CONF = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "conf")
 SHORT = ["eval.duration=0.3", "eval.n_runs=2", "eval.progress=false", "logger=none", "eval.figures=false"]
 FAST = ["controller.mpc.horizon=8", "controller.mpc.max_iter=4", *SHORT]
 
@@ -38,15 +34,6 @@ def test_oracle_balances_from_perturbed_starts():
     assert agg["rmse_alpha_deg"]["mean"] < 2.0
     assert agg["rmse_theta_deg"]["mean"] < 15.0  # 1.5 s: dominated by the initial transient
     assert np.all(ro.info["mpc_iterations"] >= 1)
-
-
-@pytest.fixture()
-def cfg_of():
-    register_configs()
-    GlobalHydra.instance().clear()
-    with initialize_config_dir(config_dir=CONF, version_base="1.3"):
-        yield lambda name, overrides: compose(name, overrides=overrides)
-    GlobalHydra.instance().clear()
 
 
 def test_train_checkpoint_evaluate_roundtrip(cfg_of, tmp_path):

@@ -5,24 +5,10 @@ import os
 
 import numpy as np
 import pytest
-from hydra import compose, initialize_config_dir
-from hydra.core.global_hydra import GlobalHydra
 
-from gpbal.config.schema import register_configs
 from gpbal.data.dataset import Dataset
 from gpbal.pipeline.evaluate import run_evaluate
 from gpbal.pipeline.train import run_train
-
-CONF = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "conf")
-
-
-@pytest.fixture()
-def cfg_of():
-    register_configs()
-    GlobalHydra.instance().clear()
-    with initialize_config_dir(config_dir=CONF, version_base="1.3"):
-        yield lambda name, overrides: compose(name, overrides=overrides)
-    GlobalHydra.instance().clear()
 
 
 def test_evaluate_writes_results_and_rollouts(cfg_of, tmp_path):

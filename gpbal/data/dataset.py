@@ -14,10 +14,11 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 from dataclasses import dataclass, field
 
 import numpy as np
+
+from gpbal.io import atomic_write
 
 
 @dataclass
@@ -142,29 +143,12 @@ class Dataset:
     # ------------------------------------------------------------------ persistence
     def save(self, path: str) -> None:
         """Write an ``.npz`` atomically (temporary file + rename), so a crash never leaves a partial file."""
-        directory = os.path.dirname(os.path.abspath(path))
-        os.makedirs(directory, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=directory, suffix=".npz.tmp")
-        os.close(fd)
-        try:
-            with open(tmp, "wb") as fh:
-                np.savez(
-                    fh,
-                    robot=np.array(self.robot),
-                    x=self.x,
-                    y_alpha=self.y_alpha,
-                    y_theta=self.y_theta,
-                    segment=self.segment,
-                    t=self.t,
-                    x_names=np.array(self.x_names),
-                    y_alpha_names=np.array(self.y_alpha_names),
-                    y_theta_names=np.array(self.y_theta_names),
-                    meta=np.array(json.dumps(self.meta)),
-                )
-            os.replace(tmp, path)
-        finally:
-            if os.path.exists(tmp):
-                os.remove(tmp)
+        arrays = dict(
+            robot=np.array(self.robot), x=self.x, y_alpha=self.y_alpha, y_theta=self.y_theta, segment=self.segment,
+            t=self.t, x_names=np.array(self.x_names), y_alpha_names=np.array(self.y_alpha_names),
+            y_theta_names=np.array(self.y_theta_names), meta=np.array(json.dumps(self.meta)),
+        )
+        atomic_write(path, lambda fh: np.savez(fh, **arrays))
 
     @classmethod
     def load(cls, path: str) -> Dataset:

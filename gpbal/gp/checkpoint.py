@@ -16,7 +16,6 @@ from __future__ import annotations
 import hashlib
 import os
 import pickle
-import tempfile
 import zipfile
 from typing import Any
 
@@ -24,6 +23,7 @@ import numpy as np
 import torch
 
 from gpbal.gp.trained import TrainedGP
+from gpbal.io import atomic_write
 
 __all__ = ["FORMAT", "FORMAT_VERSION", "data_hash", "load_gp_checkpoint", "save_gp_checkpoint"]
 
@@ -124,19 +124,7 @@ def save_gp_checkpoint(
         "gps": {str(k): g.to_state() for k, g in gps.items()},
     }
     payload["checksum"] = _digest({k: payload[k] for k in _CHECKED_KEYS})
-    path = os.fspath(path)
-    directory = os.path.dirname(os.path.abspath(path))
-    os.makedirs(directory, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=directory, prefix=".gpckpt-", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            torch.save(payload, fh)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.remove(tmp)
+    atomic_write(os.fspath(path), lambda fh: torch.save(payload, fh))
 
 
 def read_gp_checkpoint(path: str | os.PathLike) -> dict[str, Any]:

@@ -16,6 +16,7 @@ Controllers only ever see ``x`` (measured) and produce ``u = [u_d (n), u_f (m-n)
 from __future__ import annotations
 
 import abc
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -118,6 +119,23 @@ class StateSpec:
     @property
     def x_names(self) -> list[str]:
         return [*self.theta1, *self.theta2, *self.alpha1, *self.alpha2]
+
+
+def robot_parameters(params_cls, overrides: dict | None, mismatch: str, presets: dict[str, dict], robot: str):
+    """Nominal parameters with ``overrides`` and the plant's deviation preset ``mismatch``.
+
+    Returns ``(nominal, plant_params, delay_s)``; unknown override keys or presets raise ``ValueError`` naming them.
+    """
+    if mismatch not in presets:
+        raise ValueError(f"robot.mismatch={mismatch!r} unknown for {robot}; choose from {sorted(presets)}")
+    try:
+        nominal = params_cls(**(overrides or {}))
+    except TypeError as err:
+        known = sorted(f.name for f in dataclasses.fields(params_cls))
+        raise ValueError(f"robot.params has an unknown key for {robot} ({err}); known keys: {known}") from err
+    gap = dict(presets[mismatch])
+    delay_s = float(gap.pop("delay_s", 0.0))
+    return nominal, dataclasses.replace(nominal, **gap), delay_s
 
 
 class Robot(abc.ABC):

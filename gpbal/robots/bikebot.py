@@ -44,12 +44,12 @@ reference.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass
 
 import torch
 from torch import Tensor
 
-from gpbal.robots.base import DynamicsModel, InputFrame, Robot, StateSpec
+from gpbal.robots.base import DynamicsModel, InputFrame, Robot, StateSpec, robot_parameters
 
 G = 9.81
 
@@ -263,23 +263,11 @@ class Bikebot(Robot):
     n = 1
 
     def __init__(self, mismatch: str = "none", params: dict | None = None) -> None:
-        if mismatch not in BIKEBOT_MISMATCH:
-            raise ValueError(
-                f"robot.mismatch={mismatch!r} unknown for bikebot; choose from {sorted(BIKEBOT_MISMATCH)}"
-            )
-        try:
-            nominal = BikebotParams(**(params or {}))
-        except TypeError as err:
-            known = sorted(asdict(BikebotParams()))
-            raise ValueError(
-                f"robot.params has an unknown key for bikebot ({err}); known keys: {known}"
-            ) from err
-        gap = dict(BIKEBOT_MISMATCH[mismatch])
-        self.delay_s = float(gap.pop("delay_s", 0.0))
+        nominal, plant, self.delay_s = robot_parameters(BikebotParams, params, mismatch, BIKEBOT_MISMATCH, "bikebot")
         self.mismatch = mismatch
         self.params = nominal
         self.nominal = BikebotModel(nominal)
-        self.plant = BikebotModel(replace(nominal, **gap))
+        self.plant = BikebotModel(plant)
         self.spec = StateSpec(("X", "Y"), ("X_dot", "Y_dot"), ("phi",), ("phi_dot",), ("steer",), ("v_dot",))
         self.u_low = torch.tensor([-nominal.steer_max, -nominal.accel_max], dtype=torch.float64)
         self.u_high = torch.tensor([nominal.steer_max, nominal.accel_max], dtype=torch.float64)

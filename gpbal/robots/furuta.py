@@ -15,12 +15,12 @@ efficiency, gearbox inertia/damping and Coulomb friction on in the plant (DESIGN
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass
 
 import torch
 from torch import Tensor
 
-from gpbal.robots.base import DynamicsModel, Robot, StateSpec
+from gpbal.robots.base import DynamicsModel, Robot, StateSpec, robot_parameters
 
 G = 9.81
 
@@ -168,19 +168,11 @@ class Furuta(Robot):
     alpha_metric = ("rmse_alpha_deg", 180.0 / math.pi)
 
     def __init__(self, mismatch: str = "none", params: dict | None = None, encoder_counts: int = 4096) -> None:
-        if mismatch not in FURUTA_MISMATCH:
-            raise ValueError(f"robot.mismatch={mismatch!r} unknown for furuta; choose from {sorted(FURUTA_MISMATCH)}")
-        try:
-            nominal = FurutaParams(**(params or {}))
-        except TypeError as err:
-            known = sorted(asdict(FurutaParams()))
-            raise ValueError(f"robot.params has an unknown key for furuta ({err}); known keys: {known}") from err
-        gap = dict(FURUTA_MISMATCH[mismatch])
-        self.delay_s = float(gap.pop("delay_s", 0.0))
+        nominal, plant, self.delay_s = robot_parameters(FurutaParams, params, mismatch, FURUTA_MISMATCH, "furuta")
         self.mismatch = mismatch
         self.params = nominal
         self.nominal = FurutaModel(nominal)
-        self.plant = FurutaModel(replace(nominal, **gap))
+        self.plant = FurutaModel(plant)
         self.spec = StateSpec(("theta",), ("theta_dot",), ("alpha",), ("alpha_dot",), ("V_m",), ())
         self.u_low = torch.tensor([-nominal.u_max], dtype=torch.float64)
         self.u_high = torch.tensor([nominal.u_max], dtype=torch.float64)
