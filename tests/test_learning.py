@@ -80,3 +80,30 @@ def test_checkpoint_for_another_robot_is_rejected(cfg_of, tmp_path):
     save_gp_checkpoint(path, {"gp_alpha": gp, "gp_theta": gp}, "bikebot", {}, "0")
     with pytest.raises(ValueError, match="bikebot"):
         run_evaluate(cfg_of("evaluate", ["controller=gpmpc", f"checkpoint={path}", *FAST]), str(tmp_path / "e"))
+
+
+def test_inverse_dynamics_with_exact_kappa_converges_at_lemma2_rate():
+    """u_d = v + kappa(theta, alpha, v) with the exact kappa makes alpha2_dot = v exactly (14), so e_alpha follows
+    the linear error dynamics (18)-(19) with r = 0: poles lambda_{1,2} / eps (Lemma 2)."""
+    from gpbal.control.robust import lemma2_matrices
+    from gpbal.sim.integrators import rk4_step
+
+    robot = Furuta()
+    k_p, k_d, eps = 5.0, 5.0, 0.1
+    A, _, _, l1, l2 = lemma2_matrices(k_p, k_d, eps, 1)
+    e0 = torch.tensor([0.05, -0.1])
+    x = torch.tensor([[0.0, 0.3, float(e0[0]), float(e0[1])]])  # alpha_d = 0: e_alpha = alpha
+    oracle = OracleControlModel(robot.plant)
+    h, T = 1e-4, 0.3
+
+    def closed_loop(s, _):
+        v = -(k_d / eps) * s[:, 3:4] - (k_p / eps**2) * s[:, 2:3]
+        kappa, _ = oracle.kappa(torch.cat([s, v], dim=1))
+        return robot.plant.dynamics(s, v + kappa)
+
+    for _ in range(round(T / h)):
+        x = rk4_step(closed_loop, x, torch.zeros(1, 1), h)
+    expected = torch.linalg.matrix_exp(A * T) @ e0
+    assert torch.allclose(x[0, 2:], expected, rtol=1e-6, atol=1e-9), (x[0, 2:] - expected)
+    # the slow pole sets the rate: |e(T)| / |e(0)| ~ exp(lambda_1 T / eps)
+    assert (l1 / eps) < 0 and abs(l1 / eps + 13.82) < 0.01 and abs(l2 / eps + 36.18) < 0.01
