@@ -91,9 +91,34 @@ def markdown(rows: list[dict]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def compare(root: str) -> str:
-    """Write ``table.md`` / ``table.csv`` under ``root`` and return the markdown."""
-    rows = table_rows(load_results(root))
+def comparison_figures(root: str, results: list[dict]) -> list[str]:
+    """One Fig. 7 / Fig. 9-style overlay of all controllers per (robot, mismatch, trajectory) group."""
+    import numpy as np
+
+    from gpbal.plots import plot_controller_comparison
+    from gpbal.robots import make_robot
+
+    groups: dict[tuple, dict[str, dict]] = {}
+    for r in results:
+        npz = os.path.join(root, r["_dir"], "rollouts.npz")
+        if os.path.exists(npz):
+            with np.load(npz) as z:
+                data = {k: z[k] for k in ("t", "state", "reference", "alpha_d", "fail_time")}
+            groups.setdefault((r["robot"], r.get("mismatch", "none"), r["trajectory"]), {})[r["controller"]] = data
+    paths = []
+    for (robot, mismatch, traj), rollouts in sorted(groups.items()):
+        name = f"fig_compare_{robot}_{mismatch}_{TRAJ_KEYS.get(traj, traj)}.png"
+        paths.append(plot_controller_comparison(make_robot(robot), rollouts, os.path.join(root, name),
+                                                title=f"{robot} / {mismatch} / {traj}"))
+    return paths
+
+
+def compare(root: str, figures: bool = True) -> str:
+    """Write ``table.md`` / ``table.csv`` (and comparison figures) under ``root``; return the markdown."""
+    results = load_results(root)
+    rows = table_rows(results)
+    if figures:
+        comparison_figures(root, results)
     md = ""
     for robot in sorted({r["robot"] for r in rows}):
         md += f"\n### {robot}\n\n" + markdown([r for r in rows if r["robot"] == robot])
@@ -109,9 +134,10 @@ def compare(root: str) -> str:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("sweep_dir", help="a Hydra multirun directory (or any directory of results.json)")
+    parser.add_argument("--no-figures", action="store_true", help="tables only")
     args = parser.parse_args(argv)
     try:
-        print(compare(args.sweep_dir))
+        print(compare(args.sweep_dir, figures=not args.no_figures))
     except ValueError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2

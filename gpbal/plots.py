@@ -117,6 +117,47 @@ def plot_planar(robot: Robot, ro: Rollout, path: str, label: str = "") -> str:
     return _save(fig, path)
 
 
+def plot_controller_comparison(robot: Robot, rollouts: dict[str, dict], path: str, title: str = "") -> str:
+    """Fig. 7 / Fig. 9 across controllers: mean ± std over runs of the tracking and balance errors.
+
+    Args:
+        robot: the robot (dimensions, units).
+        rollouts: ``{controller: npz-like dict}`` with ``t``, ``state``, ``reference``, ``alpha_d``, ``fail_time``.
+        path: PNG to write. For a planar robot (m = 2) the x-axis is the reference's arc length (Fig. 9).
+    """
+    m, n = robot.m, robot.n
+    th_s, al_s = robot.theta_metric[1], robot.alpha_metric[1]
+    fig, ax = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
+    for name, z in rollouts.items():
+        t, state, ref, ad = z["t"], z["state"], z["reference"], z["alpha_d"]
+        fall = np.where(np.isnan(z["fail_time"]), np.inf, z["fail_time"])
+        valid = t[None, :] < fall[:, None]
+        e_th = state[..., :m] - ref[..., :m]
+        e_al = state[..., 2 * m : 2 * m + n] - ad[..., :n]
+        e_th = e_th[..., 0] if m == 1 else np.linalg.norm(e_th, axis=-1)
+        e_al = e_al[..., 0] if n == 1 else np.linalg.norm(e_al, axis=-1)
+        if m == 2:  # arc length of the reference path, as the paper's Fig. 9
+            step = np.linalg.norm(np.diff(ref[0, :, :m], axis=0), axis=-1)
+            x = np.concatenate([[0.0], np.cumsum(step)])
+        else:
+            x = t
+        for a, e, scale in ((ax[0], e_th, th_s), (ax[1], e_al, al_s)):
+            e = np.where(valid, scale * e, np.nan)
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", RuntimeWarning)
+                mu, sd = np.nanmean(e, 0), np.nanstd(e, 0)
+            a.plot(x, mu, label=f"{name} ({int(np.isfinite(fall).sum())} falls)")
+            a.fill_between(x, mu - sd, mu + sd, alpha=0.25)
+    ax[0].set_ylabel(f"{'||e_p||' if m == 2 else 'e_theta'} ({_unit(th_s)})")
+    ax[1].set_ylabel(f"e_alpha ({_unit(al_s)})")
+    ax[1].set_xlabel("arc length s (m)" if m == 2 else "t (s)")
+    for a in ax:
+        a.grid(alpha=0.3)
+        a.legend(fontsize=8)
+    fig.suptitle(title)
+    return _save(fig, path)
+
+
 def rollout_figures(robot: Robot, ro: Rollout, directory: str, label: str = "") -> dict[str, str]:
     """All figures for a rollout; returns ``{name: path}``."""
     figs = {
