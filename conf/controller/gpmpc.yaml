@@ -23,3 +23,5 @@ mpc:
   compile: false
 robust:
   enabled: false
+variance: exact      # exact | lowrank (rank chosen for < variance_tol relative error on the data region)
+variance_tol: 1.0e-3

@@ -108,10 +108,17 @@ class LearningConfig:
     model: str = "gp"
     mpc: Any = MISSING  # a gpbal.control.mpc.MPCSettings node (_target_), validated by MPCSettings itself
     robust: RobustConfig = field(default_factory=RobustConfig)
+    #: GP variance on the control path: exact (Cholesky solve, N^2 per query) or lowrank (top eigenpairs of K,
+    #: rank chosen so the relative error stays below variance_tol on the data region)
+    variance: str = "exact"
+    variance_tol: float = 1e-3
 
     def __post_init__(self) -> None:
         if self.model not in ("gp", "oracle"):
             raise ValueError(f"controller.model={self.model!r} unknown; choose 'gp' or 'oracle'")
+        if self.variance not in ("exact", "lowrank"):
+            raise ValueError(f"controller.variance={self.variance!r} unknown; choose 'exact' or 'lowrank'")
+        _positive("controller", variance_tol=self.variance_tol)
 
 
 @dataclass

@@ -54,8 +54,10 @@ def resolve_checkpoint(cfg: DictConfig, robot: Robot) -> str:
     return path
 
 
-def load_control_model(path: str, robot: Robot) -> tuple[ControlModel, dict]:
-    """GP control model from a checkpoint made for ``robot`` (input frame from the checkpoint's config)."""
+def load_control_model(path: str, robot: Robot, variance: str = "exact",
+                       variance_tol: float = 1e-3) -> tuple[ControlModel, dict]:
+    """GP control model from a checkpoint made for ``robot`` (input frame from the checkpoint's config);
+    ``variance="lowrank"`` switches both predictors to the low-rank variance (measured error reported)."""
     from gpbal.gp.checkpoint import read_gp_checkpoint
 
     gps = load_gp(path, robot=robot.name)
@@ -64,8 +66,12 @@ def load_control_model(path: str, robot: Robot) -> tuple[ControlModel, dict]:
     z_names = robot.spec.x_names + [f"{a}_ddot" for a in robot.spec.alpha1] + list(robot.spec.u_f)
     model = GPControlModel(gps["gp_theta"].predictor(), gps["gp_alpha"].predictor(), z_names, robot.m, robot.n,
                            frame=robot.input_frame(frame_name))
-    return model, {"checkpoint": path, "data_hash": meta.get("data_hash"), "frame": frame_name,
-                   "n_train": int(gps["gp_alpha"].train_x.shape[0]), "_gps": gps}
+    info = {"checkpoint": path, "data_hash": meta.get("data_hash"), "frame": frame_name,
+            "n_train": int(gps["gp_alpha"].train_x.shape[0]), "variance": variance, "_gps": gps}
+    if variance == "lowrank":
+        info["lowrank"] = {name: gps[name].predictor().use_lowrank_variance(variance_tol) for name in gps}
+        log.info("low-rank GP variance: %s", info["lowrank"])
+    return model, info
 
 
 def build_controller(cfg: DictConfig, robot: Robot) -> tuple[Controller, dict]:
@@ -78,7 +84,8 @@ def build_controller(cfg: DictConfig, robot: Robot) -> tuple[Controller, dict]:
     if cfg.controller.model == "oracle":
         model, info = OracleControlModel(robot.plant), {"model": "oracle (plant's analytic model)"}
     else:
-        model, info = load_control_model(resolve_checkpoint(cfg, robot), robot)
+        model, info = load_control_model(resolve_checkpoint(cfg, robot), robot, cfg.controller.variance,
+                                         cfg.controller.variance_tol)
     gps = info.pop("_gps", None)
     robust = None
     if cfg.controller.robust.enabled:
