@@ -149,6 +149,9 @@ class EvalSettings:
     steady_fraction: float = 0.25
     progress: bool = True
     figures: bool = True
+    #: torch intra-op threads for the closed loop; 1 by default: on this 2-core machine small ops were
+    #: 10-25x slower with 2 threads whenever the other core was busy
+    threads: int = 1
 
     def __post_init__(self) -> None:
         if not isinstance(self.n_runs, int) or self.n_runs < 1:
@@ -158,6 +161,8 @@ class EvalSettings:
             raise ValueError(f"eval.steady_fraction must be in (0, 1], got {self.steady_fraction}")
         if not self.seeds:
             raise ValueError("eval.seeds must name at least one seed")
+        if not isinstance(self.threads, int) or self.threads < 1:
+            raise ValueError(f"eval.threads must be an integer >= 1, got {self.threads!r}")
 
 
 @dataclass

@@ -47,6 +47,7 @@ def run_evaluate(cfg: DictConfig, out_dir: str) -> dict:
     """Evaluate ``cfg.controller`` on ``cfg.trajectory``; write results into ``out_dir``; return results."""
     torch.set_default_dtype(torch.float64)
     obj = validate(cfg)
+    torch.set_num_threads(obj.eval.threads)
     robot = build_robot(cfg)
     trajectory = build(cfg.trajectory, "trajectory")
     trajectory.check_robot(robot.name, robot.m)
