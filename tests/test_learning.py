@@ -50,6 +50,10 @@ def test_train_checkpoint_evaluate_roundtrip(cfg_of, tmp_path):
     assert res["controller"] == "gpmpc" and res["n_failed"] == 0
     assert res["controller_info"]["n_train"] == 120
     assert {"mpc_cost", "mpc_grad_norm", "mpc_iterations", "solve_time_ms"} <= set(res["mpc"])
+    th = res["theorem1"]
+    assert "error" not in th, th
+    assert {"e_ss_bound", "condition_46_holds", "beta_alpha", "beta_theta", "gamma_5", "d1", "d2", "c3"} <= set(th)
+    assert th["gp_error_bound_alpha"]["max"] > 0 and th["inputs"]["L3"] > 0
     with np.load(tmp_path / "ev" / "rollouts.npz") as z:
         assert z["info_w"].shape[:2] == (2, 15)
 

@@ -152,6 +152,10 @@ class EvalSettings:
     #: torch intra-op threads for the closed loop; 1 by default: on this 2-core machine small ops were
     #: 10-25x slower with 2 threads whenever the other core was busy
     threads: int = 1
+    #: estimate Theorem 1's constants and bound for GP controllers (results.json "theorem1")
+    theorem1: bool = True
+    #: Lemma 1 confidence: each GP error bound holds with probability >= 1 - delta per output
+    delta: float = 0.05
 
     def __post_init__(self) -> None:
         if not isinstance(self.n_runs, int) or self.n_runs < 1:
@@ -161,6 +165,8 @@ class EvalSettings:
             raise ValueError(f"eval.steady_fraction must be in (0, 1], got {self.steady_fraction}")
         if not self.seeds:
             raise ValueError("eval.seeds must name at least one seed")
+        if not 0 < self.delta < 1:
+            raise ValueError(f"eval.delta must be in (0, 1), got {self.delta}")
         if not isinstance(self.threads, int) or self.threads < 1:
             raise ValueError(f"eval.threads must be an integer >= 1, got {self.threads!r}")
 

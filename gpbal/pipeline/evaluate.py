@@ -12,6 +12,7 @@ import torch
 from omegaconf import DictConfig
 
 from gpbal.config.schema import validate
+from gpbal.control.models import GPControlModel
 from gpbal.io import write_json, write_npz
 from gpbal.metrics import aggregate, per_run_metrics
 from gpbal.pipeline.common import build, build_robot, build_tracker
@@ -20,6 +21,7 @@ from gpbal.plots import rollout_figures
 from gpbal.sim.engine import simulate
 from gpbal.sim.initial import initial_states
 from gpbal.sim.sensors import make_sensor
+from gpbal.theory.estimate import theorem1_for_rollout
 
 log = logging.getLogger(__name__)
 
@@ -82,6 +84,13 @@ def run_evaluate(cfg: DictConfig, out_dir: str) -> dict:
         "dt": sim.dt,
     }
     results.update(controller_diagnostics(ro))
+    if ev.theorem1 and isinstance(getattr(controller, "model", None), GPControlModel):
+        try:
+            results["theorem1"] = theorem1_for_rollout(controller.model, controller.settings, robot, ro,
+                                                       runs["e_ss"], ev.delta, controller.mpc.P_terminal)
+        except (ValueError, RuntimeError) as err:  # the closed-loop results stand on their own
+            log.warning("Theorem 1 estimation failed: %s", err)
+            results["theorem1"] = {"error": str(err)}
     write_npz(os.path.join(out_dir, "rollouts.npz"), ro.to_npz_dict())
     write_json(os.path.join(out_dir, "results.json"), results)
     figures = rollout_figures(robot, ro, out_dir, label=label) if ev.figures else {}

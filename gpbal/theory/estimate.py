@@ -1,0 +1,89 @@
+"""Theorem 1 for a finished closed-loop batch: every constant estimated from the GPs, the controller settings
+and the recorded runs, the bound evaluated, and the measured steady-state errors compared with it.
+
+Run-dependent constants (documented estimators):
+
+- ``e_alpha_gp = max_k beta_alpha sqrt(Sigma_alpha(k))`` over the runs (``Sigma_alpha`` as the controller saw it);
+- ``e_theta_gp = max_k ||beta_theta^T Sigma_theta^1/2||`` with gp_theta's variance at the recorded states
+  (``alpha2_dot`` by differences of the measured ``alpha2``, ``u_f`` as applied);
+- ``alpha_dmax^2 = max ||alpha_d||^2_Q2``, ``w_dmax = max |w|``, ``u_fdmax = max ||u_f||`` over the runs (the
+  nominal inputs of Lemma 4 are not known in closed form; the plan's own inputs stand in for them).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from gpbal.control.models import GPControlModel
+from gpbal.control.mpc import MPCSettings
+from gpbal.robots.base import Robot
+from gpbal.sim.engine import Rollout
+from gpbal.theory.bound import BoundConstants, theorem1_bound
+from gpbal.theory.gp_constants import lemma1_beta, lipschitz, raw_training_inputs, sigma_max_sq
+from gpbal.theory.robust import second_derivative_bound
+
+
+def _z_from_rollout(robot: Robot, ro: Rollout) -> np.ndarray:
+    """``B x T x (3m+2n)`` GP inputs ``(theta, alpha, alpha2_dot, u_f)`` along the runs."""
+    m, n = robot.m, robot.n
+    x = ro.measured
+    a2 = x[..., 2 * m + n :]
+    a2dot = np.gradient(a2, ro.t, axis=1)
+    return np.concatenate([x, a2dot, ro.u[..., n:]], axis=-1)
+
+
+def theorem1_for_rollout(model: GPControlModel, settings: MPCSettings, robot: Robot, ro: Rollout,
+                         e_ss: np.ndarray, delta: float = 0.05, P_terminal: torch.Tensor | None = None) -> dict:
+    """Constants, bound and measured e_ss for one batch.
+
+    Args:
+        model: the GP control model used; settings: its MPC settings; robot: the robot; ro: the rollouts;
+        e_ss: ``B`` measured steady-state errors (NaN for falls); delta: Lemma 1 confidence per output;
+        P_terminal: the MPC's terminal weight (``lambda_max(Q3)``); default the paper's ``q3``.
+    """
+    m, n = robot.m, robot.n
+    gp_t, gp_a = model.gp_theta, model.gp_alpha
+    beta_t = lemma1_beta(gp_t, delta)
+    beta_a = lemma1_beta(gp_a, delta)
+    valid = ro.valid_mask()
+    z = torch.as_tensor(_z_from_rollout(robot, ro))[torch.as_tensor(valid)]
+    with torch.no_grad():
+        zz = model._frame(z)
+        _, var_t = gp_t(zz[..., model.idx_theta])
+        var_a = torch.as_tensor(ro.info["sigma_alpha"]).reshape(*valid.shape, -1)[torch.as_tensor(valid)]
+    err_t = (beta_t * var_t.clamp_min(0).sqrt()).norm(dim=-1)
+    err_a = (beta_a * var_a.clamp_min(0).sqrt()).norm(dim=-1)
+    names_t = gp_t.input_names
+    theta_cols = [names_t.index(c) for c in model.z_names[: 2 * m] if c in names_t]
+    alpha_cols = [names_t.index(c) for c in model.z_names[2 * m : 2 * m + 2 * n] if c in names_t]
+    z_train_a = torch.zeros(gp_a.alpha.shape[-1], len(model.z_names), dtype=torch.float64)
+    z_train_a[:, model.idx_alpha] = raw_training_inputs(gp_a)
+    q2 = np.asarray(settings.q2)
+    ad = ro.alpha_d[valid]
+    w = ro.info["w"].reshape(*valid.shape, -1)[valid]
+    q3_max = float(torch.linalg.eigvalsh(P_terminal).max()) if P_terminal is not None else max(settings.q3)
+    k = BoundConstants(
+        m=m, n=n, dt=float(ro.t[1] - ro.t[0]), horizon=settings.horizon, k_p=settings.k_p, k_d=settings.k_d,
+        eps=settings.eps, q1_min=min(settings.q1), q1_max=max(settings.q1), q3_max=q3_max,
+        r_max=max(settings.r_w, settings.r_uf if m > n else 0.0), nu=settings.nu,
+        sigma_kappa_max_sq=sigma_max_sq(gp_a), sigma_f_max_sq=sigma_max_sq(gp_t),
+        e_alpha_gp=float(err_a.max()), e_theta_gp=float(err_t.max()), c0=0.0, c1=0.0,
+        c2=max(0.5 * second_derivative_bound(model, z_train_a), 1e-12),
+        L2=lipschitz(gp_t, alpha_cols), L3=lipschitz(gp_t, theta_cols),
+        alpha_d_max_sq=float((ad**2 * q2).sum(-1).max()), w_d_max=float(np.abs(w).max()),
+        u_fd_max=float(np.linalg.norm(ro.u[valid][:, n:], axis=-1).max()) if m > n else 0.0,
+    )
+    out = theorem1_bound(k)
+    ok = np.isfinite(e_ss)
+    bound = out["e_ss_bound"]
+    out.update({
+        "delta": delta,
+        "beta_alpha": beta_a.tolist(), "beta_theta": beta_t.tolist(),
+        "gp_error_bound_alpha": {"mean": float(err_a.mean()), "max": float(err_a.max())},
+        "gp_error_bound_theta": {"mean": float(err_t.mean()), "max": float(err_t.max())},
+        "e_ss_measured": {"median": float(np.median(e_ss[ok])) if ok.any() else None,
+                          "p95": float(np.percentile(e_ss[ok], 95)) if ok.any() else None},
+        "fraction_within_bound": float(np.mean(e_ss[ok] <= bound)) if (ok.any() and np.isfinite(bound)) else None,
+    })
+    return out
