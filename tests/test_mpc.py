@@ -144,3 +144,18 @@ def test_settings_validation_names_field():
         MPCSettings(terminal="lyap")
     with pytest.raises(ValueError, match="q1"):
         GPMPC(LinearModel(), MPCSettings(q1=(1.0, 1.0, 1.0)), DT)
+
+
+def test_bikebot_error_frame_expresses_errors_along_the_path():
+    from gpbal.robots.bikebot import Bikebot
+
+    psi = torch.tensor([0.0, 0.7, -2.0])
+    theta_d = torch.stack([torch.zeros(3), torch.zeros(3), 2 * torch.cos(psi), 2 * torch.sin(psi)], dim=1)
+    R = Bikebot().error_frame(theta_d)
+    along = torch.stack([torch.cos(psi), torch.sin(psi), torch.cos(psi), torch.sin(psi)], dim=1)
+    out = (R @ along.unsqueeze(-1)).squeeze(-1)
+    assert torch.allclose(out, torch.tensor([[1.0, 0.0, 1.0, 0.0]] * 3), atol=1e-12)
+    assert torch.allclose(R @ R.mT, torch.eye(4).expand(3, 4, 4), atol=1e-12)
+    from gpbal.robots.furuta import Furuta
+
+    assert Furuta().error_frame(torch.zeros(2, 2)) is None

@@ -153,8 +153,11 @@ class Plan:
 class GPMPC:
     """Batched MPC over a :class:`~gpbal.control.models.ControlModel` (robot-agnostic: m, n from the model)."""
 
-    def __init__(self, model: ControlModel, settings: MPCSettings, dt: float) -> None:
+    def __init__(self, model: ControlModel, settings: MPCSettings, dt: float, terminal_frame=None) -> None:
+        """``terminal_frame``: optional ``theta_d (B x 2m) -> B x 2m x 2m`` rotation applied to the terminal error
+        (``Robot.error_frame``), so a terminal weight linearised at the start stays valid along a turning path."""
         self.model, self.s, self.dt = model, settings, dt
+        self.terminal_frame = terminal_frame
         m, n = model.m, model.n
         self.m, self.n = m, n
         if len(settings.q1) != 2 * m or len(settings.q3) != 2 * m:
@@ -252,12 +255,17 @@ class GPMPC:
         e = theta - ref
         stage = (e[:, :-1] @ self.Q1 * e[:, :-1]).sum((1, 2)) + (ad[:, :-1] @ self.Qa * ad[:, :-1]).sum((1, 2))
         stage = stage + s.r_w * dec[..., :n].pow(2).sum((1, 2)) + s.r_uf * dec[..., n:].pow(2).sum((1, 2))
-        z_end = torch.cat([e[:, -1], ad[:, -1]], dim=1)
+        e_end = e[:, -1]
+        R = self.terminal_frame(ref[:, -1]) if self.terminal_frame is not None else None
+        if R is not None:
+            e_end = (R @ e_end.unsqueeze(-1)).squeeze(-1)
+        z_end = torch.cat([e_end, ad[:, -1]], dim=1)
         terminal = (z_end @ self.P_terminal * z_end).sum(1)
         total = stage + terminal + (alpha_dk @ self.Q2 * alpha_dk).sum(1)
         if self.with_cov:
             total = total + torch.einsum("ij,btji->b", self.Q1, sigma[:, :-1])
-            total = total + torch.einsum("ij,bji->b", self.P_terminal[: 2 * m, : 2 * m], sigma[:, -1])
+            sig_end = sigma[:, -1] if R is None else R @ sigma[:, -1] @ R.mT
+            total = total + torch.einsum("ij,bji->b", self.P_terminal[: 2 * m, : 2 * m], sig_end)
         excess = (ad[..., :n].abs() - s.alpha_d_max).clamp_min(0.0)
         total = total + s.alpha_d_weight * excess.pow(2).sum((1, 2))
         if s.nu > 0 and not self.model.deterministic:

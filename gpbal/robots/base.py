@@ -191,6 +191,15 @@ class Robot(abc.ABC):
             return None
         raise ValueError(f"gp.frame={name!r} is not available for robot {self.name!r}; use 'none'")
 
+    def error_frame(self, theta_d: Tensor) -> Tensor | None:
+        """Rotation (``B x 2m x 2m``) taking tracking errors into the reference's own frame, or ``None``.
+
+        The MPC's terminal weight is linearised once, at the reference's start; a robot whose dynamics are
+        invariant to a rotation (the bikebot's heading) returns the rotation that expresses the terminal error
+        in the frame the weight was computed in. ``theta_d``: ``B x 2m`` reference ``[theta_1d, theta_2d]``.
+        """
+        return None
+
     def clip_input(self, u: Tensor) -> Tensor:
         """Actuator saturation; ``B x m`` -> ``B x m``."""
         return torch.maximum(torch.minimum(u, self.u_high.to(u)), self.u_low.to(u))

@@ -292,6 +292,17 @@ class Bikebot(Robot):
         psi, v = BikebotModel.heading(x)
         return torch.stack([x[:, 0], x[:, 1], psi, v, x[:, 4], x[:, 5]], dim=1)
 
+    def error_frame(self, theta_d: Tensor) -> Tensor:
+        """Rotation by ``-psi_d`` (``psi_d`` the reference heading) of position and velocity errors, ``B x 4 x 4``."""
+        v = theta_d[:, 2:4]
+        speed = v.norm(dim=1).clamp_min(1e-9)
+        c, s = v[:, 0] / speed, v[:, 1] / speed
+        rot = torch.stack([torch.stack([c, s], -1), torch.stack([-s, c], -1)], -2)  # R(-psi)
+        out = theta_d.new_zeros(theta_d.shape[0], 4, 4)
+        out[:, :2, :2] = rot
+        out[:, 2:, 2:] = rot
+        return out
+
     def input_frame(self, name: str) -> InputFrame | None:
         """``"heading"``: the GPs learn in the frame rotated by the heading (:class:`HeadingFrame`)."""
         if name == "heading":
