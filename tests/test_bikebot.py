@@ -18,14 +18,6 @@ from gpbal.trajectories import Circle, Sinusoid, StraightLine, Trajectory
 BIKE_GAINS = EIC_GAINS
 
 
-@pytest.fixture(autouse=True)
-def _float64():
-    old = torch.get_default_dtype()
-    torch.set_default_dtype(torch.float64)
-    yield
-    torch.set_default_dtype(old)
-
-
 def random_x(B: int, gen: torch.Generator, speed: tuple[float, float] = (0.5, 4.0)) -> Tensor:
     """``B x 6`` paper-coordinate states: any position/heading, forward speed, roll within +-30 deg."""
     u = lambda lo, hi: lo + (hi - lo) * torch.rand(B, generator=gen)  # noqa: E731
