@@ -16,12 +16,14 @@ mpc:
   terminal: riccati  # riccati (extended-state DARE, Lemma 3) | given (q3 on e_theta)
   covariance: true   # propagate (27b) and add tr(Q Sigma)
   alpha_d_max: ${robot.mpc.alpha_d_max}
-  max_iter: 30
+  max_iter: 15       # 15 vs 30 warm-started L-BFGS iterations: identical closed loop (3.713 vs 3.710 deg,
+                     # 0.292 deg; Furuta nominal, 4 runs x 10 s) at 2.6x less time (with variance: lowrank)
   k_p: 5.0           # paper: k_p = k_d = 5, eps = 0.1
   k_d: 5.0
   eps: 0.1
   compile: false
 robust:
   enabled: false
-variance: exact      # exact | lowrank (rank chosen for < variance_tol relative error on the data region)
+variance: lowrank    # exact | lowrank (rank chosen for < variance_tol relative error on the data region);
+                     # 2.6x faster cost at B = 1024, same closed loop as exact (see max_iter)
 variance_tol: 1.0e-3

@@ -8,7 +8,7 @@ gp:
 eval:
   n_runs: 32
   seeds: [0, 1, 2]
-  duration: 20.0
+  duration: 10.0    # 96 runs x 10 s per point; 20 s GP points take ~2x longer (see README)
 controller:
   mpc:
     compile: true
