@@ -9,6 +9,7 @@ defaults:
   - gp: default
   - logger: wandb
   - _self_
+  - experiment: null   # experiment=table1 | table2: a sweep preset, merged last (@package _global_)
 
 checkpoint: null
 experiment: null

@@ -86,3 +86,10 @@ def test_misspelt_trajectory_parameter_named():
     cfg = compose("evaluate", overrides=["+trajectory.a3=1.0"])
     with pytest.raises(ValueError, match="a3"):
         build(cfg.trajectory, "trajectory")
+
+
+@pytest.mark.parametrize("experiment,controller", [(e, c) for e in options("experiment") for c in options("controller")])
+def test_experiments_compose_with_every_controller(experiment, controller):
+    cfg = compose("evaluate", overrides=[f"experiment={experiment}", f"controller={controller}"])
+    validate(cfg)
+    assert cfg.experiment == experiment and len(cfg.eval.seeds) >= 3 and cfg.eval.n_runs >= 32

@@ -5,3 +5,5 @@ defaults:
   - _self_
 name: oracle
 model: oracle
+mpc:
+  compile: true      # the analytic model's cost is overhead-bound: 25 -> 2.4 ms after a ~90 s compile

@@ -9,9 +9,6 @@ eval:
   seeds: [0, 1, 2]
   duration: 10.0    # 96 runs x 10 s per point; 20 s GP points take ~2x longer (see README)
   figures: true
-controller:
-  mpc:
-    compile: true     # one-off ~90 s compile per job, then ~10x faster cost evaluations
 hydra:
   sweeper:
     params:

@@ -9,9 +9,6 @@ eval:
   n_runs: 32
   seeds: [0, 1, 2]
   duration: 10.0    # 96 runs x 10 s per point; 20 s GP points take ~2x longer (see README)
-controller:
-  mpc:
-    compile: true
 hydra:
   sweeper:
     params:
