@@ -88,7 +88,8 @@ def test_misspelt_trajectory_parameter_named():
         build(cfg.trajectory, "trajectory")
 
 
-@pytest.mark.parametrize("experiment,controller", [(e, c) for e in options("experiment") for c in options("controller")])
+@pytest.mark.parametrize("experiment,controller",
+                         [(e, c) for e in options("experiment") for c in options("controller")])
 def test_experiments_compose_with_every_controller(experiment, controller):
     cfg = compose("evaluate", overrides=[f"experiment={experiment}", f"controller={controller}"])
     validate(cfg)

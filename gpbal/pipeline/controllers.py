@@ -28,12 +28,14 @@ def is_learning(cfg: DictConfig) -> bool:
 def cache_key(cfg: DictConfig) -> str:
     """Hash of what determines the GPs: robot (plant, mismatch, inputs), data collection and GP settings.
 
-    Evaluation-only robot fields (initial-condition spread, MPC weights) are left out so sweeps over them
-    reuse one checkpoint.
+    Evaluation-only robot fields (initial-condition spread, MPC weights) and display settings of the fit are
+    left out so sweeps over them reuse one checkpoint.
     """
     c = checkpoint_config(cfg)
     for k in ("x0_std", "mpc"):
         c["robot"].pop(k, None)
+    for k in ("progress_bar", "num_threads"):  # how the fit is shown / run, not what it produces
+        c["gp"]["fit"].pop(k, None)
     c["sim"] = {"plant_dt": c["sim"]["plant_dt"]}
     return hashlib.sha256(json.dumps(c, sort_keys=True).encode()).hexdigest()[:16]
 
