@@ -111,3 +111,16 @@ def test_inverse_dynamics_with_exact_kappa_converges_at_lemma2_rate():
     assert torch.allclose(x[0, 2:], expected, rtol=1e-6, atol=1e-9), (x[0, 2:] - expected)
     # the slow pole sets the rate: |e(T)| / |e(0)| ~ exp(lambda_1 T / eps)
     assert (l1 / eps) < 0 and abs(l1 / eps + 13.82) < 0.01 and abs(l2 / eps + 36.18) < 0.01
+
+
+@pytest.mark.slow
+def test_gp_control_beats_eic_on_the_vendor_gap_plant(cfg_of, tmp_path):
+    """The paper's claim in miniature (Table I): learned from the real plant's open-loop data, GP control
+    tracks and balances better than the EIC on the vendor model."""
+    common = ["robot.mismatch=vendor_gap", "eval.n_runs=2", "eval.duration=4.0", "eval.progress=false",
+              "logger=none", "eval.figures=false", f"cache_dir={tmp_path / 'cache'}", "gp.fit.progress_bar=false"]
+    eic = run_evaluate(cfg_of("evaluate", ["controller=eic", *common]), str(tmp_path / "eic"))
+    gp = run_evaluate(cfg_of("evaluate", ["controller=gpmpc", *common]), str(tmp_path / "gp"))
+    assert gp["n_failed"] == 0
+    for key in ("rmse_theta_deg", "rmse_alpha_deg"):
+        assert gp["metrics"][key]["mean"] < 0.5 * eic["metrics"][key]["mean"]
