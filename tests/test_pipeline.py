@@ -51,3 +51,32 @@ def test_data_path_for_another_robot_is_rejected(cfg_of, tmp_path):
     cfg = cfg_of("train", ["logger=none", f"data.path={tmp_path / 'd.npz'}"])
     with pytest.raises(ValueError, match="holds 'bikebot' data"):
         run_train(cfg, str(tmp_path / "out"))
+
+
+def test_existing_results_are_skipped(cfg_of, tmp_path):
+    args = ["eval.n_runs=1", "eval.duration=0.2", "eval.progress=false", "logger=none", "eval.figures=false"]
+    first = run_evaluate(cfg_of("evaluate", args), str(tmp_path))
+    stamp = os.path.getmtime(tmp_path / "results.json")
+    again = run_evaluate(cfg_of("evaluate", args), str(tmp_path))
+    assert again == json.loads((tmp_path / "results.json").read_text())
+    assert os.path.getmtime(tmp_path / "results.json") == stamp and first["n_runs"] == 1
+
+
+@pytest.mark.parametrize("launcher", ["joblib", "submitit_local"])
+def test_sweep_through_launcher_and_compare(launcher, tmp_path):
+    """A two-point sweep through a Hydra launcher plugin, then the compare command on its directory."""
+    import subprocess
+    import sys
+
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    sweep = tmp_path / "sweep"
+    cmd = [sys.executable, os.path.join(root, "evaluate.py"), "-m", f"hydra/launcher={launcher}",
+           "trajectory=composite_sine,square_wave", "eval.n_runs=1", "eval.duration=0.2", "eval.progress=false",
+           "logger=none", "eval.figures=false", f"hydra.sweep.dir={sweep}"]
+    if launcher == "joblib":
+        cmd.append("hydra.launcher.n_jobs=2")
+    subprocess.run(cmd, check=True, cwd=tmp_path, capture_output=True, timeout=300)
+    from gpbal.compare import compare
+
+    md = compare(str(sweep), figures=False)
+    assert "composite_sine" in md and "square_wave" in md

@@ -152,6 +152,9 @@ class EvalSettings:
     #: torch intra-op threads for the closed loop; 1 by default: on this 2-core machine small ops were
     #: 10-25x slower with 2 threads whenever the other core was busy
     threads: int = 1
+    #: a finished point (its results.json exists in the run directory) is not run again: re-running a sweep
+    #: with the same hydra.sweep.dir resumes it
+    skip_existing: bool = True
     #: estimate Theorem 1's constants and bound for GP controllers (results.json "theorem1")
     theorem1: bool = True
     #: Lemma 1 confidence: each GP error bound holds with probability >= 1 - delta per output

@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import json
 import logging
 import os
 import time
@@ -49,6 +50,11 @@ def run_evaluate(cfg: DictConfig, out_dir: str) -> dict:
     """Evaluate ``cfg.controller`` on ``cfg.trajectory``; write results into ``out_dir``; return results."""
     torch.set_default_dtype(torch.float64)
     obj = validate(cfg)
+    done = os.path.join(out_dir, "results.json")
+    if obj.eval.skip_existing and os.path.exists(done):
+        log.info("%s exists: point already evaluated, skipped (eval.skip_existing=false reruns it)", done)
+        with open(done) as fh:
+            return json.load(fh)
     torch.set_num_threads(obj.eval.threads)
     robot = build_robot(cfg)
     trajectory = build(cfg.trajectory, "trajectory")
