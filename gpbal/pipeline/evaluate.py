@@ -64,7 +64,8 @@ def run_evaluate(cfg: DictConfig, out_dir: str) -> dict:
     controller, controller_info = build_controller(cfg, robot)
     sensor = make_sensor(sim.sensor, robot.m, robot.n, robot.angle_resolution, sim.dt)
     traj_name = type(trajectory).__name__
-    label = f"{controller_name(cfg)} / {traj_name} / mismatch={robot.mismatch if hasattr(robot, 'mismatch') else ''}"
+    mismatch = getattr(robot, "mismatch", "none")
+    label = f"{controller_name(cfg)} / {traj_name} / mismatch={mismatch}"
     tracker = build_tracker(cfg, out_dir, job_type="evaluate")
 
     log.info("evaluating %s: %d runs x %.1f s", label, s0.shape[0], ev.duration)
@@ -77,7 +78,7 @@ def run_evaluate(cfg: DictConfig, out_dir: str) -> dict:
         "robot": robot.name,
         "controller": controller_name(cfg),
         "trajectory": traj_name,
-        "mismatch": getattr(robot, "mismatch", "none"),
+        "mismatch": mismatch,
         "n_runs": int(s0.shape[0]),
         "n_failed": int(ro.failed.sum()),
         "metrics": aggregate(runs, ro.failed),
@@ -100,7 +101,11 @@ def run_evaluate(cfg: DictConfig, out_dir: str) -> dict:
     write_npz(os.path.join(out_dir, "rollouts.npz"), ro.to_npz_dict())
     write_json(os.path.join(out_dir, "results.json"), results)
     figures = rollout_figures(robot, ro, out_dir, label=label) if ev.figures else {}
-    tracker.log_metrics({"metrics": results["metrics"], "n_failed": results["n_failed"]})
+    logged = {"metrics": results["metrics"], "n_failed": results["n_failed"], "mpc": results.get("mpc", {})}
+    t1 = results.get("theorem1", {})
+    if "e_ss_bound" in t1:
+        logged["theorem1"] = {k: t1[k] for k in ("e_ss_bound", "condition_46_holds", "fraction_within_bound")}
+    tracker.log_metrics(logged)
     tracker.log_figures(figures)
     tracker.finish()
     m = results["metrics"]
