@@ -138,7 +138,8 @@ class Plan:
     Attributes:
         w: ``B x (H+1) x n``; u_f: ``B x (H+1) x (m-n)``.
         alpha_d: ``B x (H+2) x 2n`` planned balance profile (index 0 is ``alpha_dk``).
-        theta: ``B x (H+2) x 2m`` predicted mean; sigma: ``B x (H+2) x 2m x 2m`` covariance.
+        theta: ``B x (H+2) x 2m`` predicted mean; sigma: ``B x (H+2) x 2m x 2m`` zeros (the covariance enters the
+            solver's cost but is not recomputed for the returned plan: it would cost a full variance pass per step).
         result: per-problem solver diagnostics.
     """
 
@@ -294,7 +295,7 @@ class GPMPC:
         res = batched_lbfgs(lambda f: self._cost(f, theta0, alpha0, alpha_dk, ref), dec0.reshape(B, -1),
                             max_iter=self.s.max_iter, history=self.s.history, gtol=self.s.gtol)
         dec = res.x.reshape(B, -1, self.m)
-        with torch.no_grad():
-            theta, sigma, ad = self.rollout(dec, theta0, alpha_dk, with_cov=self.with_cov)
+        with torch.no_grad():  # mean only: the controller needs alpha_d and the inputs, not the covariance again
+            theta, sigma, ad = self.rollout(dec, theta0, alpha_dk, with_cov=False)
         return Plan(w=dec[..., : self.n], u_f=dec[..., self.n :], alpha_d=ad, theta=theta, sigma=sigma,
                     result=res)
