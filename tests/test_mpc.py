@@ -159,3 +159,29 @@ def test_bikebot_error_frame_expresses_errors_along_the_path():
     from gpbal.robots.furuta import Furuta
 
     assert Furuta().error_frame(torch.zeros(2, 2)) is None
+
+
+def test_heading_frame_jacobian_equals_differences_of_the_full_model():
+    """The chain-rule Jacobian (closed-form GP part, differenced frame maps) equals central differences of the
+    whole world-frame mean, which query the GP 1 + 4m times."""
+    from gpbal.control.models import ControlModel, GPControlModel
+    from gpbal.gp import TrainedGP
+    from gpbal.robots.bikebot import HeadingFrame
+
+    g = torch.Generator().manual_seed(0)
+    z_names = ["X", "Y", "X_dot", "Y_dot", "phi", "phi_dot", "phi_ddot", "v_dot"]
+    inputs = z_names[2:]
+    x = torch.randn(60, 6, generator=g, dtype=torch.float64)
+    x[:, 0] += 2.0
+    yt = torch.stack([torch.sin(x[:, 1]) + x[:, 2], x[:, 0] * x[:, 3]], 1)
+    ya = (x[:, 2:3] - x[:, 4:5]).clone()
+    gp_t = TrainedGP.from_hyperparameters(x, yt, inputs, ["a_t", "a_n"], torch.ones(6), torch.ones(2), 1e-3)
+    gp_a = TrainedGP.from_hyperparameters(x, ya, inputs, ["kappa"], torch.ones(6), torch.ones(1), 1e-3)
+    model = GPControlModel(gp_t.predictor(), gp_a.predictor(), z_names, 2, 1, frame=HeadingFrame())
+    z = torch.randn(5, 8, generator=g, dtype=torch.float64)
+    z[:, 2] += 2.0
+    mean, cov, jac = model.theta_accel_jac(z)
+    mean_ref, cov_ref, jac_ref = ControlModel.theta_accel_jac(model, z)
+    assert torch.allclose(mean, mean_ref) and torch.allclose(cov, cov_ref)
+    assert jac.shape == (5, 2, 4)
+    assert torch.allclose(jac, jac_ref, atol=1e-7, rtol=1e-6), (jac - jac_ref).abs().max()

@@ -110,12 +110,29 @@ class GPControlModel(ControlModel):
         return mean, torch.diag_embed(var)
 
     def theta_accel_jac(self, z: Tensor, h: float = 1e-5) -> tuple[Tensor, Tensor, Tensor]:
-        if self.frame is not None:  # the frame's rotation depends on theta2: chain rule by differences
-            return super().theta_accel_jac(z, h)
-        mean, var, jac = self.gp_theta.predict_with_jacobian(z[..., self.idx_theta])
-        full = jac.new_zeros(*jac.shape[:-1], z.shape[-1])
-        full[..., self.idx_theta] = jac
-        return mean, torch.diag_embed(var), full[..., : 2 * self.m]
+        if self.frame is None:
+            mean, var, jac = self.gp_theta.predict_with_jacobian(z[..., self.idx_theta])
+            full = jac.new_zeros(*jac.shape[:-1], z.shape[-1])
+            full[..., self.idx_theta] = jac
+            return mean, torch.diag_embed(var), full[..., : 2 * self.m]
+        # World mean = R(z) mu_f(T(z)). The GP part has a closed-form Jacobian; only the cheap frame maps T and
+        # R are differenced, with mu_f linearised around T(z): mu_f(T(z +- h e_i)) ~ mu_f + J_f (T(z +- h e_i) -
+        # T(z)). The second-order terms cancel in the central difference, so the error stays O(h^2) while the
+        # GP is queried once instead of 1 + 4m times (the generic fallback in ControlModel).
+        zf = self._frame(z)
+        mean_f, var_f, jac_f = self.gp_theta.predict_with_jacobian(zf[..., self.idx_theta])
+        cols = []
+        for i in range(2 * self.m):
+            dz = torch.zeros_like(z)
+            dz[..., i] = h
+            side = []
+            for zs in (z + dz, z - dz):
+                dzf = (self._frame(zs) - zf)[..., self.idx_theta]
+                side.append(self.frame.theta_from_frame(zs, mean_f + (jac_f @ dzf.unsqueeze(-1)).squeeze(-1),
+                                                        var_f)[0])
+            cols.append((side[0] - side[1]) / (2 * h))
+        mean, cov = self.frame.theta_from_frame(z, mean_f, var_f)
+        return mean, cov, torch.stack(cols, dim=-1)
 
     def kappa(self, z: Tensor) -> tuple[Tensor, Tensor]:
         return self.gp_alpha(self._frame(z)[..., self.idx_alpha])
