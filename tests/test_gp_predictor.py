@@ -117,6 +117,24 @@ def test_gradients_match_finite_differences() -> None:
     assert torch.autograd.gradcheck(lambda x: pred.predict_with_jacobian(x)[2], (xq,))
 
 
+@pytest.mark.parametrize("lowrank", [False, True])
+def test_fused_backward_of_mean_jacobian_and_variance_together(lowrank: bool) -> None:
+    """The hand-derived backward of gpbal.gp.se_query, with all three outputs feeding one loss, against
+    finite differences, for the exact (triangular solve) and the low-rank variance."""
+    pred = make_gp(n=15, d=3, p=2).predictor()
+    if lowrank:
+        pred.use_lowrank_variance(max_rel_error=1e-12)
+        assert pred.var_basis is not None
+    w = torch.randn(3, 2, 3, dtype=D64)
+
+    def loss(x: torch.Tensor) -> torch.Tensor:
+        mean, var, jac = pred.predict_with_jacobian(x)
+        return (mean.pow(2) + 3.0 * var).sum(-1) + (w * jac).sum((-1, -2))
+
+    xq = (0.5 + torch.randn(3, 3, dtype=D64)).requires_grad_(True)
+    assert torch.autograd.gradcheck(loss, (xq,))
+
+
 def test_far_from_data_reverts_to_prior() -> None:
     gp = make_gp()
     far = torch.full((1, 3), 1e3, dtype=D64)

@@ -18,6 +18,8 @@ from __future__ import annotations
 import torch
 from torch import Tensor, nn
 
+from gpbal.gp.se_query import se_kernel, se_query, se_reduced
+
 __all__ = ["GPPredictor", "cholesky_with_jitter"]
 
 
@@ -164,8 +166,8 @@ class GPPredictor(nn.Module):
         """``p`` noise variances sigma^2 in raw output units squared."""
         return self.noise * self.y_std.pow(2)
 
-    def _kernel(self, x: Tensor) -> tuple[Tensor, Tensor, torch.Size]:
-        """Scaled queries ``p x Q x d`` and kernel block ``p x Q x N`` for raw ``... x d`` queries."""
+    def _scaled(self, x: Tensor) -> tuple[Tensor, torch.Size]:
+        """Lengthscale-scaled queries ``p x Q x d`` for raw ``... x d`` queries, and the batch shape."""
         if x.shape[-1] != self.num_inputs:
             raise ValueError(
                 f"GPPredictor expects queries ... x {self.num_inputs} (inputs {self.input_names}), "
@@ -173,21 +175,36 @@ class GPPredictor(nn.Module):
             )
         batch = x.shape[:-1]
         xq = x.to(dtype=self.alpha.dtype, device=self.alpha.device).reshape(1, -1, self.num_inputs)
-        s = (xq - self.x_mean) * self.query_scale.unsqueeze(1)
-        k = self.outputscale.reshape(-1, 1, 1) * torch.exp(
-            -0.5 * _sq_dist(s, self.train_scaled, self.train_sq)
-        )
-        return s, k, batch
+        return (xq - self.x_mean) * self.query_scale.unsqueeze(1), batch
+
+    def _kernel(self, x: Tensor) -> tuple[Tensor, Tensor, torch.Size]:
+        """Scaled queries ``p x Q x d`` and kernel block ``p x Q x N`` for raw ``... x d`` queries."""
+        s, batch = self._scaled(x)
+        return s, se_kernel(s, self.train_scaled, self.train_sq, self.outputscale), batch
 
     def _variance(self, k: Tensor, include_noise: bool) -> Tensor:
-        """``p x Q`` variance (standardised units) from the kernel block."""
-        basis = self.var_basis
-        if basis is not None:  # low rank: k^T (K + s^2 I)^-1 k ~ ||W^T k||^2, N r flops per query instead of N^2
-            reduced = (k @ basis).pow(2).sum(-1)  # p x Q
-        else:
-            reduced = torch.linalg.solve_triangular(self.chol, k.mT, upper=False).pow(2).sum(-2)  # p x Q
+        """``p x Q`` variance (standardised units) from the kernel block (low rank when the basis is set)."""
+        reduced, _ = se_reduced(k, self.var_basis, self.chol)
         var = (self.outputscale.unsqueeze(-1) - reduced).clamp_min(0.0)
         return var + self.noise.unsqueeze(-1) if include_noise else var
+
+    def _query(self, x: Tensor, want_jac: bool, want_var: bool,
+               include_noise: bool = False) -> tuple[Tensor, Tensor | None, Tensor | None]:
+        """Raw-unit mean ``... x p``, Jacobian ``... x p x d`` and variance ``... x p`` (None when not wanted)
+        through the fused query of :mod:`gpbal.gp.se_query` (hand-derived backward)."""
+        s, batch = self._scaled(x)
+        mu, jac, reduced = se_query(s, self.train_scaled, self.train_sq, self.alpha, self.outputscale, self.chol,
+                                    self.var_basis, want_jac, want_var)
+        mean = self._out(mu, batch) * self.y_std + self.y_mean
+        var = None
+        if want_var:
+            var = reduced.clamp_min(0.0)
+            var = var + self.noise.unsqueeze(-1) if include_noise else var
+            var = self._out(var, batch) * self.y_std.pow(2)
+        if want_jac:
+            jac = (jac * (self.query_scale.unsqueeze(1) * self.y_std.reshape(-1, 1, 1))).transpose(0, 1)
+            jac = jac.reshape(*batch, self.num_outputs, self.num_inputs)
+        return mean, jac, var
 
     def use_lowrank_variance(self, max_rel_error: float = 1e-3, n_check: int = 2000, seed: int = 0) -> dict:
         """Switch the variance to a low-rank form, ``var(x) = k** - ||W^T k_x||^2``.
@@ -230,9 +247,7 @@ class GPPredictor(nn.Module):
 
     def mean(self, x: Tensor) -> Tensor:
         """Posterior mean (7a). ``... x d`` raw queries -> ``... x p`` raw outputs."""
-        _, k, batch = self._kernel(x)
-        mu = torch.bmm(k, self.alpha.unsqueeze(-1)).squeeze(-1)
-        return self._out(mu, batch) * self.y_std + self.y_mean
+        return self._query(x, want_jac=False, want_var=False)[0]
 
     def forward(self, x: Tensor, include_noise: bool = False) -> tuple[Tensor, Tensor]:
         """Posterior mean and variance (7a)-(7b).
@@ -244,10 +259,8 @@ class GPPredictor(nn.Module):
         Returns:
             ``(mean, var)``, each ``... x p`` in raw output units.
         """
-        _, k, batch = self._kernel(x)
-        mu = torch.bmm(k, self.alpha.unsqueeze(-1)).squeeze(-1)
-        var = self._variance(k, include_noise)
-        return self._out(mu, batch) * self.y_std + self.y_mean, self._out(var, batch) * self.y_std.pow(2)
+        mean, _, var = self._query(x, want_jac=False, want_var=True, include_noise=include_noise)
+        return mean, var
 
     predict = forward
 
@@ -261,34 +274,13 @@ class GPPredictor(nn.Module):
         Returns:
             ``(mean ... x p, var ... x p, jac ... x p x d)`` with ``jac[..., j, i] = d mean_j / d x_i``.
         """
-        s, k, batch = self._kernel(x)
-        mu_z, jac = self._mean_jac(s, k)
-        var = self._variance(k, include_noise)
-        return (
-            self._out(mu_z, batch) * self.y_std + self.y_mean,
-            self._out(var, batch) * self.y_std.pow(2),
-            jac.reshape(*batch, self.num_outputs, self.num_inputs),
-        )
+        mean, jac, var = self._query(x, want_jac=True, want_var=True, include_noise=include_noise)
+        return mean, var, jac
 
     def mean_and_jacobian(self, x: Tensor) -> tuple[Tensor, Tensor]:
         """Mean ``... x p`` and its Jacobian ``... x p x d`` (raw units), without the variance."""
-        s, k, batch = self._kernel(x)
-        mu_z, jac = self._mean_jac(s, k)
-        return self._out(mu_z, batch) * self.y_std + self.y_mean, jac.reshape(
-            *batch, self.num_outputs, self.num_inputs
-        )
-
-    def _mean_jac(self, s: Tensor, k: Tensor) -> tuple[Tensor, Tensor]:
-        """Standardised mean ``p x Q`` and raw Jacobian ``Q x p x d``.
-
-        With s the lengthscale-scaled query, d k_i / d s = -k_i (s - s_i), so
-        d mu / d s = (k * alpha) @ S_train - mu s: one extra ``Q x N`` by ``N x d`` matmul per output.
-        """
-        ka = k * self.alpha.unsqueeze(1)
-        mu = ka.sum(-1)
-        dmu_ds = torch.bmm(ka, self.train_scaled) - mu.unsqueeze(-1) * s
-        jac = dmu_ds * self.query_scale.unsqueeze(1) * self.y_std.reshape(-1, 1, 1)
-        return mu, jac.transpose(0, 1)
+        mean, jac, _ = self._query(x, want_jac=True, want_var=False)
+        return mean, jac
 
     def extra_repr(self) -> str:
         return f"inputs={self.input_names}, outputs={self.output_names}, N={self.alpha.shape[-1]}"

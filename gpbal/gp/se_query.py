@@ -1,0 +1,116 @@
+"""Fused SE-kernel posterior query with a hand-derived backward pass.
+
+The MPC queries the GP mean, its gradient and the variance at every horizon step and backpropagates through
+all three. Left to autograd, one query is ~15 elementwise and matmul nodes on ``p x Q x N`` tensors forward and
+as many backward (the clamp, exp, products and their gradients); most of them only move memory. Here the
+forward is three batched matmuls plus one exp, and the backward folds every incoming gradient into one
+``p x Q x N`` coefficient ``c`` and two more matmuls:
+
+with ``s`` the lengthscale-scaled query, ``X_i`` the scaled training inputs, ``k_i = s_f exp(-|s - X_i|^2 / 2)``,
+
+    mu = sum_i alpha_i k_i,    dmu/ds = sum_i alpha_i k_i (X_i - s),    var = s_f - |W^T k|^2  (or |L^-1 k|^2)
+
+and since ``dk_i/ds = k_i (X_i - s)``, for incoming gradients ``g_mu``, ``g_J``, ``g_var``
+
+    c_i    = alpha_i (g_mu + g_J . X_i - g_J . s) - 2 g_var (W W^T k)_i     (exact: (L^-T L^-1 k)_i)
+    dL/ds  = sum_i c_i k_i (X_i - s) - mu g_J.
+
+Everything is in standardised units; the raw-unit affine maps around it stay with autograd (``p x Q`` sized).
+Measured against autograd through the same formulas in tests/test_gp_predictor.py (``gradcheck``).
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import Tensor
+from torch.autograd.function import once_differentiable
+
+__all__ = ["se_kernel", "se_query", "se_reduced"]
+
+
+def se_kernel(s: Tensor, train: Tensor, train_sq: Tensor, outputscale: Tensor) -> Tensor:
+    """``p x Q x N`` kernel block of scaled queries ``s`` (``p x Q x d``) against ``train`` (``p x N x d``).
+
+    No clamp of the squared distance at 0: a rounding-negative distance only occurs at a training point, where
+    ``exp`` of ``+1e-16`` is still 1 to machine precision, and the clamp costs a forward and a backward pass.
+    """
+    sq = torch.baddbmm(s.pow(2).sum(-1, keepdim=True) + train_sq.unsqueeze(-2), s, train.mT, alpha=-2.0)
+    return outputscale.reshape(-1, 1, 1) * torch.exp(-0.5 * sq)
+
+
+def se_reduced(k: Tensor, basis: Tensor | None, chol: Tensor) -> tuple[Tensor, Tensor]:
+    """``(k^T (K + s^2 I)^-1 k, factor)`` per query (``p x Q``), with the factor the backward needs.
+
+    Low rank: ``u = k W`` (``p x Q x r``); exact: ``v = L^-1 k^T`` (``p x N x Q``).
+    """
+    if basis is not None:
+        u = k @ basis
+        return u.pow(2).sum(-1), u
+    v = torch.linalg.solve_triangular(chol, k.mT, upper=False)
+    return v.pow(2).sum(-2), v
+
+
+class _SEQuery(torch.autograd.Function):
+    @staticmethod
+    def forward(ctx, s, train, train_sq, alpha, outputscale, chol, basis, want_jac: bool, want_var: bool):
+        k = se_kernel(s, train, train_sq, outputscale)
+        ka = k * alpha.unsqueeze(1)
+        mu = ka.sum(-1)
+        jac = torch.bmm(ka, train) - mu.unsqueeze(-1) * s if want_jac else None
+        if want_var:
+            reduced, factor = se_reduced(k, basis, chol)
+            var = outputscale.unsqueeze(-1) - reduced
+        else:
+            factor, var = None, None
+        ctx.save_for_backward(s, train, alpha, k, mu, chol, basis, factor)
+        ctx.want = (want_jac, want_var)
+        return mu, jac, var
+
+    @staticmethod
+    @once_differentiable
+    def backward(ctx, g_mu, g_jac, g_var):
+        s, train, alpha, k, mu, chol, basis, factor = ctx.saved_tensors
+        want_jac, want_var = ctx.want
+        a = alpha.unsqueeze(1)  # p x 1 x N
+        coef = torch.zeros_like(k) if g_mu is None else g_mu.unsqueeze(-1) * a
+        if want_jac and g_jac is not None:
+            coef = coef + a * (torch.bmm(g_jac, train.mT) - (g_jac * s).sum(-1, keepdim=True))
+        if want_var and g_var is not None:
+            if basis is not None:
+                back = factor @ basis.mT  # p x Q x N: W W^T k
+            else:
+                back = torch.linalg.solve_triangular(chol.mT, factor, upper=True).mT  # L^-T L^-1 k^T, as Q x N
+            coef = coef - 2.0 * g_var.unsqueeze(-1) * back
+        ck = coef * k
+        grad_s = torch.bmm(ck, train) - ck.sum(-1, keepdim=True) * s
+        if want_jac and g_jac is not None:
+            grad_s = grad_s - mu.unsqueeze(-1) * g_jac
+        return grad_s, None, None, None, None, None, None, None, None
+
+
+def se_query(
+    s: Tensor,
+    train: Tensor,
+    train_sq: Tensor,
+    alpha: Tensor,
+    outputscale: Tensor,
+    chol: Tensor,
+    basis: Tensor | None,
+    want_jac: bool = True,
+    want_var: bool = True,
+) -> tuple[Tensor, Tensor | None, Tensor | None]:
+    """Posterior mean, mean gradient and latent variance of ``p`` SE GPs (standardised units).
+
+    Args:
+        s: ``p x Q x d`` queries scaled by the lengthscales (differentiable).
+        train: ``p x N x d`` scaled training inputs; train_sq: ``p x N`` their squared norms.
+        alpha: ``p x N`` ``(K + s^2 I)^-1 y``; outputscale: ``p``.
+        chol: ``p x N x N`` lower Cholesky factor of ``K + s^2 I`` (used when ``basis`` is None).
+        basis: ``p x N x r`` low-rank variance basis ``W`` or None for the exact variance.
+        want_jac, want_var: skip the gradient / the variance when not needed.
+
+    Returns:
+        ``mu`` (``p x Q``), ``dmu/ds`` (``p x Q x d`` or None), ``s_f - k^T (K + s^2 I)^-1 k`` (``p x Q`` or None,
+        not clamped at 0).
+    """
+    return _SEQuery.apply(s, train, train_sq, alpha, outputscale, chol, basis, want_jac, want_var)
