@@ -3,6 +3,10 @@
 Reads every ``results.json`` below the directory, groups runs by (robot, mismatch, trajectory), and writes
 ``table.md`` and ``table.csv`` beside them: mean ± std of the tracking and balance RMSEs, falls, the ratio
 to the EIC baseline of the same group, and the paper's own (hardware) numbers.
+
+A sweep whose GP points differ in the training-set size N and/or the variance weight nu (``experiment=fig10a``,
+``fig10b``, ``theorem1``; or any directory with ``--theorem1``) also gets the Theorem 1 / Fig. 10 analysis of
+:mod:`gpbal.analysis`: ``theorem1.md``, ``theorem1.csv``, ``theorem1.json`` and contour / bound figures.
 """
 
 from __future__ import annotations
@@ -113,8 +117,15 @@ def comparison_figures(root: str, results: list[dict]) -> list[str]:
     return paths
 
 
-def compare(root: str, figures: bool = True) -> str:
-    """Write ``table.md`` / ``table.csv`` (and comparison figures) under ``root``; return the markdown."""
+def compare(root: str, figures: bool = True, theorem1: bool | None = None, n_boot: int = 2000,
+            seed: int = 0) -> str:
+    """Write ``table.md`` / ``table.csv`` (and comparison figures) under ``root``; return the markdown.
+
+    Args:
+        root: the sweep directory; figures: also write the PNGs;
+        theorem1: the Theorem 1 analysis: None detects an N / nu sweep, True forces it, False skips it;
+        n_boot, seed: its bootstrap replicates and seed.
+    """
     results = load_results(root)
     rows = table_rows(results)
     if figures:
@@ -128,6 +139,10 @@ def compare(root: str, figures: bool = True) -> str:
     writer.writerows(rows)
     atomic_write(os.path.join(root, "table.md"), lambda fh: fh.write(md.encode()))
     atomic_write(os.path.join(root, "table.csv"), lambda fh: fh.write(buf.getvalue().encode()))
+    if theorem1 is not False:
+        from gpbal.analysis import analyse
+
+        md += analyse(root, results, figures=figures, force=bool(theorem1), n_boot=n_boot, seed=seed) or ""
     return md
 
 
@@ -135,9 +150,18 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("sweep_dir", help="a Hydra multirun directory (or any directory of results.json)")
     parser.add_argument("--no-figures", action="store_true", help="tables only")
+    parser.add_argument("--theorem1", action="store_true",
+                        help="Theorem 1 / Fig. 10 analysis even if no N / nu sweep is detected")
+    parser.add_argument("--no-theorem1", action="store_true", help="skip the Theorem 1 analysis")
+    parser.add_argument("--n-boot", type=int, default=2000, help="bootstrap replicates (default 2000)")
+    parser.add_argument("--seed", type=int, default=0, help="bootstrap seed (default 0)")
     args = parser.parse_args(argv)
+    if args.theorem1 and args.no_theorem1:
+        parser.error("--theorem1 and --no-theorem1 exclude each other")
+    theorem1 = True if args.theorem1 else (False if args.no_theorem1 else None)
     try:
-        print(compare(args.sweep_dir, figures=not args.no_figures))
+        print(compare(args.sweep_dir, figures=not args.no_figures, theorem1=theorem1, n_boot=args.n_boot,
+                      seed=args.seed))
     except ValueError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
