@@ -93,4 +93,33 @@ def test_misspelt_trajectory_parameter_named():
 def test_experiments_compose_with_every_controller(experiment, controller):
     cfg = compose("evaluate", overrides=[f"experiment={experiment}", f"controller={controller}"])
     validate(cfg)
-    assert cfg.experiment == experiment and len(cfg.eval.seeds) >= 3 and cfg.eval.n_runs >= 32
+    assert cfg.experiment == experiment and cfg.eval.n_runs * len(cfg.eval.seeds) >= 64  # initial conditions/point
+
+
+SWEEPS = {  # experiment: what every point of its sweep must be
+    "fig10a": {"controller.name": "gpmpc", "controller.mpc.nu": 1.0},
+    "fig10b": {"controller.name": "gpmpc", "data.n_train": 200},
+    "theorem1": {"controller.name": "gpmpc"},
+}
+
+
+@pytest.mark.parametrize("experiment", sorted(SWEEPS))
+@pytest.mark.parametrize("end", [0, -1])
+def test_theorem1_sweeps_compose_at_their_grid_corners(experiment, end):
+    """Every swept key exists and validates at the first and at the last value of its grid; the points are the
+    learning controller on the Furuta composite sine, 10 s, with the Theorem 1 estimate on."""
+    from omegaconf import OmegaConf
+
+    params = compose("evaluate", overrides=[f"experiment={experiment}"], return_hydra_config=True).hydra.sweeper.params
+    point = [f"{k}={str(v).split(',')[end]}" for k, v in params.items()]
+    cfg = compose("evaluate", overrides=[f"experiment={experiment}", *point])
+    validate(cfg)
+    assert cfg.robot.name == "furuta" and cfg.trajectory._target_.endswith("CompositeSine")
+    assert cfg.eval.duration == 10.0 and cfg.eval.theorem1 and cfg.eval.n_runs * len(cfg.eval.seeds) >= 64
+    for key, want in SWEEPS[experiment].items():
+        assert OmegaConf.select(cfg, key) == want
+    for p in point:
+        key, value = p.split("=")
+        assert float(OmegaConf.select(cfg, key)) == float(value)
+    assert {"fig10a": {"data.n_train"}, "fig10b": {"controller.mpc.nu"},
+            "theorem1": {"data.n_train", "controller.mpc.nu", "data.split_seed"}}[experiment] == set(params)
