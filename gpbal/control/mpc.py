@@ -292,8 +292,15 @@ class GPMPC:
         if self.P_terminal is None:
             raise RuntimeError("GPMPC.set_terminal must be called before solve")
         B = theta0.shape[0]
-        res = batched_lbfgs(lambda f: self._cost(f, theta0, alpha0, alpha_dk, ref), dec0.reshape(B, -1),
-                            max_iter=self.s.max_iter, history=self.s.history, gtol=self.s.gtol)
+        compact = not self.s.compile  # a compiled cost keeps fixed shapes (no recompiles per subset size)
+
+        def fun(x: Tensor, rows: Tensor) -> Tensor:
+            if not compact:
+                return self._cost(x, theta0, alpha0, alpha_dk, ref)
+            return self._cost(x, theta0[rows], alpha0[rows], alpha_dk[rows], ref[rows])
+
+        res = batched_lbfgs(fun, dec0.reshape(B, -1), max_iter=self.s.max_iter, history=self.s.history,
+                            gtol=self.s.gtol, compact=compact)
         dec = res.x.reshape(B, -1, self.m)
         with torch.no_grad():  # mean only: the controller needs alpha_d and the inputs, not the covariance again
             theta, sigma, ad = self.rollout(dec, theta0, alpha_dk, with_cov=False)

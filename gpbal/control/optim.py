@@ -5,6 +5,10 @@ problem (L-BFGS's curvature pairs and line search would couple the runs), so thi
 L-BFGS history, step length and stopping state *per problem*: a batched solve of ``B`` problems equals ``B``
 separate solves. Gradients come from autograd on the sum of the per-problem costs (the problems are
 independent, so each row of the gradient is that problem's gradient).
+
+Problems that have converged, stalled, or already accepted their line-search step are not evaluated again:
+the objective is called on the rows still in play only (``compact=True``), so the closed loop pays for the
+hard problems, not for the whole batch at every backtracking step.
 """
 
 from __future__ import annotations
@@ -15,7 +19,8 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
-Objective = Callable[[Tensor], Tensor]
+#: ``fun(x, rows)``: costs (``B'``) of the ``B' x D`` points ``x``, which belong to problems ``rows`` (``B'`` indices)
+Objective = Callable[[Tensor, Tensor], Tensor]
 
 
 @dataclass
@@ -37,12 +42,23 @@ class SolveResult:
     converged: Tensor
 
 
-def _value_and_grad(fun: Objective, x: Tensor) -> tuple[Tensor, Tensor]:
+def _value_and_grad(fun: Objective, x: Tensor, rows: Tensor) -> tuple[Tensor, Tensor]:
     with torch.enable_grad():
         xr = x.detach().requires_grad_(True)
-        f = fun(xr)
+        f = fun(xr, rows)
         (g,) = torch.autograd.grad(f.sum(), xr)
     return f.detach(), g.detach()
+
+
+def _evaluate(fun: Objective, x: Tensor, mask: Tensor, compact: bool, f: Tensor, g: Tensor) -> tuple[Tensor, Tensor]:
+    """Cost and gradient at ``x`` for the problems in ``mask`` (``B``); other rows keep ``f``, ``g`` (copies)."""
+    if not compact:
+        return _value_and_grad(fun, x, torch.arange(x.shape[0]))
+    rows = mask.nonzero().squeeze(1)
+    f, g = f.clone(), g.clone()
+    if rows.numel():
+        f[rows], g[rows] = _value_and_grad(fun, x[rows], rows)
+    return f, g
 
 
 def batched_lbfgs(
@@ -54,11 +70,13 @@ def batched_lbfgs(
     ftol: float = 1e-10,
     max_linesearch: int = 12,
     c1: float = 1e-4,
+    compact: bool = True,
 ) -> SolveResult:
     """Minimise ``B`` independent objectives with L-BFGS and a per-problem Armijo backtracking line search.
 
     Args:
-        fun: maps ``B x D`` to ``B`` costs; row ``b`` of the cost may depend only on row ``b`` of the input.
+        fun: ``fun(x, rows)`` maps ``B' x D`` points of the problems ``rows`` to their ``B'`` costs; row ``b`` of
+            the cost may depend only on row ``b`` of the input.
         x0: ``B x D`` starting point (warm start).
         max_iter: iteration budget per problem.
         history: number of curvature pairs kept.
@@ -66,6 +84,8 @@ def batched_lbfgs(
         ftol: ... or once an accepted step decreases its cost by less than ``ftol * (1 + |f|)``.
         max_linesearch: halvings tried before a problem is declared stalled (it then keeps its point).
         c1: Armijo constant.
+        compact: evaluate only the problems still in play; ``False`` always passes the whole batch (fixed shapes,
+            for a compiled objective).
 
     Returns:
         :class:`SolveResult`.
@@ -74,7 +94,7 @@ def batched_lbfgs(
         raise ValueError(f"x0 must be B x D, got shape {tuple(x0.shape)}")
     B, D = x0.shape
     x = x0.detach().clone()
-    f, g = _value_and_grad(fun, x)
+    f, g = _value_and_grad(fun, x, torch.arange(B))
     S = x.new_zeros(history, B, D)
     Y = x.new_zeros(history, B, D)
     rho = x.new_zeros(history, B)
@@ -111,7 +131,7 @@ def batched_lbfgs(
         x_new, f_new, g_new = x.clone(), f.clone(), g.clone()
         for _ in range(max_linesearch):
             x_try = x + step[:, None] * d
-            f_try, g_try = _value_and_grad(fun, x_try)
+            f_try, g_try = _evaluate(fun, x_try, ~accepted, compact, f, g)
             ok = (~accepted) & torch.isfinite(f_try) & (f_try <= f + c1 * step * slope)
             x_new = torch.where(ok[:, None], x_try, x_new)
             f_new = torch.where(ok, f_try, f_new)
