@@ -142,8 +142,8 @@ def compare_casadi(n_train: int, n_problems: int, b_big: int, max_iters: list[in
             c_one.append(float(mpc.cost(dec, *args[:4])))
         res["B1_seconds"] = t_one
         res["B1_cost"] = c_one
-        # batched over the same problems, and over all b_big problems
-        for label, B in (("batched_same", n_problems), ("batched_big", b_big)):
+        # batched over the same problems, and (first budget only: it is the expensive one) over all b_big
+        for label, B in (("batched_same", n_problems), ("batched_big", b_big))[: 2 if it == max_iters[0] else 1]:
             args = (theta[:B], alpha[:B], alpha[:B], ref[:B], dec0[:B])
             t0 = time.perf_counter()
             plan = mpc_i.solve(*args)
@@ -156,11 +156,12 @@ def compare_casadi(n_train: int, n_problems: int, b_big: int, max_iters: list[in
             res[f"{label}_cost"] = [float(c) for c in cost]
             res[f"{label}_iterations_mean"] = float(plan.result.iterations.float().mean())
         res["time_ratio_ipopt_over_ours_B1"] = [a / b for a, b in zip(ipopt_s, t_one, strict=True)]
-        res["time_ratio_ipopt_over_ours_batched_big_per_problem"] = [a / res["batched_big_seconds_per_problem"]
-                                                                     for a in ipopt_s]
         res["cost_ratio_ours_over_ipopt"] = [a / b for a, b in zip(c_one, ipopt_cost, strict=True)]
-        res["cost_ratio_ours_batched_big_over_ipopt"] = [a / b for a, b in
-                                                         zip(res["batched_big_cost"], ipopt_cost, strict=True)]
+        if "batched_big_seconds" in res:
+            res["time_ratio_ipopt_over_ours_batched_big_per_problem"] = [
+                a / res["batched_big_seconds_per_problem"] for a in ipopt_s]
+            res["cost_ratio_ours_batched_big_over_ipopt"] = [a / b for a, b in
+                                                             zip(res["batched_big_cost"], ipopt_cost, strict=True)]
         res["max_rel_diff_cost_B1_vs_batched"] = max(abs(a - b) / abs(b) for a, b in
                                                      zip(c_one, res["batched_same_cost"], strict=True))
         out["ours"][f"max_iter_{it}"] = res
@@ -219,6 +220,7 @@ def main() -> None:
         out["ours"] = mpc_solve.run(args.batches, args.n_train, args.max_iter, args.repeats, 0, args.threads,
                                     args.variance, True, args.peak_size, peaks=out["peak"])
     out["load_average_end"] = load_average()
+    out["peak_end"] = machine_peaks(tuple(sorted({1, args.threads, os.cpu_count() or 1})), n=args.peak_size)
     text = json.dumps(out, indent=1)
     if args.out is not None:
         args.out.parent.mkdir(parents=True, exist_ok=True)
