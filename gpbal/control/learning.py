@@ -83,6 +83,7 @@ class LearningController(Controller):
             "mpc_grad_norm": r.grad_norm,
             "mpc_iterations": r.iterations.to(y.dtype),
             "mpc_converged": r.converged.to(y.dtype),
+            "mpc_evaluations": torch.full((B,), r.evaluations / B, dtype=y.dtype),
             "solve_time_s": torch.full((B,), solve_time, dtype=y.dtype),
         }
         return ControlOutput(u=u, alpha_d=alpha_d_now, info=info)

@@ -33,6 +33,7 @@ class SolveResult:
         grad_norm: ``B`` final gradient norm.
         iterations: ``B`` iterations used.
         converged: ``B`` gradient norm below ``gtol`` (or relative decrease below ``ftol``).
+        evaluations: total rows the objective was evaluated on (all problems, all calls).
     """
 
     x: Tensor
@@ -40,6 +41,7 @@ class SolveResult:
     grad_norm: Tensor
     iterations: Tensor
     converged: Tensor
+    evaluations: int = 0
 
 
 def _value_and_grad(fun: Objective, x: Tensor, rows: Tensor) -> tuple[Tensor, Tensor]:
@@ -100,6 +102,7 @@ def batched_lbfgs(
     rho = x.new_zeros(history, B)
     valid = torch.zeros(history, B, dtype=torch.bool)
     gamma = torch.ones(B, dtype=x.dtype)
+    evaluations = B
     active = g.norm(dim=1) > gtol
     converged = ~active
     iterations = torch.zeros(B, dtype=torch.long)
@@ -132,6 +135,7 @@ def batched_lbfgs(
         for _ in range(max_linesearch):
             x_try = x + step[:, None] * d
             f_try, g_try = _evaluate(fun, x_try, ~accepted, compact, f, g)
+            evaluations += int((~accepted).sum()) if compact else B
             ok = (~accepted) & torch.isfinite(f_try) & (f_try <= f + c1 * step * slope)
             x_new = torch.where(ok[:, None], x_try, x_new)
             f_new = torch.where(ok, f_try, f_new)
@@ -158,4 +162,5 @@ def batched_lbfgs(
         done = moved & ((g.norm(dim=1) <= gtol) | small_decrease)
         converged = converged | done
         active = active & ~done & ~stalled
-    return SolveResult(x=x, cost=f, grad_norm=g.norm(dim=1), iterations=iterations, converged=converged)
+    return SolveResult(x=x, cost=f, grad_norm=g.norm(dim=1), iterations=iterations, converged=converged,
+                       evaluations=evaluations)

@@ -37,7 +37,9 @@ def controller_diagnostics(ro) -> dict:
         return {}
     valid = ro.valid_mask()
     out = {}
-    for key in ("mpc_cost", "mpc_grad_norm", "mpc_iterations", "mpc_converged", "sigma_alpha"):
+    for key in ("mpc_cost", "mpc_grad_norm", "mpc_iterations", "mpc_converged", "mpc_evaluations", "sigma_alpha"):
+        if key not in ro.info:
+            continue
         v = ro.info[key].reshape(*valid.shape, -1).max(-1)[valid]
         out[key] = {"mean": float(v.mean()), "median": float(np.median(v)), "p95": float(np.percentile(v, 95))}
     st = ro.info["solve_time_s"][:, :, ...].reshape(*valid.shape, -1)[0, :, 0]
