@@ -18,6 +18,17 @@ from torch import Tensor
 from gpbal.robots.base import DynamicsModel, InputFrame
 
 
+def _perturbed(z: Tensor, k: int, h: float) -> Tensor:
+    """``2k x ... x d``: ``z + h e_i`` for the first ``k`` columns, then ``z - h e_i``."""
+    step = h * torch.eye(k, z.shape[-1], dtype=z.dtype, device=z.device).reshape(k, *([1] * (z.dim() - 1)), -1)
+    return torch.cat([z + step, z - step])
+
+
+def _central_difference(values: Tensor, k: int, h: float) -> Tensor:
+    """``... x p x k`` derivatives from ``2k x ... x p`` values at :func:`_perturbed` points."""
+    return ((values[:k] - values[k:]) / (2 * h)).movedim(0, -1)
+
+
 class ControlModel(abc.ABC):
     """``gp_theta`` (theta2_dot) and ``gp_alpha`` (kappa_alpha) on full inputs ``z``."""
 
@@ -37,12 +48,8 @@ class ControlModel(abc.ABC):
         float64 for these smooth models); GP models override it with the closed form.
         """
         mean, cov = self.theta_accel(z)
-        cols = []
-        for i in range(2 * self.m):
-            dz = torch.zeros_like(z)
-            dz[..., i] = h
-            cols.append((self.theta_accel(z + dz)[0] - self.theta_accel(z - dz)[0]) / (2 * h))
-        return mean, cov, torch.stack(cols, dim=-1)
+        zs = _perturbed(z, 2 * self.m, h)
+        return mean, cov, _central_difference(self.theta_accel(zs)[0], 2 * self.m, h)
 
     @abc.abstractmethod
     def kappa(self, z: Tensor) -> tuple[Tensor, Tensor]:
@@ -118,21 +125,16 @@ class GPControlModel(ControlModel):
         # World mean = R(z) mu_f(T(z)). The GP part has a closed-form Jacobian; only the cheap frame maps T and
         # R are differenced, with mu_f linearised around T(z): mu_f(T(z +- h e_i)) ~ mu_f + J_f (T(z +- h e_i) -
         # T(z)). The second-order terms cancel in the central difference, so the error stays O(h^2) while the
-        # GP is queried once instead of 1 + 4m times (the generic fallback in ControlModel).
+        # GP is queried once instead of 1 + 4m times (the generic fallback in ControlModel). All 4m perturbed
+        # points go through the frame maps as one stacked batch: one set of small ops, not 4m of them.
         zf = self._frame(z)
         mean_f, var_f, jac_f = self.gp_theta.predict_with_jacobian(zf[..., self.idx_theta])
-        cols = []
-        for i in range(2 * self.m):
-            dz = torch.zeros_like(z)
-            dz[..., i] = h
-            side = []
-            for zs in (z + dz, z - dz):
-                dzf = (self._frame(zs) - zf)[..., self.idx_theta]
-                side.append(self.frame.theta_from_frame(zs, mean_f + (jac_f @ dzf.unsqueeze(-1)).squeeze(-1),
-                                                        var_f)[0])
-            cols.append((side[0] - side[1]) / (2 * h))
+        zs = _perturbed(z, 2 * self.m, h)  # 4m x ... x d
+        dzf = (self._frame(zs) - zf)[..., self.idx_theta]
+        mean_s = mean_f + (jac_f @ dzf.unsqueeze(-1)).squeeze(-1)
+        world = self.frame.theta_from_frame(zs, mean_s, var_f.expand_as(mean_s))[0]
         mean, cov = self.frame.theta_from_frame(z, mean_f, var_f)
-        return mean, cov, torch.stack(cols, dim=-1)
+        return mean, cov, _central_difference(world, 2 * self.m, h)
 
     def kappa(self, z: Tensor) -> tuple[Tensor, Tensor]:
         return self.gp_alpha(self._frame(z)[..., self.idx_alpha])
