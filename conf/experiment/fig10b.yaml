@@ -5,9 +5,10 @@
 #                                                     smallest nu with falls; fig10_contours.png)
 # Paper: nu = 0 large errors, nu = 10 best, 40/60 similar or slightly worse, > 80 fails to balance; the mean
 # Sigma_alpha falls as nu grows. One GP (N = 200, cached once) serves every point. 64 initial conditions/point.
-# Measured (2 runs x 1 s, N = 200): ||Sigma_alpha|| ~ 2e-4 against an MPC cost ~ 1e3, so the paper's nu <= 100
-# moves the closed loop by < 1e-6 relative (even nu = 1e5 by ~0.1 %); to see a trade-off here widen the grid,
-# e.g. controller.mpc.nu=0.0,1e3,1e4,1e5,1e6,1e7 on the command line.
+# Departure: the grid is log-spaced, not the paper's 0..100. Measured (2 runs x 1 s, N = 200): ||Sigma_alpha|| ~ 2e-4
+# (rad/s^2)^2 against an MPC cost ~ 1e3 (the simulated data are far less noisy than the hardware's), so nu <= 100
+# moves the closed loop by < 1e-6 relative (nu = 1e5 by ~0.1 %). The paper's grid is one override away:
+#   controller.mpc.nu=0.0,10.0,40.0,60.0,80.0,100.0
 defaults:
   - override /robot: furuta
   - override /controller: gpmpc
@@ -23,4 +24,4 @@ eval:
 hydra:
   sweeper:
     params:
-      controller.mpc.nu: 0.0,10.0,40.0,60.0,80.0,100.0
+      controller.mpc.nu: 0.0,1.0e5,1.0e6,1.0e7,1.0e8,1.0e9
