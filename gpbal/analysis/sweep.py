@@ -103,7 +103,9 @@ def load_point(root: str, res: dict, scales: tuple[float, float] | None = None) 
     info = res.get("controller_info") or {}
     notes = []
     n_train = info.get("n_train")  # present exactly when the controller's model is a trained GP
-    nu = _select(cfg, "controller.mpc.nu") if cfg is not None else None
+    nu = (info.get("mpc") or {}).get("nu")  # written by the pipeline since session 2
+    if nu is None and cfg is not None:
+        nu = _select(cfg, "controller.mpc.nu")
     if n_train is not None and cfg is not None:
         want = _select(cfg, "data.n_train")
         if want is not None and int(want) != int(n_train):  # checkpoint=PATH: the GP's own N is the truth
@@ -113,10 +115,11 @@ def load_point(root: str, res: dict, scales: tuple[float, float] | None = None) 
     pr = res["per_run"]
     failed = np.asarray(pr["failed"], dtype=bool)
     e_ss = np.where(failed, np.inf, _floats(pr["e_ss"]))
-    frac = _select(cfg, "eval.steady_fraction") if cfg is not None else None
+    frac = res.get("steady_fraction", _select(cfg, "eval.steady_fraction") if cfg is not None else None)
     p = Point(dir=res["_dir"], results=res, n_train=None if n_train is None else int(n_train),
               nu=None if nu is None else float(nu),
-              split_seed=_select(cfg, "data.split_seed") if cfg is not None and n_train is not None else None,
+              split_seed=(info.get("data") or {}).get(
+                  "split_seed", _select(cfg, "data.split_seed") if cfg is not None and n_train is not None else None),
               e_ss=e_ss, failed=failed, steady_fraction=float(frac) if frac is not None else 0.25, notes=notes)
     npz = os.path.join(path, "rollouts.npz")
     if os.path.exists(npz):

@@ -99,4 +99,9 @@ def build_controller(cfg: DictConfig, robot: Robot) -> tuple[Controller, dict]:
         robust = robust_term_for(model, settings, cfg.controller.robust, robot, ga.train_x, ga.train_y)
         info["robust"] = {"beta": robust.beta, "c2": robust.c[2], "lambda_min_a_kappa": robust.lam,
                           "xi": robust.xi}
+    # what the analysis of a sweep needs without the Hydra config beside it (gpbal.analysis)
+    info["mpc"] = {"nu": settings.nu, "horizon": settings.horizon, "max_iter": settings.max_iter}
+    if cfg.controller.model != "oracle":
+        info["data"] = {"n_train": int(cfg.data.n_train), "seed": int(cfg.data.seed),
+                        "split_seed": int(cfg.data.split_seed)}
     return LearningController(model, settings, robust=robust), info

@@ -90,6 +90,7 @@ def run_evaluate(cfg: DictConfig, out_dir: str) -> dict:
                    "control_step_ms": 1e3 * wall / ro.t.size},
         "controller_info": controller_info,
         "duration_s": ev.duration,
+        "steady_fraction": ev.steady_fraction,
         "dt": sim.dt,
     }
     results.update(controller_diagnostics(ro))
