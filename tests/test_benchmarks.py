@@ -63,7 +63,7 @@ def test_analytic_matches_measured(model, lowrank):
     """Default MPC (covariance, nu-term): analytic vs the executed count, forward and backward."""
     if lowrank:
         for gp in (model.gp_theta, model.gp_alpha):
-            gp.use_lowrank_variance(1e-2)
+            gp.use_lowrank_variance(1e-2, n_check=200)
     mpc = make(model)
     theta, alpha, ref, dec = problem()
     with torch.enable_grad():
