@@ -185,3 +185,21 @@ def test_heading_frame_jacobian_equals_differences_of_the_full_model():
     assert torch.allclose(mean, mean_ref) and torch.allclose(cov, cov_ref)
     assert jac.shape == (5, 2, 4)
     assert torch.allclose(jac, jac_ref, atol=1e-7, rtol=1e-6), (jac - jac_ref).abs().max()
+
+
+def test_mean_only_model_call_equals_the_full_one():
+    """theta_accel_mean (no variance work) returns the same mean as theta_accel, with and without a frame."""
+    from gpbal.control.models import GPControlModel
+    from gpbal.gp import TrainedGP
+    from gpbal.robots.bikebot import HeadingFrame
+
+    g = torch.Generator().manual_seed(1)
+    z_names = ["X", "Y", "X_dot", "Y_dot", "phi", "phi_dot", "phi_ddot", "v_dot"]
+    x = torch.randn(40, 6, generator=g, dtype=torch.float64)
+    yt = torch.stack([x[:, 1] + x[:, 2], x[:, 0] * x[:, 3]], 1)
+    gp_t = TrainedGP.from_hyperparameters(x, yt, z_names[2:], ["a", "b"], torch.ones(6), torch.ones(2), 1e-3)
+    gp_a = TrainedGP.from_hyperparameters(x, x[:, 2:3], z_names[2:], ["k"], torch.ones(6), torch.ones(1), 1e-3)
+    z = torch.randn(3, 8, generator=g, dtype=torch.float64)
+    for frame in (None, HeadingFrame()):
+        model = GPControlModel(gp_t.predictor(), gp_a.predictor(), z_names, 2, 1, frame=frame)
+        torch.testing.assert_close(model.theta_accel_mean(z), model.theta_accel(z)[0])

@@ -41,6 +41,10 @@ class ControlModel(abc.ABC):
     def theta_accel(self, z: Tensor) -> tuple[Tensor, Tensor]:
         """Mean ``... x m`` and covariance ``... x m x m`` of ``theta2_dot`` at ``z`` (``... x (3m+2n)``)."""
 
+    def theta_accel_mean(self, z: Tensor) -> Tensor:
+        """Mean ``... x m`` only (the MPC's mean-only rollouts); GP models skip the variance."""
+        return self.theta_accel(z)[0]
+
     def theta_accel_jac(self, z: Tensor, h: float = 1e-5) -> tuple[Tensor, Tensor, Tensor]:
         """Mean, covariance and ``d mean / d theta`` (``... x m x 2m``).
 
@@ -115,6 +119,12 @@ class GPControlModel(ControlModel):
         if self.frame is not None:
             return self.frame.theta_from_frame(z, mean, var)
         return mean, torch.diag_embed(var)
+
+    def theta_accel_mean(self, z: Tensor) -> Tensor:
+        mean = self.gp_theta.mean(self._frame(z)[..., self.idx_theta])
+        if self.frame is not None:
+            return self.frame.theta_from_frame(z, mean, torch.zeros_like(mean))[0]
+        return mean
 
     def theta_accel_jac(self, z: Tensor, h: float = 1e-5) -> tuple[Tensor, Tensor, Tensor]:
         if self.frame is None:

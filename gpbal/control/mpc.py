@@ -239,7 +239,7 @@ class GPMPC:
                     A = self.Fm + self.Gm @ J
                     sig = A @ sig @ A.mT + self.Gm @ cov_gp @ self.Gm.T
             else:
-                acc, _ = self.model.theta_accel(z)
+                acc = self.model.theta_accel_mean(z)
             mu = mu @ self.Fm.T + acc @ self.Gm.T
             ad = ad @ self.Fn.T + w @ self.Gn.T
             mus.append(mu)

@@ -63,6 +63,7 @@ class _SEQuery(torch.autograd.Function):
         else:
             factor, var = None, None
         ctx.save_for_backward(s, train, alpha, k, mu, chol, basis, factor)
+        ctx.set_materialize_grads(False)  # an unused output (e.g. the variance) must cost nothing backward
         ctx.want = (want_jac, want_var)
         return mu, jac, var
 
@@ -72,6 +73,8 @@ class _SEQuery(torch.autograd.Function):
         s, train, alpha, k, mu, chol, basis, factor = ctx.saved_tensors
         want_jac, want_var = ctx.want
         a = alpha.unsqueeze(1)  # p x 1 x N
+        if g_mu is None and g_jac is None and g_var is None:
+            return (None,) * 9
         coef = torch.zeros_like(k) if g_mu is None else g_mu.unsqueeze(-1) * a
         if want_jac and g_jac is not None:
             coef = coef + a * (torch.bmm(g_jac, train.mT) - (g_jac * s).sum(-1, keepdim=True))
