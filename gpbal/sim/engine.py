@@ -7,7 +7,9 @@ the fall, it receives no further input, and it is reported in ``failed`` (and ke
 
 from __future__ import annotations
 
+import logging
 import math
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -20,6 +22,8 @@ from gpbal.robots.base import Robot
 from gpbal.sim.integrators import rk4_step
 from gpbal.sim.sensors import Sensor
 from gpbal.trajectories import Trajectory
+
+log = logging.getLogger(__name__)
 
 
 @dataclass
@@ -124,7 +128,12 @@ def simulate(
     rec: dict[str, list[Tensor]] = {k: [] for k in ("state", "measured", "ref", "ref_acc", "alpha_d", "u")}
     info: dict[str, list[Tensor]] = {}
     times = torch.arange(n_steps, dtype=s.dtype) * dt
+    t_start = time.perf_counter()
     for k in tqdm(range(n_steps), desc=desc, disable=not progress, leave=False, mininterval=1.0):
+        if not progress and k and k % max(1, n_steps // 10) == 0:  # sweeps log instead of drawing a bar
+            spent = time.perf_counter() - t_start
+            log.info("%s: step %d/%d, %.0f s elapsed, ~%.0f s left", desc or "simulate", k, n_steps, spent,
+                     spent * (n_steps - k) / k)
         t = float(times[k])
         if k > 0:
             y = sensor(x)
