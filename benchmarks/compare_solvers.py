@@ -35,21 +35,12 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import mpc_solve  # noqa: E402
 from flops import GPShape, count_flops, load_average, machine_peaks, mpc_cost_flops  # noqa: E402
+from gp_predict import median_seconds  # noqa: E402
 
 from gpbal.control.mpc import MPCSettings  # noqa: E402
 from gpbal.robots.furuta import Furuta  # noqa: E402
 
 EXACT_SIZE = 10**9
-
-
-def median_seconds(fn, repeats: int) -> float:
-    fn()  # warm-up (GPyTorch builds its caches on the first call)
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times)
 
 
 def held_out_queries(test, names: list[str], Q: int, seed: int = 0) -> torch.Tensor:

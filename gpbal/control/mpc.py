@@ -138,8 +138,8 @@ class Plan:
     Attributes:
         w: ``B x (H+1) x n``; u_f: ``B x (H+1) x (m-n)``.
         alpha_d: ``B x (H+2) x 2n`` planned balance profile (index 0 is ``alpha_dk``).
-        theta: ``B x (H+2) x 2m`` predicted mean; sigma: ``B x (H+2) x 2m x 2m`` zeros (the covariance enters the
-            solver's cost but is not recomputed for the returned plan: it would cost a full variance pass per step).
+        theta: ``B x (H+2) x 2m`` predicted mean (the covariance enters the solver's cost but is not recomputed for
+            the returned plan: it would cost a full variance pass per control step).
         result: per-problem solver diagnostics.
     """
 
@@ -147,7 +147,6 @@ class Plan:
     u_f: Tensor
     alpha_d: Tensor
     theta: Tensor
-    sigma: Tensor
     result: SolveResult
 
 
@@ -292,17 +291,11 @@ class GPMPC:
         if self.P_terminal is None:
             raise RuntimeError("GPMPC.set_terminal must be called before solve")
         B = theta0.shape[0]
-        compact = not self.s.compile  # a compiled cost keeps fixed shapes (no recompiles per subset size)
-
-        def fun(x: Tensor, rows: Tensor) -> Tensor:
-            if not compact:
-                return self._cost(x, theta0, alpha0, alpha_dk, ref)
-            return self._cost(x, theta0[rows], alpha0[rows], alpha_dk[rows], ref[rows])
-
-        res = batched_lbfgs(fun, dec0.reshape(B, -1), max_iter=self.s.max_iter, history=self.s.history,
-                            gtol=self.s.gtol, compact=compact)
+        res = batched_lbfgs(lambda x, rows: self._cost(x, theta0[rows], alpha0[rows], alpha_dk[rows], ref[rows]),
+                            dec0.reshape(B, -1), max_iter=self.s.max_iter, history=self.s.history,
+                            gtol=self.s.gtol,
+                            compact=not self.s.compile)  # a compiled cost keeps fixed shapes (no recompiles)
         dec = res.x.reshape(B, -1, self.m)
         with torch.no_grad():  # mean only: the controller needs alpha_d and the inputs, not the covariance again
-            theta, sigma, ad = self.rollout(dec, theta0, alpha_dk, with_cov=False)
-        return Plan(w=dec[..., : self.n], u_f=dec[..., self.n :], alpha_d=ad, theta=theta, sigma=sigma,
-                    result=res)
+            theta, _, ad = self.rollout(dec, theta0, alpha_dk, with_cov=False)
+        return Plan(w=dec[..., : self.n], u_f=dec[..., self.n :], alpha_d=ad, theta=theta, result=res)

@@ -52,15 +52,17 @@ def _value_and_grad(fun: Objective, x: Tensor, rows: Tensor) -> tuple[Tensor, Te
     return f.detach(), g.detach()
 
 
-def _evaluate(fun: Objective, x: Tensor, mask: Tensor, compact: bool, f: Tensor, g: Tensor) -> tuple[Tensor, Tensor]:
-    """Cost and gradient at ``x`` for the problems in ``mask`` (``B``); other rows keep ``f``, ``g`` (copies)."""
+def _evaluate(fun: Objective, x: Tensor, mask: Tensor, compact: bool, f: Tensor,
+              g: Tensor) -> tuple[Tensor, Tensor, int]:
+    """Cost, gradient and rows evaluated at ``x`` for the problems in ``mask`` (``B``); with ``compact`` the other
+    rows keep ``f``, ``g`` (copies), without it the whole batch is evaluated."""
     if not compact:
-        return _value_and_grad(fun, x, torch.arange(x.shape[0]))
+        return (*_value_and_grad(fun, x, torch.arange(x.shape[0])), x.shape[0])
     rows = mask.nonzero().squeeze(1)
     f, g = f.clone(), g.clone()
     if rows.numel():
         f[rows], g[rows] = _value_and_grad(fun, x[rows], rows)
-    return f, g
+    return f, g, int(rows.numel())
 
 
 def batched_lbfgs(
@@ -134,8 +136,8 @@ def batched_lbfgs(
         x_new, f_new, g_new = x.clone(), f.clone(), g.clone()
         for _ in range(max_linesearch):
             x_try = x + step[:, None] * d
-            f_try, g_try = _evaluate(fun, x_try, ~accepted, compact, f, g)
-            evaluations += int((~accepted).sum()) if compact else B
+            f_try, g_try, n_rows = _evaluate(fun, x_try, ~accepted, compact, f, g)
+            evaluations += n_rows
             ok = (~accepted) & torch.isfinite(f_try) & (f_try <= f + c1 * step * slope)
             x_new = torch.where(ok[:, None], x_try, x_new)
             f_new = torch.where(ok, f_try, f_new)

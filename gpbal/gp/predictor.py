@@ -184,8 +184,12 @@ class GPPredictor(nn.Module):
 
     def _variance(self, k: Tensor, include_noise: bool) -> Tensor:
         """``p x Q`` variance (standardised units) from the kernel block (low rank when the basis is set)."""
-        reduced, _ = se_reduced(k, self.var_basis, self.chol)
-        var = (self.outputscale.unsqueeze(-1) - reduced).clamp_min(0.0)
+        return self._latent_to_var(self.outputscale.unsqueeze(-1) - se_reduced(k, self.var_basis, self.chol)[0],
+                                   include_noise)
+
+    def _latent_to_var(self, latent: Tensor, include_noise: bool) -> Tensor:
+        """``p x Q`` ``s_f - k^T (K + s^2 I)^-1 k`` -> variance clamped at 0, plus the noise if asked."""
+        var = latent.clamp_min(0.0)
         return var + self.noise.unsqueeze(-1) if include_noise else var
 
     def _query(self, x: Tensor, want_jac: bool, want_var: bool,
@@ -193,14 +197,12 @@ class GPPredictor(nn.Module):
         """Raw-unit mean ``... x p``, Jacobian ``... x p x d`` and variance ``... x p`` (None when not wanted)
         through the fused query of :mod:`gpbal.gp.se_query` (hand-derived backward)."""
         s, batch = self._scaled(x)
-        mu, jac, reduced = se_query(s, self.train_scaled, self.train_sq, self.alpha, self.outputscale, self.chol,
+        mu, jac, latent = se_query(s, self.train_scaled, self.train_sq, self.alpha, self.outputscale, self.chol,
                                     self.var_basis, want_jac, want_var)
         mean = self._out(mu, batch) * self.y_std + self.y_mean
         var = None
         if want_var:
-            var = reduced.clamp_min(0.0)
-            var = var + self.noise.unsqueeze(-1) if include_noise else var
-            var = self._out(var, batch) * self.y_std.pow(2)
+            var = self._out(self._latent_to_var(latent, include_noise), batch) * self.y_std.pow(2)
         if want_jac:
             jac = (jac * (self.query_scale.unsqueeze(1) * self.y_std.reshape(-1, 1, 1))).transpose(0, 1)
             jac = jac.reshape(*batch, self.num_outputs, self.num_inputs)
