@@ -63,22 +63,21 @@ class _SEQuery(torch.autograd.Function):
         else:
             factor, var = None, None
         ctx.save_for_backward(s, train, alpha, k, mu, chol, basis, factor)
-        ctx.set_materialize_grads(False)  # an unused output (e.g. the variance) must cost nothing backward
-        ctx.want = (want_jac, want_var)
+        # an output not computed or not used (e.g. the variance) arrives as None and costs nothing backward
+        ctx.set_materialize_grads(False)
         return mu, jac, var
 
     @staticmethod
     @once_differentiable
     def backward(ctx, g_mu, g_jac, g_var):
         s, train, alpha, k, mu, chol, basis, factor = ctx.saved_tensors
-        want_jac, want_var = ctx.want
-        a = alpha.unsqueeze(1)  # p x 1 x N
         if g_mu is None and g_jac is None and g_var is None:
             return (None,) * 9
+        a = alpha.unsqueeze(1)  # p x 1 x N
         coef = torch.zeros_like(k) if g_mu is None else g_mu.unsqueeze(-1) * a
-        if want_jac and g_jac is not None:
+        if g_jac is not None:
             coef = coef + a * (torch.bmm(g_jac, train.mT) - (g_jac * s).sum(-1, keepdim=True))
-        if want_var and g_var is not None:
+        if g_var is not None:
             if basis is not None:
                 back = factor @ basis.mT  # p x Q x N: W W^T k
             else:
@@ -86,7 +85,7 @@ class _SEQuery(torch.autograd.Function):
             coef = coef - 2.0 * g_var.unsqueeze(-1) * back
         ck = coef * k
         grad_s = torch.bmm(ck, train) - ck.sum(-1, keepdim=True) * s
-        if want_jac and g_jac is not None:
+        if g_jac is not None:
             grad_s = grad_s - mu.unsqueeze(-1) * g_jac
         return grad_s, None, None, None, None, None, None, None, None
 
