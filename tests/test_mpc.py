@@ -203,3 +203,93 @@ def test_mean_only_model_call_equals_the_full_one():
     for frame in (None, HeadingFrame()):
         model = GPControlModel(gp_t.predictor(), gp_a.predictor(), z_names, 2, 1, frame=frame)
         torch.testing.assert_close(model.theta_accel_mean(z), model.theta_accel(z)[0])
+
+
+@pytest.mark.parametrize("alpha_d_max, input_bound", [(100.0, 0.0), (0.01, 0.0), (100.0, 0.5)])
+def test_gauss_newton_matrix_is_the_hessian_of_a_linear_quadratic_problem(alpha_d_max, input_bound):
+    """With a linear model every cost term is quadratic in the decisions (the soft bounds piecewise so), so
+    ``2 J^T W J`` is the exact Hessian of the cost, bounds active or not."""
+    torch.set_default_dtype(torch.float64)
+    mpc = GPMPC(LinearModel(), settings(alpha_d_max=alpha_d_max, input_bound=input_bound), DT,
+                u_low=torch.tensor([-0.8]), u_high=torch.tensor([1.2]))
+    mpc.set_terminal(torch.zeros(5))
+    g = torch.Generator().manual_seed(0)
+    th, al = torch.randn(2, 2, generator=g), 0.1 * torch.randn(2, 2, generator=g)
+    ref, x = torch.randn(2, 12, 2, generator=g), torch.randn(2, 11, generator=g)
+    Hgn = mpc.gauss_newton_matrix(x, th, al, al, ref)
+    if input_bound:  # the bound on u_d = v + kappa is active on some steps (kappa = 0 here: u_d = w)
+        assert bool((x.abs() > 0.5).any())
+    for b in range(2):
+        def cost(v, b=b):
+            return mpc.cost(v[None], th[b : b + 1], al[b : b + 1], al[b : b + 1], ref[b : b + 1]).sum()
+
+        torch.testing.assert_close(Hgn[b], torch.autograd.functional.hessian(cost, x[b]), rtol=1e-9, atol=1e-9)
+
+
+def test_gauss_newton_reaches_riccati_optimum_in_one_step():
+    """On the LQ problem the Gauss-Newton step is the Newton step: one iteration lands on the optimum that
+    L-BFGS reaches after many."""
+    model = LinearModel()
+    x0 = torch.tensor([[0.3, -0.2, 0.05, 0.1]])
+    out = {}
+    for solver in ("gauss_newton", "lbfgs"):
+        mpc = GPMPC(model, settings(solver=solver), DT)
+        mpc.set_terminal(torch.zeros(5))
+        out[solver] = mpc.solve(x0[:, :2], x0[:, 2:], x0[:, 2:], torch.zeros(1, 12, 2), torch.zeros(1, 11, 1)).result
+    gn, lb = out["gauss_newton"], out["lbfgs"]
+    assert int(gn.iterations[0]) == 1 and bool(gn.converged[0])
+    torch.testing.assert_close(gn.cost, lb.cost, rtol=1e-9, atol=0)
+    assert gn.evaluations < lb.evaluations
+
+
+def test_gauss_newton_matrix_matches_the_jacobian_of_the_rollout_on_a_gp(gp_model):
+    """On a nonlinear (GP) model the matrix is ``2 J^T W J`` with ``J`` the rollout's Jacobian: compare against
+    autograd's Jacobian of the mean-path residuals, including the implied-input bound (active on some steps)."""
+    s = settings(horizon=5, covariance=False, alpha_d_max=100.0, input_bound=0.5)
+    mpc = GPMPC(gp_model, s, DT, u_low=torch.tensor([-1.0]), u_high=torch.tensor([1.0]))
+    mpc.set_terminal(torch.zeros(5))
+    g = torch.Generator().manual_seed(4)
+    th, ad = 0.3 * torch.randn(1, 2, generator=g), 0.1 * torch.randn(1, 2, generator=g)
+    ref, x = 0.2 * torch.randn(1, 7, 2, generator=g), torch.randn(1, 6, generator=g)
+    P = mpc.P_terminal
+    L = torch.linalg.cholesky(P)
+
+    def residuals(v):
+        theta, _, adp = mpc.rollout(v.reshape(1, -1, 1), th, ad, with_cov=False)
+        e = theta - ref
+        q1 = torch.sqrt(torch.diagonal(mpc.Q1))
+        qa = torch.sqrt(torch.diagonal(mpc.Qa))
+        z_end = torch.cat([e[0, -1], adp[0, -1]])
+        dec = v.reshape(1, -1, 1)
+        z = torch.cat([mpc._first_input(dec, th, ad, ad)[:, None],
+                       torch.cat([theta[:, 1:-1], adp[:, 1:-1], dec[:, 1:]], dim=-1)], dim=1)
+        u = z[..., 4:5] + gp_model.kappa_mean(z)  # u_d = v + mu_alpha (16)
+        return torch.cat([(q1 * e[0, 1:-1]).flatten(), (qa * adp[0, 1:-1]).flatten(), s.r_w**0.5 * v,
+                          L.mT @ z_end, s.input_weight**0.5 * mpc._input_excess(u).flatten()])
+
+    J = torch.autograd.functional.jacobian(residuals, x[0])
+    assert int((residuals(x[0])[-6:] > 0).sum()) >= 2
+    torch.testing.assert_close(mpc.gauss_newton_matrix(x, th, ad, ad, ref)[0], 2 * J.T @ J, rtol=1e-6, atol=1e-6)
+
+
+def test_full_mean_jacobian_matches_differences_with_a_heading_frame():
+    """``mean_jacobian`` (closed-form GP part, differenced frame maps) equals differences of the whole model in
+    every column of z."""
+    from gpbal.control.models import ControlModel
+    from gpbal.robots.bikebot import HeadingFrame
+
+    g = torch.Generator().manual_seed(5)
+    z_names = ["X", "Y", "X_dot", "Y_dot", "phi", "phi_dot", "phi_ddot", "v_dot"]
+    x = torch.randn(50, 6, generator=g, dtype=torch.float64)
+    x[:, 0] += 2.0
+    yt = torch.stack([torch.sin(x[:, 1]) + x[:, 2], x[:, 0] * x[:, 3]], 1)
+    gp_t = TrainedGP.from_hyperparameters(x, yt, z_names[2:], ["a_t", "a_n"], torch.ones(6), torch.ones(2), 1e-3)
+    gp_a = TrainedGP.from_hyperparameters(x, x[:, 2:3], z_names[2:], ["k"], torch.ones(6), torch.ones(1), 1e-3)
+    model = GPControlModel(gp_t.predictor(), gp_a.predictor(), z_names, 2, 1, frame=HeadingFrame())
+    z = torch.randn(4, 8, generator=g, dtype=torch.float64)
+    z[:, 2] += 2.0
+    mean, jac = model.mean_jacobian(z)
+    mean_ref, jac_ref = ControlModel.mean_jacobian(model, z)
+    torch.testing.assert_close(mean, mean_ref)
+    assert jac.shape == (4, 2, 8)
+    torch.testing.assert_close(jac, jac_ref, atol=1e-7, rtol=1e-6)

@@ -16,6 +16,7 @@ mpc:
   terminal: riccati  # riccati (extended-state DARE, Lemma 3) | given (q3 on e_theta)
   covariance: true   # propagate (27b) and add tr(Q Sigma)
   alpha_d_max: ${robot.mpc.alpha_d_max}
+  input_bound: ${robot.mpc.input_bound}  # fraction of the actuator limits the plan's u_d, u_f should stay in
   max_iter: 15       # 15 vs 30 warm-started L-BFGS iterations: identical closed loop (3.713 vs 3.710 deg,
                      # 0.292 deg; Furuta nominal, 4 runs x 10 s) at 2.6x less time (with variance: lowrank)
   k_p: 5.0           # paper: k_p = k_d = 5, eps = 0.1

@@ -18,3 +18,6 @@ mpc:
   r_w: 1.0
   r_uf: 1.0
   alpha_d_max: 0.25
+  # Soft bound on the steering and drive the plan implies, at 80 % of the limits: without it the MPC plans
+  # circle transients (slow down and lean ~10 deg) that 0.6 rad of steering cannot hold, 22/96 oracle falls.
+  input_bound: 0.8

@@ -47,6 +47,8 @@ class MPCWeights:
     r_w: float = 1.0
     r_uf: float = 1.0
     alpha_d_max: float = 0.5
+    #: soft bound on the plan's implied inputs as a fraction of the actuator limits (0: off), see MPCSettings
+    input_bound: float = 0.0
 
 
 @dataclass

@@ -41,7 +41,8 @@ class LearningController(Controller):
             raise ValueError(f"model is for m={self.model.m}, n={self.model.n}; robot {robot.name} has "
                              f"m={robot.m}, n={robot.n}")
         self.robot, self.trajectory, self.dt = robot, trajectory, dt
-        self.mpc = GPMPC(self.model, self.settings, dt, terminal_frame=robot.error_frame)
+        self.mpc = GPMPC(self.model, self.settings, dt, terminal_frame=robot.error_frame, u_low=robot.u_low,
+                         u_high=robot.u_high)
         m, n = robot.m, robot.n
         ref0 = trajectory(torch.zeros(1, 1, dtype=y0.dtype))
         z_lin = torch.cat([ref0.pos[0, 0], ref0.vel[0, 0], torch.zeros(3 * n + m - n, dtype=y0.dtype)])

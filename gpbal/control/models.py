@@ -55,9 +55,29 @@ class ControlModel(abc.ABC):
         zs = _perturbed(z, 2 * self.m, h)
         return mean, cov, _central_difference(self.theta_accel(zs)[0], 2 * self.m, h)
 
+    def mean_jacobian(self, z: Tensor, h: float = 1e-5) -> tuple[Tensor, Tensor]:
+        """Mean ``... x m`` and its Jacobian in every column of ``z``, ``... x m x (3m+2n)`` (no variance).
+
+        The Gauss-Newton MPC linearises the whole rollout with it. The default differences every column
+        (``O(h^2)``); GP models override it with the closed form.
+        """
+        d = z.shape[-1]
+        values = self.theta_accel_mean(torch.cat([z[None], _perturbed(z, d, h)]))
+        return values[0], _central_difference(values[1:], d, h)
+
     @abc.abstractmethod
     def kappa(self, z: Tensor) -> tuple[Tensor, Tensor]:
         """Mean and variance (each ``... x n``) of ``kappa_alpha`` at ``z``."""
+
+    def kappa_mean(self, z: Tensor) -> Tensor:
+        """Mean ``... x n`` of ``kappa_alpha`` only (the MPC's implied-input bound)."""
+        return self.kappa(z)[0]
+
+    def kappa_mean_jacobian(self, z: Tensor, h: float = 1e-5) -> tuple[Tensor, Tensor]:
+        """Mean ``... x n`` of ``kappa_alpha`` and its Jacobian ``... x n x (3m+2n)`` (default: differences)."""
+        d = z.shape[-1]
+        values = self.kappa_mean(torch.cat([z[None], _perturbed(z, d, h)]))
+        return values[0], _central_difference(values[1:], d, h)
 
 
 class OracleControlModel(ControlModel):
@@ -116,9 +136,7 @@ class GPControlModel(ControlModel):
 
     def theta_accel(self, z: Tensor) -> tuple[Tensor, Tensor]:
         mean, var = self.gp_theta(self._frame(z)[..., self.idx_theta])
-        if self.frame is not None:
-            return self.frame.theta_from_frame(z, mean, var)
-        return mean, torch.diag_embed(var)
+        return self._theta_world(z, mean, var)
 
     def theta_accel_mean(self, z: Tensor) -> Tensor:
         mean = self.gp_theta.mean(self._frame(z)[..., self.idx_theta])
@@ -127,24 +145,54 @@ class GPControlModel(ControlModel):
         return mean
 
     def theta_accel_jac(self, z: Tensor, h: float = 1e-5) -> tuple[Tensor, Tensor, Tensor]:
+        return self._jacobian(self.gp_theta, self.idx_theta, z, 2 * self.m, h, want_var=True, world=self._theta_world)
+
+    def mean_jacobian(self, z: Tensor, h: float = 1e-5) -> tuple[Tensor, Tensor]:
+        mean, _, jac = self._jacobian(self.gp_theta, self.idx_theta, z, z.shape[-1], h, want_var=False,
+                                      world=self._theta_world)
+        return mean, jac
+
+    def kappa_mean(self, z: Tensor) -> Tensor:
+        return self.gp_alpha.mean(self._frame(z)[..., self.idx_alpha])
+
+    def kappa_mean_jacobian(self, z: Tensor, h: float = 1e-5) -> tuple[Tensor, Tensor]:
+        mean, _, jac = self._jacobian(self.gp_alpha, self.idx_alpha, z, z.shape[-1], h, want_var=False,
+                                      world=lambda zz, mu, var: (mu, var))  # kappa_alpha is frame-invariant
+        return mean, jac
+
+    def _theta_world(self, z: Tensor, mean: Tensor, var: Tensor) -> tuple[Tensor, Tensor]:
         if self.frame is None:
-            mean, var, jac = self.gp_theta.predict_with_jacobian(z[..., self.idx_theta])
-            full = jac.new_zeros(*jac.shape[:-1], z.shape[-1])
-            full[..., self.idx_theta] = jac
-            return mean, torch.diag_embed(var), full[..., : 2 * self.m]
+            return mean, torch.diag_embed(var)
+        return self.frame.theta_from_frame(z, mean, var)
+
+    def _jacobian(self, gp, idx: Tensor, z: Tensor, k: int, h: float, want_var: bool,
+                  world) -> tuple[Tensor, Tensor | None, Tensor]:
+        """``gp``'s world-frame mean, covariance (``None`` unless ``want_var``) and ``d mean / d z[..., :k]``.
+
+        ``world(z, mean_f, var_f) -> (mean, cov)`` maps the GP's frame outputs to the world.
+        """
+        zf = self._frame(z)
+        if want_var:
+            mean_f, var_f, jac_f = gp.predict_with_jacobian(zf[..., idx])
+        else:
+            (mean_f, jac_f), var_f = gp.mean_and_jacobian(zf[..., idx]), None
+        var_w = var_f if want_var else torch.zeros_like(mean_f)
+        if self.frame is None:
+            full = jac_f.new_zeros(*jac_f.shape[:-1], z.shape[-1])
+            full[..., idx] = jac_f
+            mean, cov = world(z, mean_f, var_w)
+            return mean, cov if want_var else None, full[..., :k]
         # World mean = R(z) mu_f(T(z)). The GP part has a closed-form Jacobian; only the cheap frame maps T and
         # R are differenced, with mu_f linearised around T(z): mu_f(T(z +- h e_i)) ~ mu_f + J_f (T(z +- h e_i) -
         # T(z)). The second-order terms cancel in the central difference, so the error stays O(h^2) while the
-        # GP is queried once instead of 1 + 4m times (the generic fallback in ControlModel). All 4m perturbed
-        # points go through the frame maps as one stacked batch: one set of small ops, not 4m of them.
-        zf = self._frame(z)
-        mean_f, var_f, jac_f = self.gp_theta.predict_with_jacobian(zf[..., self.idx_theta])
-        zs = _perturbed(z, 2 * self.m, h)  # 4m x ... x d
-        dzf = (self._frame(zs) - zf)[..., self.idx_theta]
+        # GP is queried once instead of 1 + 2k times (the generic fallback in ControlModel). All 2k perturbed
+        # points go through the frame maps as one stacked batch: one set of small ops, not 2k of them.
+        zs = _perturbed(z, k, h)  # 2k x ... x d
+        dzf = (self._frame(zs) - zf)[..., idx]
         mean_s = mean_f + (jac_f @ dzf.unsqueeze(-1)).squeeze(-1)
-        world = self.frame.theta_from_frame(zs, mean_s, var_f.expand_as(mean_s))[0]
-        mean, cov = self.frame.theta_from_frame(z, mean_f, var_f)
-        return mean, cov, _central_difference(world, 2 * self.m, h)
+        world_s = world(zs, mean_s, torch.zeros_like(mean_s))[0]
+        mean, cov = world(z, mean_f, var_w)
+        return mean, cov if want_var else None, _central_difference(world_s, k, h)
 
     def kappa(self, z: Tensor) -> tuple[Tensor, Tensor]:
         return self.gp_alpha(self._frame(z)[..., self.idx_alpha])

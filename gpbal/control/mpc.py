@@ -33,6 +33,7 @@ import torch
 from torch import Tensor
 
 from gpbal.control.models import ControlModel
+from gpbal.control.newton import batched_gauss_newton
 from gpbal.control.optim import SolveResult, batched_lbfgs
 
 
@@ -71,9 +72,19 @@ class MPCSettings:
     covariance_form: str = "exact"
     alpha_d_max: float = 0.5
     alpha_d_weight: float = 1e4
+    #: soft bound on the inputs the plan implies, as a fraction of the actuator limits (0: off). ``u_d(i) =
+    #: v(i) + mu_alpha(z(i))`` (16) with ``v(0)`` from (17) and ``v(i) = w(i)`` later (the plan assumes alpha
+    #: follows alpha_d), and ``u_f(i)`` itself. Without it the bikebot MPC plans turns the steering cannot hold
+    #: (it does not know the limit), see README "Design decisions".
+    input_bound: float = 0.0
+    input_weight: float = 1e4
+    #: ``lbfgs`` (batched L-BFGS) or ``gauss_newton`` (:mod:`gpbal.control.newton`)
+    solver: str = "lbfgs"
     max_iter: int = 30
     history: int = 8
     gtol: float = 1e-6
+    #: relative decrease below which a problem counts as converged (Gauss-Newton: also the Newton decrement)
+    ftol: float = 1e-10
     #: compile the cost (forward + backward) with torch.compile: ~10x faster per evaluation at B = 96 after
     #: a one-off compile of ~90 s (measured, oracle Furuta, H = 27); off for short runs and tests
     compile: bool = False
@@ -86,12 +97,19 @@ class MPCSettings:
             raise ValueError(f"controller.horizon must be an integer >= 1, got {self.horizon!r}")
         if self.covariance_form not in ("exact", "paper"):
             raise ValueError(f"controller.covariance_form={self.covariance_form!r}; choose 'exact' or 'paper'")
+        if self.solver not in ("lbfgs", "gauss_newton"):
+            raise ValueError(f"controller.solver={self.solver!r}; choose 'lbfgs' or 'gauss_newton'")
+        if not self.ftol >= 0:
+            raise ValueError(f"controller.ftol must be >= 0, got {self.ftol}")
         if self.terminal not in ("riccati", "given"):
             raise ValueError(f"controller.terminal={self.terminal!r}; choose 'riccati' or 'given'")
         for name in ("q1", "q2", "q_alpha", "q3"):
             if any(v < 0 for v in getattr(self, name)):
                 raise ValueError(f"controller.{name} must be >= 0, got {list(getattr(self, name))}")
-        for name in ("r_w", "r_uf", "nu", "alpha_d_weight"):
+        if not 0.0 <= self.input_bound <= 1.0:
+            raise ValueError(f"controller.input_bound is a fraction of the actuator limits in [0, 1], "
+                             f"got {self.input_bound}")
+        for name in ("r_w", "r_uf", "nu", "alpha_d_weight", "input_weight"):
             if getattr(self, name) < 0:
                 raise ValueError(f"controller.{name} must be >= 0, got {getattr(self, name)}")
         for name in ("alpha_d_max", "eps", "k_p", "k_d"):
@@ -153,13 +171,24 @@ class Plan:
 class GPMPC:
     """Batched MPC over a :class:`~gpbal.control.models.ControlModel` (robot-agnostic: m, n from the model)."""
 
-    def __init__(self, model: ControlModel, settings: MPCSettings, dt: float, terminal_frame=None) -> None:
+    def __init__(self, model: ControlModel, settings: MPCSettings, dt: float, terminal_frame=None,
+                 u_low: Tensor | None = None, u_high: Tensor | None = None) -> None:
         """``terminal_frame``: optional ``theta_d (B x 2m) -> B x 2m x 2m`` rotation applied to the terminal error
-        (``Robot.error_frame``), so a terminal weight linearised at the start stays valid along a turning path."""
+        (``Robot.error_frame``), so a terminal weight linearised at the start stays valid along a turning path.
+        ``u_low``, ``u_high``: ``m`` actuator limits ``[u_d, u_f]``, needed when ``settings.input_bound > 0``."""
         self.model, self.s, self.dt = model, settings, dt
         self.terminal_frame = terminal_frame
         m, n = model.m, model.n
         self.m, self.n = m, n
+        self.u_bounds = None
+        if settings.input_bound > 0:
+            if u_low is None or u_high is None:
+                raise ValueError("controller.input_bound > 0 needs the robot's actuator limits u_low, u_high")
+            lo, hi = (torch.as_tensor(u, dtype=torch.float64).reshape(-1) for u in (u_low, u_high))
+            if lo.numel() != m or hi.numel() != m or not bool((hi > lo).all()):
+                raise ValueError(f"actuator limits must be {m} values with u_high > u_low, got {lo} / {hi}")
+            mid, half = 0.5 * (hi + lo), 0.5 * (hi - lo)
+            self.u_bounds = (mid - settings.input_bound * half, mid + settings.input_bound * half)
         if len(settings.q1) != 2 * m or len(settings.q3) != 2 * m:
             raise ValueError(f"controller.q1 / q3 need 2m = {2 * m} entries, got {settings.q1} / {settings.q3}")
         if len(settings.q2) != 2 * n or len(settings.q_alpha) != 2 * n:
@@ -172,6 +201,7 @@ class GPMPC:
         self.P_terminal: Tensor | None = None  # (2m+2n) square, set by set_terminal
         self.with_cov = settings.covariance and not model.deterministic
         self._cost = torch.compile(self.cost, dynamic=False) if settings.compile else self.cost
+        self._cache: dict = {}  # decision-independent Gauss-Newton pieces, per horizon
 
     @property
     def n_dec(self) -> int:
@@ -205,15 +235,9 @@ class GPMPC:
         self.P_terminal = P
         return P
 
-    def _full_jacobian(self, z: Tensor, h: float = 1e-5) -> Tensor:
-        """``m x (3m+2n)`` Jacobian of the theta-acceleration mean at one point, by central differences."""
-        cols = []
-        for i in range(z.numel()):
-            dz = torch.zeros_like(z)
-            dz[i] = h
-            cols.append((self.model.theta_accel((z + dz)[None])[0] - self.model.theta_accel((z - dz)[None])[0])[0]
-                        / (2 * h))
-        return torch.stack(cols, dim=1)
+    def _full_jacobian(self, z: Tensor) -> Tensor:
+        """``m x (3m+2n)`` Jacobian of the theta-acceleration mean at one point ``z``."""
+        return self.model.mean_jacobian(z[None])[1][0]
 
     # ------------------------------------------------------------------------------------------- cost
     def rollout(self, dec: Tensor, theta0: Tensor, alpha_dk: Tensor, with_cov: bool) -> tuple[Tensor, ...]:
@@ -268,13 +292,125 @@ class GPMPC:
             total = total + torch.einsum("ij,bji->b", self.P_terminal[: 2 * m, : 2 * m], sig_end)
         excess = (ad[..., :n].abs() - s.alpha_d_max).clamp_min(0.0)
         total = total + s.alpha_d_weight * excess.pow(2).sum((1, 2))
-        if s.nu > 0 and not self.model.deterministic:
-            # v(k) of (17) with r = 0: the variance gp_alpha sees when w(k) is applied now.
-            e_a = alpha0 - alpha_dk
-            v = dec[:, 0, :n] - (s.k_d / s.eps) * e_a[:, n:] - (s.k_p / s.eps**2) * e_a[:, :n]
-            _, var_a = self.model.kappa(torch.cat([theta0, alpha0, v, dec[:, 0, n:]], dim=1))
+        want_var = s.nu > 0 and not self.model.deterministic
+        if self.u_bounds is None and not want_var:
+            return total
+        z0 = self._first_input(dec, theta0, alpha0, alpha_dk)
+        if self.u_bounds is not None:
+            z = torch.cat([z0[:, None], torch.cat([theta[:, 1:-1], ad[:, 1:-1], dec[:, 1:]], dim=-1)], dim=1)
+            u = torch.cat([z[..., 2 * m + 2 * n : 2 * m + 3 * n] + self.model.kappa_mean(z), dec[..., n:]], dim=-1)
+            total = total + s.input_weight * self._input_excess(u).pow(2).sum((1, 2))
+        if want_var:
+            _, var_a = self.model.kappa(z0)  # the variance gp_alpha sees when w(k) is applied now
             total = total + s.nu * var_a.max(dim=1).values  # ||diag(var)||_2 = its largest entry
         return total
+
+    def _first_input(self, dec: Tensor, theta0: Tensor, alpha0: Tensor, alpha_dk: Tensor) -> Tensor:
+        """``B x (3m+2n)``: ``z(k) = (theta(k), alpha(k), v(k), u_f(k))`` with ``v(k)`` of (17), ``r = 0``."""
+        s, n = self.s, self.n
+        e_a = alpha0 - alpha_dk
+        v = dec[:, 0, :n] - (s.k_d / s.eps) * e_a[:, n:] - (s.k_p / s.eps**2) * e_a[:, :n]
+        return torch.cat([theta0, alpha0, v, dec[:, 0, n:]], dim=1)
+
+    def _input_excess(self, u: Tensor) -> Tensor:
+        """``... x m``: how far ``u`` lies outside the scaled actuator box (0 inside)."""
+        lo, hi = self.u_bounds
+        return (u - hi).clamp_min(0.0) + (lo - u).clamp_min(0.0)
+
+    def _alpha_d_sensitivity(self, H1: int) -> Tensor:
+        """``(H+2) x 2n x D``: ``d alpha_d(i) / d dec``; (25b) is linear and fixed, so this is computed once."""
+        m, n = self.m, self.n
+        key = ("sad", H1)
+        if key not in self._cache:
+            S = torch.zeros(H1 + 1, 2 * n, H1 * m, dtype=torch.float64)
+            for i in range(H1):
+                S[i + 1] = self.Fn @ S[i]
+                S[i + 1, :, i * m : i * m + n] += self.Gn
+            self._cache[key] = S
+        return self._cache[key]
+
+    def gauss_newton_matrix(self, flat: Tensor, theta0: Tensor, alpha0: Tensor, alpha_dk: Tensor,
+                            ref: Tensor) -> Tensor:
+        """Gauss-Newton matrix ``2 J^T W J`` (``B x D x D``) of the cost's mean-path terms at ``flat`` (``B x D``).
+
+        ``J`` stacks the sensitivities of the predicted mean (27a), of ``alpha_d`` (25b) and of the inputs to the
+        decisions, from the linearised rollout ``dmu(i+1) = F dmu(i) + G (J_theta dmu + J_alpha dalpha_d +
+        J_w dw + J_uf du_f)``; ``W`` holds ``Q1``, ``Q_alpha``, ``R``, the terminal weight and the active soft
+        bounds. The covariance terms and ``nu ||Sigma_alpha||`` are left out of the matrix (they are ~1e-4 of
+        the cost) but not out of the gradient the solver uses.
+
+        Args:
+            flat: ``B x (H+1)m`` decisions; theta0: ``B x 2m``; alpha0, alpha_dk: ``B x 2n``;
+                ref: ``B x (H+2) x 2m``.
+        """
+        s, m, n = self.s, self.m, self.n
+        B = flat.shape[0]
+        dec = flat.reshape(B, -1, m)
+        H1, D = dec.shape[1], flat.shape[1]
+        S_ad = self._alpha_d_sensitivity(H1)
+        mu, ad = theta0, alpha_dk
+        S_mu = flat.new_zeros(B, 2 * m, D)
+        ads, zs, S_mus = [ad], [], [S_mu]
+        for i in range(H1):
+            w, u_f = dec[:, i, :n], dec[:, i, n:]
+            zs.append(torch.cat([mu, ad, w, u_f], dim=1))
+            acc, J = self.model.mean_jacobian(zs[-1])
+            d_acc = J[..., : 2 * m] @ S_mu + J[..., 2 * m : 2 * m + 2 * n] @ S_ad[i]
+            d_acc[..., i * m : (i + 1) * m] += J[..., 2 * m + 2 * n :]
+            S_mu = self.Fm @ S_mu + self.Gm @ d_acc
+            mu = mu @ self.Fm.T + acc @ self.Gm.T
+            ad = ad @ self.Fn.T + w @ self.Gn.T
+            S_mus.append(S_mu)
+            ads.append(ad)
+        q1 = torch.sqrt(torch.diagonal(self.Q1))
+        J_stage = torch.cat([q1[:, None] * S for S in S_mus[1:-1]], dim=1)  # B x 2mH x D (states 1..H)
+        Hm = J_stage.mT @ J_stage
+        S_end = S_mus[-1]
+        if self.terminal_frame is not None:
+            S_end = self.terminal_frame(ref[:, -1]) @ S_end
+        S_z = torch.cat([S_end, S_ad[-1].expand(B, -1, -1)], dim=1)
+        Hm = Hm + S_z.mT @ self.P_terminal @ S_z + self._constant_curvature(H1)
+        # Active soft bounds on |alpha_d1| (states 0..H+1 of the plan; state 0 has no sensitivity).
+        active = (torch.stack(ads, 1)[..., :n].abs() > s.alpha_d_max).to(flat.dtype)  # B x (H+2) x n
+        S1 = S_ad[:, :n]  # (H+2) x n x D
+        Hm = Hm + s.alpha_d_weight * torch.einsum("bti,tid,tie->bde", active, S1, S1)
+        if self.u_bounds is not None:
+            Hm = Hm + s.input_weight * self._input_curvature(flat, theta0, alpha0, alpha_dk, zs, S_mus, S_ad)
+        return 2.0 * Hm
+
+    def _input_curvature(self, flat: Tensor, theta0: Tensor, alpha0: Tensor, alpha_dk: Tensor, zs: list[Tensor],
+                         S_mus: list[Tensor], S_ad: Tensor) -> Tensor:
+        """``B x D x D``: ``J_u^T diag(active) J_u`` of the implied-input bound (see :meth:`cost`)."""
+        m, n = self.m, self.n
+        B, D = flat.shape
+        dec = flat.reshape(B, -1, m)
+        H1 = dec.shape[1]
+        z = torch.stack([self._first_input(dec, theta0, alpha0, alpha_dk)] + zs[1:], dim=1)  # B x H1 x d
+        kap, Jk = self.model.kappa_mean_jacobian(z)  # B x H1 x n, B x H1 x n x d
+        u = torch.cat([z[..., 2 * m + 2 * n : 2 * m + 3 * n] + kap, dec[..., n:]], dim=-1)
+        active = (self._input_excess(u) > 0).to(flat.dtype)  # B x H1 x m
+        J_u = flat.new_zeros(B, H1, m, D)
+        for i in range(H1):
+            cols = slice(i * m, (i + 1) * m)
+            # u_d(i) = v(i) + kappa(theta(i), alpha(i), v(i), u_f(i)); dv(i)/dw(i) = 1; alpha(0) is measured.
+            J_ud = Jk[:, i, :, : 2 * m] @ S_mus[i]
+            if i > 0:
+                J_ud = J_ud + Jk[:, i, :, 2 * m : 2 * m + 2 * n] @ S_ad[i]
+            J_ud[..., cols] += Jk[:, i, :, 2 * m + 2 * n :]
+            J_ud[..., i * m : i * m + n] += torch.eye(n, dtype=flat.dtype)
+            J_u[:, i, :n] = J_ud
+            J_u[:, i, n:, i * m + n : (i + 1) * m] = torch.eye(m - n, dtype=flat.dtype)
+        J_u = J_u * active.unsqueeze(-1)
+        return torch.einsum("btid,btie->bde", J_u, J_u)
+
+    def _constant_curvature(self, H1: int) -> Tensor:
+        """``D x D``: the decision-independent part, ``sum_i S_ad(i)^T Q_alpha S_ad(i) + R``."""
+        key = ("const", H1)
+        if key not in self._cache:
+            S = self._alpha_d_sensitivity(H1)[1:-1]  # stage states 1..H
+            r = torch.tensor([self.s.r_w] * self.n + [self.s.r_uf] * (self.m - self.n), dtype=torch.float64)
+            self._cache[key] = torch.einsum("tid,ij,tje->de", S, self.Qa, S) + torch.diag(r.repeat(H1))
+        return self._cache[key]
 
     def solve(self, theta0: Tensor, alpha0: Tensor, alpha_dk: Tensor, ref: Tensor, dec0: Tensor) -> Plan:
         """One batched solve.
@@ -291,10 +427,18 @@ class GPMPC:
         if self.P_terminal is None:
             raise RuntimeError("GPMPC.set_terminal must be called before solve")
         B = theta0.shape[0]
-        res = batched_lbfgs(lambda x, rows: self._cost(x, theta0[rows], alpha0[rows], alpha_dk[rows], ref[rows]),
-                            dec0.reshape(B, -1), max_iter=self.s.max_iter, history=self.s.history,
-                            gtol=self.s.gtol,
-                            compact=not self.s.compile)  # a compiled cost keeps fixed shapes (no recompiles)
+        def objective(x: Tensor, rows: Tensor) -> Tensor:
+            return self._cost(x, theta0[rows], alpha0[rows], alpha_dk[rows], ref[rows])
+
+        if self.s.solver == "gauss_newton":
+            res = batched_gauss_newton(
+                objective, lambda x, rows: self.gauss_newton_matrix(x, theta0[rows], alpha0[rows], alpha_dk[rows],
+                                                         ref[rows]),
+                dec0.reshape(B, -1), max_iter=self.s.max_iter, gtol=self.s.gtol, ftol=self.s.ftol)
+        else:
+            res = batched_lbfgs(objective, dec0.reshape(B, -1), max_iter=self.s.max_iter, history=self.s.history,
+                                gtol=self.s.gtol, ftol=self.s.ftol,
+                                compact=not self.s.compile)  # a compiled cost keeps fixed shapes (no recompiles)
         dec = res.x.reshape(B, -1, self.m)
         with torch.no_grad():  # mean only: the controller needs alpha_d and the inputs, not the covariance again
             theta, _, ad = self.rollout(dec, theta0, alpha_dk, with_cov=False)
