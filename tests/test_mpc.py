@@ -293,3 +293,23 @@ def test_full_mean_jacobian_matches_differences_with_a_heading_frame():
     torch.testing.assert_close(mean, mean_ref)
     assert jac.shape == (4, 2, 8)
     torch.testing.assert_close(jac, jac_ref, atol=1e-7, rtol=1e-6)
+
+
+def test_data_bound_penalises_decisions_outside_the_training_range(gp_model):
+    """decision_box is the training range of the decision column; the cost adds weight * excess^2 outside the
+    box scaled about its centre, and nothing inside."""
+    lo, hi = gp_model.decision_box()
+    x_dd = gp_model.gp_theta.train_inputs_raw()[:, 4]
+    torch.testing.assert_close(lo, x_dd.min().reshape(1))
+    torch.testing.assert_close(hi, x_dd.max().reshape(1))
+    base = settings(horizon=3, covariance=False, nu=0.0)
+    plain = GPMPC(gp_model, base, DT)
+    bounded = GPMPC(gp_model, settings(horizon=3, covariance=False, nu=0.0, data_bound=0.5, input_weight=7.0), DT)
+    for mpc in (plain, bounded):
+        mpc.set_terminal(torch.zeros(5))
+    mid, half = 0.5 * (lo + hi), 0.5 * (hi - lo)
+    dec = torch.stack([mid, mid + 0.2 * half, mid + 0.5 * half + 0.3, mid - 0.5 * half - 0.1]).reshape(1, 4)
+    th, al, ref = torch.zeros(1, 2), torch.zeros(1, 2), torch.zeros(1, 5, 2)
+    diff = bounded.cost(dec, th, al, al, ref) - plain.cost(dec, th, al, al, ref)
+    torch.testing.assert_close(diff, torch.tensor([7.0 * (0.3**2 + 0.1**2)]))
+    assert GPMPC(LinearModel(), settings(data_bound=1.0), DT).dec_bounds is None  # no data: no bound

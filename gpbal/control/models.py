@@ -69,6 +69,11 @@ class ControlModel(abc.ABC):
     def kappa(self, z: Tensor) -> tuple[Tensor, Tensor]:
         """Mean and variance (each ``... x n``) of ``kappa_alpha`` at ``z``."""
 
+    def decision_box(self) -> tuple[Tensor, Tensor] | None:
+        """``(lo, hi)``, each ``m``: the range of the decisions ``[alpha2_dot, u_f]`` the model was learned on, or
+        ``None`` when the model is valid everywhere (the oracle)."""
+        return None
+
     def kappa_mean(self, z: Tensor) -> Tensor:
         """Mean ``... x n`` of ``kappa_alpha`` only (the MPC's implied-input bound)."""
         return self.kappa(z)[0]
@@ -133,6 +138,23 @@ class GPControlModel(ControlModel):
 
     def _frame(self, z: Tensor) -> Tensor:
         return self.frame.to_frame(z) if self.frame is not None else z
+
+    def decision_box(self) -> tuple[Tensor, Tensor] | None:
+        """Per decision column (``alpha2_dot``, ``u_f``): min and max over both GPs' training inputs.
+
+        A column neither GP uses is unbounded (``-inf, inf``). Frames must leave these columns alone (the
+        heading frame rotates positions and velocities only), so training inputs and decisions share units.
+        """
+        m, n = self.m, self.n
+        lo = torch.full((m,), -float("inf"), dtype=torch.float64)
+        hi = torch.full((m,), float("inf"), dtype=torch.float64)
+        for gp in (self.gp_theta, self.gp_alpha):
+            x = gp.train_inputs_raw()
+            for j, name in enumerate(self.z_names[2 * m + 2 * n :]):
+                if name in gp.input_names:
+                    col = x[:, gp.input_names.index(name)]
+                    lo[j], hi[j] = torch.maximum(lo[j], col.min()), torch.minimum(hi[j], col.max())
+        return lo, hi
 
     def theta_accel(self, z: Tensor) -> tuple[Tensor, Tensor]:
         mean, var = self.gp_theta(self._frame(z)[..., self.idx_theta])

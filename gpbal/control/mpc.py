@@ -27,6 +27,7 @@ Departures from the paper (each measured; see README "Design decisions"):
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import torch
@@ -77,6 +78,12 @@ class MPCSettings:
     #: follows alpha_d), and ``u_f(i)`` itself. Without it the bikebot MPC plans turns the steering cannot hold
     #: (it does not know the limit), see README "Design decisions".
     input_bound: float = 0.0
+    #: soft bound on the decisions ``w``, ``u_f`` to the range the GPs were trained on, scaled about its centre
+    #: (1: the data's own box; 0: off; no effect on the oracle). The exact-GP mean extrapolates smoothly, and a
+    #: converged solver exploits that: on the bikebot circle the Gauss-Newton plan used w = 5.3 rad/s^2 against
+    #: data in [-2.4, 2.2] for a GP-predicted cost of 335 that the plant's model puts at 767.
+    data_bound: float = 0.0
+    #: weight of the soft input and data bounds (squared excess)
     input_weight: float = 1e4
     #: ``lbfgs`` (batched L-BFGS) or ``gauss_newton`` (:mod:`gpbal.control.newton`)
     solver: str = "lbfgs"
@@ -106,6 +113,8 @@ class MPCSettings:
         for name in ("q1", "q2", "q_alpha", "q3"):
             if any(v < 0 for v in getattr(self, name)):
                 raise ValueError(f"controller.{name} must be >= 0, got {list(getattr(self, name))}")
+        if not (self.data_bound >= 0 and math.isfinite(self.data_bound)):
+            raise ValueError(f"controller.data_bound must be a finite number >= 0, got {self.data_bound}")
         if not 0.0 <= self.input_bound <= 1.0:
             raise ValueError(f"controller.input_bound is a fraction of the actuator limits in [0, 1], "
                              f"got {self.input_bound}")
@@ -117,6 +126,18 @@ class MPCSettings:
                 raise ValueError(f"controller.{name} must be > 0, got {getattr(self, name)}")
         if not isinstance(self.max_iter, int) or self.max_iter < 1:
             raise ValueError(f"controller.max_iter must be an integer >= 1, got {self.max_iter!r}")
+
+
+def _scaled_box(lo: Tensor, hi: Tensor, scale: float) -> tuple[Tensor, Tensor]:
+    """The box ``[lo, hi]`` scaled by ``scale`` about its centre; infinite sides stay infinite."""
+    mid, half = 0.5 * (hi + lo), 0.5 * (hi - lo)
+    finite = torch.isfinite(lo) & torch.isfinite(hi)
+    return (torch.where(finite, mid - scale * half, lo), torch.where(finite, mid + scale * half, hi))
+
+
+def _excess(u: Tensor, lo: Tensor, hi: Tensor) -> Tensor:
+    """``... x m``: how far ``u`` lies outside ``[lo, hi]`` (each ``m``), 0 inside."""
+    return (u - hi).clamp_min(0.0) + (lo - u).clamp_min(0.0)
 
 
 def double_integrator(k: int, dt: float) -> tuple[Tensor, Tensor]:
@@ -187,8 +208,9 @@ class GPMPC:
             lo, hi = (torch.as_tensor(u, dtype=torch.float64).reshape(-1) for u in (u_low, u_high))
             if lo.numel() != m or hi.numel() != m or not bool((hi > lo).all()):
                 raise ValueError(f"actuator limits must be {m} values with u_high > u_low, got {lo} / {hi}")
-            mid, half = 0.5 * (hi + lo), 0.5 * (hi - lo)
-            self.u_bounds = (mid - settings.input_bound * half, mid + settings.input_bound * half)
+            self.u_bounds = _scaled_box(lo, hi, settings.input_bound)
+        box = model.decision_box() if settings.data_bound > 0 else None
+        self.dec_bounds = None if box is None else _scaled_box(*box, settings.data_bound)
         if len(settings.q1) != 2 * m or len(settings.q3) != 2 * m:
             raise ValueError(f"controller.q1 / q3 need 2m = {2 * m} entries, got {settings.q1} / {settings.q3}")
         if len(settings.q2) != 2 * n or len(settings.q_alpha) != 2 * n:
@@ -292,6 +314,8 @@ class GPMPC:
             total = total + torch.einsum("ij,bji->b", self.P_terminal[: 2 * m, : 2 * m], sig_end)
         excess = (ad[..., :n].abs() - s.alpha_d_max).clamp_min(0.0)
         total = total + s.alpha_d_weight * excess.pow(2).sum((1, 2))
+        if self.dec_bounds is not None:
+            total = total + s.input_weight * _excess(dec, *self.dec_bounds).pow(2).sum((1, 2))
         want_var = s.nu > 0 and not self.model.deterministic
         if self.u_bounds is None and not want_var:
             return total
@@ -314,8 +338,7 @@ class GPMPC:
 
     def _input_excess(self, u: Tensor) -> Tensor:
         """``... x m``: how far ``u`` lies outside the scaled actuator box (0 inside)."""
-        lo, hi = self.u_bounds
-        return (u - hi).clamp_min(0.0) + (lo - u).clamp_min(0.0)
+        return _excess(u, *self.u_bounds)
 
     def _alpha_d_sensitivity(self, H1: int) -> Tensor:
         """``(H+2) x 2n x D``: ``d alpha_d(i) / d dec``; (25b) is linear and fixed, so this is computed once."""
@@ -374,6 +397,9 @@ class GPMPC:
         active = (torch.stack(ads, 1)[..., :n].abs() > s.alpha_d_max).to(flat.dtype)  # B x (H+2) x n
         S1 = S_ad[:, :n]  # (H+2) x n x D
         Hm = Hm + s.alpha_d_weight * torch.einsum("bti,tid,tie->bde", active, S1, S1)
+        if self.dec_bounds is not None:
+            Hm = Hm + s.input_weight * torch.diag_embed((_excess(flat.reshape(B, -1, m), *self.dec_bounds) > 0)
+                                                        .to(flat.dtype).reshape(B, D))
         if self.u_bounds is not None:
             Hm = Hm + s.input_weight * self._input_curvature(flat, theta0, alpha0, alpha_dk, zs, S_mus, S_ad)
         return 2.0 * Hm

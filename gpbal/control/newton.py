@@ -9,9 +9,10 @@ control step (its history is empty at each new step, so its first direction is t
 
 Per iteration and per problem: one cost + gradient (autograd; the gradient is exact, including the terms
 the Gauss-Newton matrix leaves out, the covariance terms ``tr(Q Sigma)`` and ``nu ||Sigma_alpha||``), one
-linearisation pass for the matrix, a ``D x D`` Cholesky solve, and a backtracking line search on the cost
-alone (no gradient), which accepts the full step almost always. A problem stops when the predicted decrease
-``-g^T d / 2`` (the Newton decrement) or the gradient norm is small, before paying for the line search.
+linearisation pass for the matrix, a ``D x D`` Cholesky solve, and Levenberg-Marquardt trials on the cost
+alone (no gradient): the damping rises on a rejected step and falls on an accepted one. A problem stops when
+the predicted decrease ``-g^T d / 2`` (the Newton decrement) or the gradient norm is small, before paying for
+a trial.
 """
 
 from __future__ import annotations
@@ -28,8 +29,19 @@ Curvature = Callable[[Tensor, Tensor], Tensor]
 
 
 def _costs(fun: Objective, x: Tensor, rows: Tensor) -> Tensor:
+    """Costs of the points ``x`` (``B' x D``) of problems ``rows``, without a graph."""
     with torch.no_grad():
-        return fun(x[rows], rows)
+        return fun(x, rows)
+
+
+def _direction(Hm: Tensor, diag: Tensor, lam: Tensor, g: Tensor) -> Tensor:
+    """``-(H + lam diag(H))^-1 g`` per row (``B' x D``); rows whose factorisation fails take ``-g / diag``."""
+    chol, info = torch.linalg.cholesky_ex(Hm + torch.diag_embed(lam[:, None] * diag))
+    d = -g / diag
+    ok = info == 0
+    if bool(ok.any()):
+        d[ok] = -torch.cholesky_solve(g[ok].unsqueeze(-1), chol[ok]).squeeze(-1)
+    return d
 
 
 def batched_gauss_newton(
@@ -55,8 +67,10 @@ def batched_gauss_newton(
         ftol: ... or once its predicted (Newton-decrement) or accepted decrease is below ``ftol * (1 + |f|)``.
         max_linesearch: halvings tried before a problem is declared stalled (it keeps its point).
         c1: Armijo constant.
-        damping: Levenberg-Marquardt term ``damping * mean(diag)`` added to each matrix, so that a matrix that
-            is only semi-definite still gives a descent direction.
+        damping: smallest Levenberg-Marquardt damping ``lam`` (the matrix used is ``H + lam diag(H)``); a
+            rejected step multiplies a problem's ``lam`` by 10 (from at least 1e-3), an accepted one divides it
+            by 3, so a problem whose quadratic model is poor (a soft bound about to become active, strong
+            nonlinearity) takes shorter steps turned towards the scaled gradient.
 
     Returns:
         :class:`~gpbal.control.optim.SolveResult`; ``evaluations`` counts the rows of cost + gradient calls
@@ -71,7 +85,7 @@ def batched_gauss_newton(
     active = g.norm(dim=1) > gtol
     converged = ~active
     iterations = torch.zeros(B, dtype=torch.long)
-    eye = torch.eye(D, dtype=x.dtype)
+    lam = torch.full((B,), damping, dtype=x.dtype)
     for _ in range(max_iter):
         rows = active.nonzero().squeeze(1)
         if not rows.numel():
@@ -79,36 +93,42 @@ def batched_gauss_newton(
         with torch.no_grad():
             Hm = curvature(x[rows], rows)
         Hm = 0.5 * (Hm + Hm.mT)
-        scale = Hm.diagonal(dim1=-2, dim2=-1).mean(-1).clamp_min(1e-12)
-        chol, info = torch.linalg.cholesky_ex(Hm + (damping * scale)[:, None, None] * eye)
-        d = torch.zeros_like(x)
-        ok_chol = info == 0
-        d_rows = -g[rows]  # a failed factorisation falls back to steepest descent
-        if ok_chol.any():
-            d_rows[ok_chol] = -torch.cholesky_solve(g[rows][ok_chol].unsqueeze(-1), chol[ok_chol]).squeeze(-1)
-        d[rows] = d_rows
-        slope = (g * d).sum(1)
-        # Newton decrement: the quadratic model's predicted decrease; tiny means converged, no line search needed
-        done_early = active & (-0.5 * slope <= ftol * (1 + f.abs()))
-        converged = converged | done_early
-        active = active & ~done_early
-        step = active.to(x.dtype)
+        diag = Hm.diagonal(dim1=-2, dim2=-1).clamp_min(1e-12 * Hm.diagonal(dim1=-2, dim2=-1).mean(-1, keepdim=True)
+                                                        .clamp_min(1e-300))
+        g_rows = g[rows]
         pending = active.clone()
-        x_new = x.clone()
-        f_new = f.clone()
+        x_new, f_new = x.clone(), f.clone()
+        first = True
         for _ in range(max_linesearch):
-            rows = pending.nonzero().squeeze(1)
-            if not rows.numel():
+            sel = pending[rows]  # rows of Hm still looking for a step
+            if not bool(sel.any()):
                 break
-            x_try = x + step[:, None] * d
-            f_try = f.clone()
-            f_try[rows] = _costs(fun, x_try, rows)
-            evaluations += int(rows.numel())
-            ok = pending & torch.isfinite(f_try) & (f_try <= f + c1 * step * slope)
-            x_new = torch.where(ok[:, None], x_try, x_new)
-            f_new = torch.where(ok, f_try, f_new)
-            pending = pending & ~ok
-            step = torch.where(pending, 0.5 * step, step)
+            lam_rows = lam[rows][sel]
+            d_sel = _direction(Hm[sel], diag[sel], lam_rows, g_rows[sel])
+            slope = (g_rows[sel] * d_sel).sum(1)
+            idx = rows[sel]
+            if first:
+                # Newton decrement: the model's predicted decrease; tiny means converged, no evaluation needed
+                done_early = -0.5 * slope <= ftol * (1 + f[idx].abs())
+                converged[idx[done_early]] = True
+                active[idx[done_early]] = False
+                pending[idx[done_early]] = False
+                keep = ~done_early
+                idx, d_sel, slope, lam_rows = idx[keep], d_sel[keep], slope[keep], lam_rows[keep]
+                first = False
+                if not idx.numel():
+                    break
+            x_try = x[idx] + d_sel
+            f_try = _costs(fun, x_try, idx)
+            evaluations += int(idx.numel())
+            ok = torch.isfinite(f_try) & (f_try <= f[idx] + c1 * slope)
+            x_new[idx[ok]], f_new[idx[ok]] = x_try[ok], f_try[ok]
+            pending[idx[ok]] = False
+            # Levenberg-Marquardt: a rejected step raises the damping (the step shrinks and turns towards
+            # -g / diag); an accepted one lowers it for the next iteration.
+            lam[idx[ok]] = (lam[idx[ok]] / 3).clamp_min(damping)
+            lam[idx[~ok]] = torch.where(lam[idx[~ok]] < 1e-4, torch.full_like(lam[idx[~ok]], 1e-3),
+                                        10 * lam[idx[~ok]])
         moved = active & ~pending
         stalled = active & pending
         small_decrease = moved & ((f - f_new) <= ftol * (1 + f.abs()))

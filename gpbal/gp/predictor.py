@@ -226,7 +226,7 @@ class GPPredictor(nn.Module):
             K = self.outputscale.reshape(-1, 1, 1) * torch.exp(-0.5 * _sq_dist(s_train, s_train, self.train_sq))
             lam, U = torch.linalg.eigh(K)  # ascending
             lam, U = lam.flip(-1), U.flip(-1)
-            x_train = self.train_scaled[0] / self.query_scale[0] + self.x_mean
+            x_train = self.train_inputs_raw()
             g = torch.Generator().manual_seed(seed)
             lo, hi = x_train.min(0).values, x_train.max(0).values
             pts = torch.cat([x_train, lo + (hi - lo) * torch.rand(n_check, x_train.shape[1], generator=g,
@@ -243,6 +243,10 @@ class GPPredictor(nn.Module):
                 rank = min(N, rank * 2)
             self.var_basis = W.contiguous()
         return {"rank": int(rank), "max_rel_error": err}
+
+    def train_inputs_raw(self) -> Tensor:
+        """``N x d`` training inputs in raw units (query order)."""
+        return self.train_scaled[0] / self.query_scale[0] + self.x_mean
 
     def _out(self, t: Tensor, batch: torch.Size) -> Tensor:
         return t.mT.reshape(*batch, self.num_outputs)

@@ -1,0 +1,136 @@
+"""Closed-loop control-step latency and throughput of the learning controller, with the accuracy it gives up.
+
+    python benchmarks/control_latency.py                                  # B = 1 and 1024, N = 800
+    python benchmarks/control_latency.py --batches 1 --solver gauss_newton lbfgs --variance exact lowrank
+    python benchmarks/control_latency.py --batches 1 --steps 200 --out benchmarks/results/latency.json
+
+Unlike ``mpc_solve.py`` (cold-started solves), this runs the controller in closed loop on the Furuta (composite
+sine, N = 800 GPs on the open-loop pool, H = 27), so every solve is warm-started from the shifted previous plan,
+as on the robot. Per configuration it reports the median / p95 wall time of a control step's MPC solve
+(``solve_time_s`` from the controller), the closed-loop robot-steps per second (plant integration included),
+and, for a sample of the recorded steps, the cost the controller accepted against a fully converged solve of the
+same problem (Gauss-Newton, 50 iterations, ``gtol = 1e-10``): the "within 1 % of converged" criterion of issue 6.
+Prints one JSON object.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from flops import load_average  # noqa: E402
+from mpc_solve import build_model, git_state  # noqa: E402
+
+from gpbal.control.learning import LearningController  # noqa: E402
+from gpbal.control.mpc import MPCSettings  # noqa: E402
+from gpbal.robots.furuta import Furuta  # noqa: E402
+from gpbal.sim.engine import simulate  # noqa: E402
+from gpbal.sim.initial import initial_states  # noqa: E402
+from gpbal.trajectories import CompositeSine  # noqa: E402
+
+
+class RecordingController(LearningController):
+    """The learning controller, keeping every MPC problem it solved and the cost it accepted."""
+
+    def reset(self, robot, trajectory, y0, dt) -> None:
+        super().reset(robot, trajectory, y0, dt)
+        self.problems: list[tuple] = []
+        solve = self.mpc.solve
+
+        def recording_solve(theta0, alpha0, alpha_dk, ref, dec0):
+            plan = solve(theta0, alpha0, alpha_dk, ref, dec0)
+            self.problems.append((theta0.clone(), alpha0.clone(), alpha_dk.clone(), ref.clone(), dec0.clone(),
+                                  plan.result.cost.clone()))
+            return plan
+
+        self.mpc.solve = recording_solve
+
+
+def converged_cost_ratio(controller: RecordingController, every: int, skip: int) -> dict:
+    """Accepted cost / fully converged cost on every ``every``-th recorded problem after the first ``skip``."""
+    ref_mpc = type(controller.mpc)(controller.model, replace(controller.settings, solver="gauss_newton", max_iter=50,
+                                                             gtol=1e-10, ftol=1e-15, compile=False), controller.dt)
+    ref_mpc.P_terminal = controller.mpc.P_terminal
+    ratios = []
+    for theta0, alpha0, alpha_dk, ref, dec0, cost in controller.problems[skip::every]:
+        best = ref_mpc.solve(theta0, alpha0, alpha_dk, ref, dec0).result.cost
+        best = torch.minimum(best, cost)  # the reference solve may stop above a point the controller reached
+        ratios.extend((cost / best).tolist())
+    ratios.sort()
+    return {"problems_checked": len(ratios), "cost_ratio_median": statistics.median(ratios),
+            "cost_ratio_p95": ratios[int(0.95 * (len(ratios) - 1))], "cost_ratio_max": ratios[-1],
+            "fraction_within_1pct": sum(r <= 1.01 for r in ratios) / len(ratios)}
+
+
+def run_config(robot, model, B: int, settings: MPCSettings, steps: int, warmup: int, check_every: int) -> dict:
+    traj = CompositeSine()
+    s0, _ = initial_states(robot, traj, [0.05, 0.05, 0.03, 0.05], B, [0])
+    controller = RecordingController(model, settings)
+    t0 = time.perf_counter()
+    res = simulate(robot, controller, traj, s0, duration=steps * 0.02, progress=False)
+    wall = time.perf_counter() - t0
+    solve_s = sorted(res.info["solve_time_s"][0, warmup:].tolist())
+    evals = res.info["mpc_evaluations"][0, warmup:]
+    row = {"B": B, "solver": settings.solver, "max_iter": settings.max_iter, "compile": settings.compile,
+           "steps": steps, "warmup_steps_excluded": warmup,
+           "solve_ms_median": 1e3 * statistics.median(solve_s),
+           "solve_ms_p95": 1e3 * solve_s[int(0.95 * (len(solve_s) - 1))],
+           "evaluations_per_problem_mean": float(evals.mean()),
+           "closed_loop_robot_steps_per_s": B * steps / wall,
+           "failed": int(res.failed.sum())}
+    if check_every > 0:
+        row.update(converged_cost_ratio(controller, check_every, warmup))
+    return row
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--batches", type=int, nargs="+", default=[1, 1024])
+    parser.add_argument("--n-train", type=int, default=800)
+    parser.add_argument("--solver", nargs="+", default=["gauss_newton"], choices=["gauss_newton", "lbfgs"])
+    parser.add_argument("--variance", nargs="+", default=["lowrank"], choices=["exact", "lowrank"])
+    parser.add_argument("--max-iter", type=int, nargs="+", default=[3])
+    parser.add_argument("--steps", type=int, default=100)
+    parser.add_argument("--warmup", type=int, default=10, help="first steps left out of the latency statistics")
+    parser.add_argument("--check-every", type=int, default=10, help="re-solve every k-th problem to convergence")
+    parser.add_argument("--compile", action="store_true", help="torch.compile the cost (fixed shapes)")
+    parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--out", type=Path, default=None, help="also write the JSON here")
+    args = parser.parse_args()
+    torch.set_default_dtype(torch.float64)
+    torch.set_num_threads(args.threads)
+    robot = Furuta()
+    out = {"benchmark": "control_latency", "cpu_count": os.cpu_count(), "torch_threads": torch.get_num_threads(),
+           "torch": torch.__version__, "n_train": args.n_train, "load_average_start": load_average(), **git_state(),
+           "results": []}
+    for variance in args.variance:
+        model = build_model(robot, args.n_train, variance)
+        for solver in args.solver:
+            for max_iter in args.max_iter:
+                settings = MPCSettings(solver=solver, max_iter=max_iter, compile=args.compile)
+                for B in args.batches:
+                    row = {"variance": variance, **run_config(robot, model, B, settings, args.steps, args.warmup,
+                                                              args.check_every if B <= 64 else 0)}
+                    out["results"].append(row)
+                    print(json.dumps(row), flush=True, file=sys.stderr)
+    out["load_average_end"] = load_average()
+    text = json.dumps(out, indent=1)
+    if args.out is not None:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        tmp = args.out.with_suffix(".tmp")
+        tmp.write_text(text + "\n")
+        tmp.replace(args.out)
+    print(text)
+
+
+if __name__ == "__main__":
+    main()
