@@ -23,11 +23,12 @@ SHORT = ["eval.duration=0.3", "eval.n_runs=2", "eval.progress=false", "logger=no
 FAST = ["controller.mpc.horizon=8", "controller.mpc.max_iter=4", *SHORT]
 
 
-def test_oracle_balances_from_perturbed_starts():
+@pytest.mark.parametrize("solver", ["lbfgs", "gauss_newton"])
+def test_oracle_balances_from_perturbed_starts(solver):
     robot = Furuta()
     traj = CompositeSine()
     s0, _ = initial_states(robot, traj, [0.05, 0.05, 0.03, 0.05], n_runs=2, seeds=[0])
-    ctrl = LearningController(OracleControlModel(robot.plant), MPCSettings(horizon=15, max_iter=8))
+    ctrl = LearningController(OracleControlModel(robot.plant), MPCSettings(horizon=15, max_iter=8, solver=solver))
     ro = simulate(robot, ctrl, traj, s0, duration=1.5, progress=False)
     assert not ro.failed.any()
     agg = aggregate(per_run_metrics(robot, ro), ro.failed)

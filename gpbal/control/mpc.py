@@ -23,6 +23,12 @@ Departures from the paper (each measured; see README "Design decisions"):
   ``Q3`` on ``e_theta`` alone is available (``terminal="given"``).
 - A stage weight ``Q_alpha`` on ``alpha_d`` (small) and a soft bound ``|alpha_d1| <= alpha_d_max`` keep the
   plan inside the data region.
+- Optional soft bounds the paper does not have: on the inputs the plan implies (``input_bound``; the bikebot
+  uses it: without it the oracle fell in 22/96 circle runs, with it 0/96) and on the decisions against the
+  GPs' training range (``data_bound``, off by default).
+
+Solvers: batched L-BFGS (:mod:`gpbal.control.optim`) or batched Gauss-Newton / Levenberg-Marquardt
+(:mod:`gpbal.control.newton`) on the matrix of :meth:`GPMPC.gauss_newton_matrix`.
 """
 
 from __future__ import annotations
@@ -389,8 +395,9 @@ class GPMPC:
         J_stage = torch.cat([q1[:, None] * S for S in S_mus[1:-1]], dim=1)  # B x 2mH x D (states 1..H)
         Hm = J_stage.mT @ J_stage
         S_end = S_mus[-1]
-        if self.terminal_frame is not None:
-            S_end = self.terminal_frame(ref[:, -1]) @ S_end
+        R = self.terminal_frame(ref[:, -1]) if self.terminal_frame is not None else None
+        if R is not None:
+            S_end = R @ S_end
         S_z = torch.cat([S_end, S_ad[-1].expand(B, -1, -1)], dim=1)
         Hm = Hm + S_z.mT @ self.P_terminal @ S_z + self._constant_curvature(H1)
         # Active soft bounds on |alpha_d1| (states 0..H+1 of the plan; state 0 has no sensitivity).
