@@ -313,3 +313,29 @@ def test_data_bound_penalises_decisions_outside_the_training_range(gp_model):
     diff = bounded.cost(dec, th, al, al, ref) - plain.cost(dec, th, al, al, ref)
     torch.testing.assert_close(diff, torch.tensor([7.0 * (0.3**2 + 0.1**2)]))
     assert GPMPC(LinearModel(), settings(data_bound=1.0), DT).dec_bounds is None  # no data: no bound
+
+
+@pytest.mark.parametrize("compact", [True, False])
+def test_gauss_newton_batched_solve_equals_separate_solves(gp_model, compact):
+    """Per-problem damping and stopping: a batch of B problems gives the B separate answers, whether the solver
+    passes only the rows still in play or always the whole batch (the compiled path)."""
+    from gpbal.control.newton import batched_gauss_newton
+
+    s = settings(horizon=5, covariance=True, nu=5.0, alpha_d_max=0.2, alpha_d_weight=100.0)
+    mpc = GPMPC(gp_model, s, DT)
+    mpc.set_terminal(torch.zeros(5))
+    g = torch.Generator().manual_seed(6)
+    B = 3
+    th, al = 0.3 * torch.randn(B, 2, generator=g), 0.1 * torch.randn(B, 2, generator=g)
+    ref, x0 = 0.2 * torch.randn(B, 7, 2, generator=g), torch.randn(B, 6, generator=g)
+
+    def solve(rows):
+        fun = lambda x, r: mpc.cost(x, th[rows][r], al[rows][r], al[rows][r], ref[rows][r])  # noqa: E731
+        curv = lambda x, r: mpc.gauss_newton_matrix(x, th[rows][r], al[rows][r], al[rows][r], ref[rows][r])  # noqa: E731
+        return batched_gauss_newton(fun, curv, x0[rows], max_iter=6, compact=compact)
+
+    together = solve(torch.arange(B))
+    for b in range(B):
+        alone = solve(torch.tensor([b]))
+        torch.testing.assert_close(alone.x[0], together.x[b], rtol=1e-9, atol=1e-12)
+        assert int(alone.iterations[0]) == int(together.iterations[b])

@@ -229,6 +229,8 @@ class GPMPC:
         self.P_terminal: Tensor | None = None  # (2m+2n) square, set by set_terminal
         self.with_cov = settings.covariance and not model.deterministic
         self._cost = torch.compile(self.cost, dynamic=False) if settings.compile else self.cost
+        self._gn_matrix = (torch.compile(self.gauss_newton_matrix, dynamic=False) if settings.compile
+                           else self.gauss_newton_matrix)
         self._cache: dict = {}  # decision-independent Gauss-Newton pieces, per horizon
 
     @property
@@ -465,9 +467,9 @@ class GPMPC:
 
         if self.s.solver == "gauss_newton":
             res = batched_gauss_newton(
-                objective, lambda x, rows: self.gauss_newton_matrix(x, theta0[rows], alpha0[rows], alpha_dk[rows],
-                                                         ref[rows]),
-                dec0.reshape(B, -1), max_iter=self.s.max_iter, gtol=self.s.gtol, ftol=self.s.ftol)
+                objective, lambda x, rows: self._gn_matrix(x, theta0[rows], alpha0[rows], alpha_dk[rows], ref[rows]),
+                dec0.reshape(B, -1), max_iter=self.s.max_iter, gtol=self.s.gtol, ftol=self.s.ftol,
+                compact=not self.s.compile)
         else:
             res = batched_lbfgs(objective, dec0.reshape(B, -1), max_iter=self.s.max_iter, history=self.s.history,
                                 gtol=self.s.gtol, ftol=self.s.ftol,

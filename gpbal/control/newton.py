@@ -54,6 +54,7 @@ def batched_gauss_newton(
     max_linesearch: int = 12,
     c1: float = 1e-4,
     damping: float = 1e-9,
+    compact: bool = True,
 ) -> SolveResult:
     """Minimise ``B`` independent objectives with damped Gauss-Newton steps and an Armijo line search.
 
@@ -71,6 +72,8 @@ def batched_gauss_newton(
             rejected step multiplies a problem's ``lam`` by 10 (from at least 1e-3), an accepted one divides it
             by 3, so a problem whose quadratic model is poor (a soft bound about to become active, strong
             nonlinearity) takes shorter steps turned towards the scaled gradient.
+        compact: evaluate only the problems still in play; ``False`` always passes the whole batch (fixed shapes,
+            for a compiled objective and curvature).
 
     Returns:
         :class:`~gpbal.control.optim.SolveResult`; ``evaluations`` counts the rows of cost + gradient calls
@@ -91,7 +94,7 @@ def batched_gauss_newton(
         if not rows.numel():
             break
         with torch.no_grad():
-            Hm = curvature(x[rows], rows)
+            Hm = curvature(x[rows], rows) if compact else curvature(x, torch.arange(B))[rows]
         Hm = 0.5 * (Hm + Hm.mT)
         diag = Hm.diagonal(dim1=-2, dim2=-1).clamp_min(1e-12 * Hm.diagonal(dim1=-2, dim2=-1).mean(-1, keepdim=True)
                                                         .clamp_min(1e-300))
@@ -119,8 +122,13 @@ def batched_gauss_newton(
                 if not idx.numel():
                     break
             x_try = x[idx] + d_sel
-            f_try = _costs(fun, x_try, idx)
-            evaluations += int(idx.numel())
+            if compact:
+                f_try = _costs(fun, x_try, idx)
+            else:
+                x_full = x.clone()
+                x_full[idx] = x_try
+                f_try = _costs(fun, x_full, torch.arange(B))[idx]
+            evaluations += int(idx.numel()) if compact else B
             ok = torch.isfinite(f_try) & (f_try <= f[idx] + c1 * slope)
             x_new[idx[ok]], f_new[idx[ok]] = x_try[ok], f_try[ok]
             pending[idx[ok]] = False
@@ -132,7 +140,7 @@ def batched_gauss_newton(
         moved = active & ~pending
         stalled = active & pending
         small_decrease = moved & ((f - f_new) <= ftol * (1 + f.abs()))
-        f_moved, g_moved, n_rows = _evaluate(fun, x_new, moved, True, f, g)
+        f_moved, g_moved, n_rows = _evaluate(fun, x_new, moved, compact, f, g)
         evaluations += n_rows
         x = torch.where(moved[:, None], x_new, x)
         f, g = torch.where(moved, f_moved, f), torch.where(moved[:, None], g_moved, g)
