@@ -56,7 +56,8 @@ def batched_gauss_newton(
     damping: float = 1e-9,
     compact: bool = True,
 ) -> SolveResult:
-    """Minimise ``B`` independent objectives with damped Gauss-Newton steps and an Armijo line search.
+    """Minimise ``B`` independent objectives with Gauss-Newton steps, damped per problem (Levenberg-Marquardt)
+    until they pass the Armijo test.
 
     Args:
         fun: ``fun(x, rows)`` maps ``B' x D`` points of the problems ``rows`` to their ``B'`` costs (row ``b`` of
@@ -66,7 +67,8 @@ def batched_gauss_newton(
         max_iter: iteration budget per problem.
         gtol: a problem stops once its gradient norm is below this.
         ftol: ... or once its predicted (Newton-decrement) or accepted decrease is below ``ftol * (1 + |f|)``.
-        max_linesearch: halvings tried before a problem is declared stalled (it keeps its point).
+        max_linesearch: trial steps (each with a larger damping) before a problem is declared stalled (it keeps
+            its point).
         c1: Armijo constant.
         damping: smallest Levenberg-Marquardt damping ``lam`` (the matrix used is ``H + lam diag(H)``); a
             rejected step multiplies a problem's ``lam`` by 10 (from at least 1e-3), an accepted one divides it
