@@ -57,8 +57,10 @@ class RecordingController(LearningController):
 
 def converged_cost_ratio(controller: RecordingController, every: int, skip: int) -> dict:
     """Accepted cost / fully converged cost on every ``every``-th recorded problem after the first ``skip``."""
+    robot = controller.robot
     ref_mpc = type(controller.mpc)(controller.model, replace(controller.settings, solver="gauss_newton", max_iter=50,
-                                                             gtol=1e-10, ftol=1e-15, compile=False), controller.dt)
+                                                             gtol=1e-10, ftol=1e-15, compile=False), controller.dt,
+                                   terminal_frame=robot.error_frame, u_low=robot.u_low, u_high=robot.u_high)
     ref_mpc.P_terminal = controller.mpc.P_terminal
     ratios = []
     for theta0, alpha0, alpha_dk, ref, dec0, cost in controller.problems[skip::every]:

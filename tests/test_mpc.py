@@ -261,11 +261,12 @@ def test_gauss_newton_matrix_matches_the_jacobian_of_the_rollout_on_a_gp(gp_mode
         qa = torch.sqrt(torch.diagonal(mpc.Qa))
         z_end = torch.cat([e[0, -1], adp[0, -1]])
         dec = v.reshape(1, -1, 1)
-        z = torch.cat([mpc._first_input(dec, th, ad, ad)[:, None],
-                       torch.cat([theta[:, 1:-1], adp[:, 1:-1], dec[:, 1:]], dim=-1)], dim=1)
+        # alpha(k) = alpha_dk here, so v(k) = w(k) by (17) and z(i) = (theta(i), alpha_d(i), w(i)) throughout
+        z = torch.cat([theta[:, :-1], adp[:, :-1], dec], dim=-1)
         u = z[..., 4:5] + gp_model.kappa_mean(z)  # u_d = v + mu_alpha (16)
+        excess = (u - 0.5).clamp_min(0.0) + (-0.5 - u).clamp_min(0.0)  # limits +-1 at input_bound 0.5
         return torch.cat([(q1 * e[0, 1:-1]).flatten(), (qa * adp[0, 1:-1]).flatten(), s.r_w**0.5 * v,
-                          L.mT @ z_end, s.input_weight**0.5 * mpc._input_excess(u).flatten()])
+                          L.mT @ z_end, s.input_weight**0.5 * excess.flatten()])
 
     J = torch.autograd.functional.jacobian(residuals, x[0])
     assert int((residuals(x[0])[-6:] > 0).sum()) >= 2

@@ -293,12 +293,15 @@ class GPMPC:
                     sig = A @ sig @ A.mT + self.Gm @ cov_gp @ self.Gm.T
             else:
                 acc = self.model.theta_accel_mean(z)
-            mu = mu @ self.Fm.T + acc @ self.Gm.T
-            ad = ad @ self.Fn.T + w @ self.Gn.T
+            mu, ad = self._advance(mu, ad, acc, w)
             mus.append(mu)
             sigs.append(sig)
             ads.append(ad)
         return torch.stack(mus, 1), torch.stack(sigs, 1), torch.stack(ads, 1)
+
+    def _advance(self, mu: Tensor, ad: Tensor, acc: Tensor, w: Tensor) -> tuple[Tensor, Tensor]:
+        """One step of the mean (27a) and of the balance profile (25b): ``B x 2m``, ``B x 2n``."""
+        return mu @ self.Fm.T + acc @ self.Gm.T, ad @ self.Fn.T + w @ self.Gn.T
 
     def cost(self, flat: Tensor, theta0: Tensor, alpha0: Tensor, alpha_dk: Tensor, ref: Tensor) -> Tensor:
         """Per-problem cost (33) of decisions ``flat`` (``B x (H+1)m``); ``ref`` is ``B x (H+2) x 2m``."""
@@ -327,26 +330,34 @@ class GPMPC:
         want_var = s.nu > 0 and not self.model.deterministic
         if self.u_bounds is None and not want_var:
             return total
-        z0 = self._first_input(dec, theta0, alpha0, alpha_dk)
+        z = self._plan_inputs(dec, theta[:, :-1], ad[:, :-1], theta0, alpha0, alpha_dk)
         if self.u_bounds is not None:
-            z = torch.cat([z0[:, None], torch.cat([theta[:, 1:-1], ad[:, 1:-1], dec[:, 1:]], dim=-1)], dim=1)
-            u = torch.cat([z[..., 2 * m + 2 * n : 2 * m + 3 * n] + self.model.kappa_mean(z), dec[..., n:]], dim=-1)
-            total = total + s.input_weight * self._input_excess(u).pow(2).sum((1, 2))
+            u = self._implied_inputs(z, self.model.kappa_mean(z), dec)
+            total = total + s.input_weight * _excess(u, *self.u_bounds).pow(2).sum((1, 2))
         if want_var:
-            _, var_a = self.model.kappa(z0)  # the variance gp_alpha sees when w(k) is applied now
+            _, var_a = self.model.kappa(z[:, 0])  # the variance gp_alpha sees when w(k) is applied now
             total = total + s.nu * var_a.max(dim=1).values  # ||diag(var)||_2 = its largest entry
         return total
 
-    def _first_input(self, dec: Tensor, theta0: Tensor, alpha0: Tensor, alpha_dk: Tensor) -> Tensor:
-        """``B x (3m+2n)``: ``z(k) = (theta(k), alpha(k), v(k), u_f(k))`` with ``v(k)`` of (17), ``r = 0``."""
+    def _plan_inputs(self, dec: Tensor, theta: Tensor, ad: Tensor, theta0: Tensor, alpha0: Tensor,
+                     alpha_dk: Tensor) -> Tensor:
+        """``B x (H+1) x (3m+2n)``: the inverse dynamics' inputs ``z(i)`` along the plan.
+
+        ``z(0) = (theta(k), alpha(k), v(k), u_f(k))`` with the measured ``alpha(k)`` and ``v(k)`` of (17) (``r = 0``);
+        later ``z(i) = (theta(i), alpha_d(i), w(i), u_f(i))``: the plan assumes alpha follows alpha_d, so ``v = w``.
+        ``theta``, ``ad``: the predicted states ``0 .. H`` (``B x (H+1) x 2m``, ``B x (H+1) x 2n``).
+        """
         s, n = self.s, self.n
         e_a = alpha0 - alpha_dk
         v = dec[:, 0, :n] - (s.k_d / s.eps) * e_a[:, n:] - (s.k_p / s.eps**2) * e_a[:, :n]
-        return torch.cat([theta0, alpha0, v, dec[:, 0, n:]], dim=1)
+        z0 = torch.cat([theta0, alpha0, v, dec[:, 0, n:]], dim=1)
+        return torch.cat([z0[:, None], torch.cat([theta[:, 1:], ad[:, 1:], dec[:, 1:]], dim=-1)], dim=1)
 
-    def _input_excess(self, u: Tensor) -> Tensor:
-        """``... x m``: how far ``u`` lies outside the scaled actuator box (0 inside)."""
-        return _excess(u, *self.u_bounds)
+    def _implied_inputs(self, z: Tensor, kappa: Tensor, dec: Tensor) -> Tensor:
+        """``B x (H+1) x m``: ``[u_d, u_f]`` with ``u_d = v + mu_alpha(z)`` (16), from the plan inputs ``z`` and
+        ``kappa = mu_alpha(z)`` (``B x (H+1) x n``)."""
+        m, n = self.m, self.n
+        return torch.cat([z[..., 2 * m + 2 * n : 2 * m + 3 * n] + kappa, dec[..., n:]], dim=-1)
 
     def _alpha_d_sensitivity(self, H1: int) -> Tensor:
         """``(H+2) x 2n x D``: ``d alpha_d(i) / d dec``; (25b) is linear and fixed, so this is computed once."""
@@ -381,16 +392,15 @@ class GPMPC:
         S_ad = self._alpha_d_sensitivity(H1)
         mu, ad = theta0, alpha_dk
         S_mu = flat.new_zeros(B, 2 * m, D)
-        ads, zs, S_mus = [ad], [], [S_mu]
+        mus, ads, S_mus = [mu], [ad], [S_mu]
         for i in range(H1):
             w, u_f = dec[:, i, :n], dec[:, i, n:]
-            zs.append(torch.cat([mu, ad, w, u_f], dim=1))
-            acc, J = self.model.mean_jacobian(zs[-1])
+            acc, J = self.model.mean_jacobian(torch.cat([mu, ad, w, u_f], dim=1))
             d_acc = J[..., : 2 * m] @ S_mu + J[..., 2 * m : 2 * m + 2 * n] @ S_ad[i]
             d_acc[..., i * m : (i + 1) * m] += J[..., 2 * m + 2 * n :]
             S_mu = self.Fm @ S_mu + self.Gm @ d_acc
-            mu = mu @ self.Fm.T + acc @ self.Gm.T
-            ad = ad @ self.Fn.T + w @ self.Gn.T
+            mu, ad = self._advance(mu, ad, acc, w)
+            mus.append(mu)
             S_mus.append(S_mu)
             ads.append(ad)
         q1 = torch.sqrt(torch.diagonal(self.Q1))
@@ -407,24 +417,22 @@ class GPMPC:
         S1 = S_ad[:, :n]  # (H+2) x n x D
         Hm = Hm + s.alpha_d_weight * torch.einsum("bti,tid,tie->bde", active, S1, S1)
         if self.dec_bounds is not None:
-            Hm = Hm + s.input_weight * torch.diag_embed((_excess(flat.reshape(B, -1, m), *self.dec_bounds) > 0)
-                                                        .to(flat.dtype).reshape(B, D))
+            Hm = Hm + s.input_weight * torch.diag_embed((_excess(dec, *self.dec_bounds) > 0).to(flat.dtype)
+                                                        .reshape(B, D))
         if self.u_bounds is not None:
-            Hm = Hm + s.input_weight * self._input_curvature(flat, theta0, alpha0, alpha_dk, zs, S_mus, S_ad)
+            z = self._plan_inputs(dec, torch.stack(mus[:-1], 1), torch.stack(ads[:-1], 1), theta0, alpha0, alpha_dk)
+            Hm = Hm + s.input_weight * self._input_curvature(dec, z, S_mus, S_ad)
         return 2.0 * Hm
 
-    def _input_curvature(self, flat: Tensor, theta0: Tensor, alpha0: Tensor, alpha_dk: Tensor, zs: list[Tensor],
-                         S_mus: list[Tensor], S_ad: Tensor) -> Tensor:
-        """``B x D x D``: ``J_u^T diag(active) J_u`` of the implied-input bound (see :meth:`cost`)."""
+    def _input_curvature(self, dec: Tensor, z: Tensor, S_mus: list[Tensor], S_ad: Tensor) -> Tensor:
+        """``B x D x D``: ``J_u^T diag(active) J_u`` of the implied-input bound (see :meth:`cost`), at decisions
+        ``dec`` (``B x (H+1) x m``) with plan inputs ``z`` (:meth:`_plan_inputs`) and state sensitivities."""
         m, n = self.m, self.n
-        B, D = flat.shape
-        dec = flat.reshape(B, -1, m)
-        H1 = dec.shape[1]
-        z = torch.stack([self._first_input(dec, theta0, alpha0, alpha_dk)] + zs[1:], dim=1)  # B x H1 x d
+        B, H1 = dec.shape[:2]
+        D = H1 * m
         kap, Jk = self.model.kappa_mean_jacobian(z)  # B x H1 x n, B x H1 x n x d
-        u = torch.cat([z[..., 2 * m + 2 * n : 2 * m + 3 * n] + kap, dec[..., n:]], dim=-1)
-        active = (self._input_excess(u) > 0).to(flat.dtype)  # B x H1 x m
-        J_u = flat.new_zeros(B, H1, m, D)
+        active = (_excess(self._implied_inputs(z, kap, dec), *self.u_bounds) > 0).to(dec.dtype)  # B x H1 x m
+        J_u = dec.new_zeros(B, H1, m, D)
         for i in range(H1):
             cols = slice(i * m, (i + 1) * m)
             # u_d(i) = v(i) + kappa(theta(i), alpha(i), v(i), u_f(i)); dv(i)/dw(i) = 1; alpha(0) is measured.
@@ -432,9 +440,9 @@ class GPMPC:
             if i > 0:
                 J_ud = J_ud + Jk[:, i, :, 2 * m : 2 * m + 2 * n] @ S_ad[i]
             J_ud[..., cols] += Jk[:, i, :, 2 * m + 2 * n :]
-            J_ud[..., i * m : i * m + n] += torch.eye(n, dtype=flat.dtype)
+            J_ud[..., i * m : i * m + n] += torch.eye(n, dtype=dec.dtype)
             J_u[:, i, :n] = J_ud
-            J_u[:, i, n:, i * m + n : (i + 1) * m] = torch.eye(m - n, dtype=flat.dtype)
+            J_u[:, i, n:, i * m + n : (i + 1) * m] = torch.eye(m - n, dtype=dec.dtype)
         J_u = J_u * active.unsqueeze(-1)
         return torch.einsum("btid,btie->bde", J_u, J_u)
 

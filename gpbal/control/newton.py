@@ -98,8 +98,8 @@ def batched_gauss_newton(
         with torch.no_grad():
             Hm = curvature(x[rows], rows) if compact else curvature(x, torch.arange(B))[rows]
         Hm = 0.5 * (Hm + Hm.mT)
-        diag = Hm.diagonal(dim1=-2, dim2=-1).clamp_min(1e-12 * Hm.diagonal(dim1=-2, dim2=-1).mean(-1, keepdim=True)
-                                                        .clamp_min(1e-300))
+        diag = Hm.diagonal(dim1=-2, dim2=-1)
+        diag = diag.clamp_min(1e-12 * diag.mean(-1, keepdim=True).clamp_min(1e-300))  # Marquardt scale, never 0
         g_rows = g[rows]
         pending = active.clone()
         x_new, f_new = x.clone(), f.clone()
