@@ -110,19 +110,19 @@ class Sinusoid(_Planar):
 
     Optionally the forward speed is modulated, ``X_d_dot = v + a_v sin(2 pi t / T_v)`` (``speed_amplitude``
     ``a_v``, ``speed_period`` ``T_v``; default off), which data collection uses to excite the tangential
-    acceleration.
+    acceleration. ``amplitude``, ``period``, ``speed_amplitude`` and ``speed_period`` may be per-run tensors (``B``).
     """
 
-    def __init__(self, speed: float = 2.0, amplitude: float | Tensor = 0.4, period: float = 3.5,
-                 speed_amplitude: float | Tensor = 0.0, speed_period: float = 5.0) -> None:
-        if period <= 0 or speed_period <= 0:
+    def __init__(self, speed: float = 2.0, amplitude: float | Tensor = 0.4, period: float | Tensor = 3.5,
+                 speed_amplitude: float | Tensor = 0.0, speed_period: float | Tensor = 5.0) -> None:
+        if not bool(torch.all(torch.as_tensor(period) > 0)) or not bool(torch.all(torch.as_tensor(speed_period) > 0)):
             raise ValueError(f"trajectory.period and speed_period must be > 0, got {period}, {speed_period}")
         self.speed, self.amplitude, self.period = speed, amplitude, period
         self.speed_amplitude, self.speed_period = speed_amplitude, speed_period
 
     def xy(self, t):
         v, a, av = _param(self.speed, t), _param(self.amplitude, t), _param(self.speed_amplitude, t)
-        w, wv = 2 * math.pi / self.period, 2 * math.pi / self.speed_period
+        w, wv = 2 * math.pi / _param(self.period, t), 2 * math.pi / _param(self.speed_period, t)
         zero = torch.zeros_like(t)
         y = a * torch.sin(w * t)
         x = v * t + (av / wv) * (1 - torch.cos(wv * t))

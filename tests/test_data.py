@@ -1,4 +1,5 @@
-"""Data collection: numerical differentiation, the open-loop Furuta pool, dataset persistence and splits."""
+"""Data collection: numerical differentiation, the open-loop Furuta pool, dataset persistence and splits, the
+bikebot's dithered tracking trials."""
 
 import math
 
@@ -6,9 +7,12 @@ import numpy as np
 import pytest
 import torch
 
-from gpbal.data.collect import OpenLoopCollector
+from gpbal.control.base import Controller, ControlOutput
+from gpbal.control.open_loop import DitheredController, MultiSineExcitation
+from gpbal.data.collect import OpenLoopCollector, TrackingTrialsCollector
 from gpbal.data.dataset import Dataset
 from gpbal.data.derivatives import differentiate_midpoints, midpoint_stencil
+from gpbal.robots.bikebot import Bikebot
 from gpbal.robots.furuta import Furuta
 
 
@@ -70,3 +74,53 @@ def test_load_rejects_foreign_files(tmp_path):
         Dataset.load(str(bad))
     with pytest.raises(FileNotFoundError):
         Dataset.load(str(tmp_path / "missing.npz"))
+
+
+class _Constant(Controller):
+    """Returns the same command every step: the dither's reference point."""
+
+    def reset(self, robot, trajectory, y0, dt):
+        self.B = y0.shape[0]
+
+    def step(self, t, y):
+        return ControlOutput(u=torch.tensor([[0.1, -0.2]]).repeat(self.B, 1), alpha_d=torch.zeros(self.B, 2))
+
+
+def test_dither_adds_the_scaled_multisine_to_the_base_command():
+    robot = Bikebot()
+    phase = torch.tensor([0.0, 0.3, 1.0])
+    exc = MultiSineExcitation([[0.0], [1.5, 0.8]], [[1.0], [3.0, 7.0]], gate=math.inf, phase=phase)
+    ctrl = DitheredController(_Constant(), exc, scale=torch.tensor([0.0, 1.0, 0.5]))
+    y = torch.zeros(3, robot.x_dim)
+    ctrl.reset(robot, None, y, 0.01)
+    t = 0.37
+    u = ctrl.step(t, y).u
+    dither = 1.5 * torch.sin(3.0 * (t + phase)) + 0.8 * torch.sin(7.0 * (t + phase))
+    torch.testing.assert_close(u[:, 0], torch.full((3,), 0.1))
+    torch.testing.assert_close(u[:, 1], -0.2 + torch.tensor([0.0, 1.0, 0.5]) * dither)
+    with pytest.raises(ValueError, match="dither scale has shape"):
+        DitheredController(_Constant(), exc, scale=torch.ones(2)).reset(robot, None, y, 0.01)
+
+
+def test_tracking_trials_take_per_trial_settings_and_name_bad_ones():
+    c = TrackingTrialsCollector(amplitudes=(0.2, 0.3), speed_amplitude=(0.3, 0.0), speed_period=5.0)
+    torch.testing.assert_close(c._per_trial("speed_amplitude"), torch.tensor([0.3, 0.0], dtype=torch.float64))
+    torch.testing.assert_close(c._per_trial("speed_period"), torch.tensor([5.0, 5.0], dtype=torch.float64))
+    with pytest.raises(ValueError, match="speed_amplitude has 3 entries"):
+        TrackingTrialsCollector(amplitudes=(0.2, 0.3), speed_amplitude=(0.3, 0.0, 0.1))
+    with pytest.raises(ValueError, match="dither_amplitudes and dither_frequencies go together"):
+        TrackingTrialsCollector(amplitudes=(0.2, 0.3), dither_amplitudes=((0.0,), (1.0,)))
+    with pytest.raises(ValueError, match="has 3 channels, bikebot has m=2"):
+        TrackingTrialsCollector(amplitudes=(0.2, 0.3), dither_amplitudes=((0.0,), (1.0,), (1.0,)),
+                                dither_frequencies=((1.0,), (1.0,), (1.0,)), duration=0.1).collect(Bikebot(), 0)
+
+
+def test_dithered_bikebot_trials_excite_the_drive_without_falls():
+    """Without the dither the EIC keeps |u_f| <= 0.83 m/s^2 on the sinusoids; the circle asks for up to 2.4."""
+    kw = dict(amplitudes=(0.1, 0.3), duration=4.0, eic=dict(k0=0.5, k1=1.0, k_p=4.0, k_d=6.0, eps=0.25))
+    plain = TrackingTrialsCollector(**kw).collect(Bikebot(), seed=0, progress=False)
+    dithered = TrackingTrialsCollector(**kw, dither_amplitudes=((0.0,), (1.5, 0.8)),
+                                       dither_frequencies=((1.0,), (3.0, 7.0))).collect(Bikebot(), 0, False)
+    assert plain.meta["trials_fallen"] == 0 and dithered.meta["trials_fallen"] == 0
+    u_f = lambda d: np.abs(d.columns(["v_dot"])).max()  # noqa: E731
+    assert u_f(plain) < 1.0 and u_f(dithered) > 1.8

@@ -1,5 +1,7 @@
 """Open-loop excitation for data collection (paper (51)): a multi-sine on each input, cut to zero once the
-pendulum leaves the gate ``|alpha1| <= gate``. It cannot balance the robot: every swing ends in a fall."""
+pendulum leaves the gate ``|alpha1| <= gate``. It cannot balance the robot: every swing ends in a fall.
+
+:class:`DitheredController` adds the same kind of multi-sine to a balancing controller's command instead."""
 
 from __future__ import annotations
 
@@ -51,3 +53,31 @@ class MultiSineExcitation(Controller):
         inside = (al1.abs() <= self.gate).all(dim=1, keepdim=True)
         u = torch.where(inside, u, torch.zeros_like(u))
         return ControlOutput(u=u, alpha_d=torch.zeros(y.shape[0], 2 * self.robot.n, dtype=y.dtype))
+
+
+class DitheredController(Controller):
+    """A feedback controller with a multi-sine added to its command: closed-loop excitation.
+
+    ``u_b = u_base,b + s_b * excitation_b(t)``: the base controller keeps the robot balanced while the dither
+    drives inputs it would otherwise hold near zero (the bikebot EIC's drive ``u_f`` stays within +-0.8 m/s^2 on
+    the paper's sinusoids, while a circle's catch-up asks for 2.4). The balance profile is the base's.
+
+    Args:
+        base: the balancing controller (the EIC in data collection).
+        excitation: the multi-sine; build it with ``gate=math.inf`` unless the dither should stop beyond a lean.
+        scale: ``B`` per-run dither scale ``s_b`` (0 leaves a run undithered).
+    """
+
+    def __init__(self, base: Controller, excitation: MultiSineExcitation, scale: Tensor) -> None:
+        self.base, self.excitation, self.scale = base, excitation, scale
+
+    def reset(self, robot: Robot, trajectory: Trajectory, y0: Tensor, dt: float) -> None:
+        if self.scale.shape != (y0.shape[0],):
+            raise ValueError(f"dither scale has shape {tuple(self.scale.shape)}, the batch has {y0.shape[0]} runs")
+        self.base.reset(robot, trajectory, y0, dt)
+        self.excitation.reset(robot, trajectory, y0, dt)
+
+    def step(self, t: float, y: Tensor) -> ControlOutput:
+        out = self.base.step(t, y)
+        dither = self.excitation.step(t, y).u
+        return ControlOutput(u=out.u + self.scale.to(dither)[:, None] * dither, alpha_d=out.alpha_d, info=out.info)

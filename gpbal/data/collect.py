@@ -19,9 +19,10 @@ from dataclasses import dataclass
 
 import numpy as np
 import torch
+from torch import Tensor
 
 from gpbal.control.eic import EICController
-from gpbal.control.open_loop import MultiSineExcitation
+from gpbal.control.open_loop import DitheredController, MultiSineExcitation
 from gpbal.data.dataset import Dataset
 from gpbal.data.derivatives import differentiate_midpoints
 from gpbal.robots.base import Robot
@@ -158,7 +159,12 @@ class TrackingTrialsCollector:
         amplitudes: ``A_y`` per trial (paper: 0.2 .. 0.5 m, seven trials).
         duration: seconds per trial (paper: about 7 s).
         speed, period: ``v_d`` and ``T_y`` (paper: 2 m/s, 3.5 s).
-        speed_amplitude, speed_period: optional forward-speed modulation (see :class:`Sinusoid`).
+        speed_amplitude, speed_period: optional forward-speed modulation (see :class:`Sinusoid`), one value for
+            every trial or a list with one per trial.
+        dither_amplitudes, dither_frequencies: a multi-sine per input channel (``m`` lists, as
+            :class:`MultiSineExcitation`) added to the EIC's command, closed-loop excitation; each trial
+            starts at a random instant of it.
+        dither_scale: the dither's scale per trial (one value or one per trial; 0 leaves a trial undithered).
         x0_std: perturbation of the initial state in paper coordinates (``2m+2n``).
         eic: EIC gains (k0, k1, k_p, k_d, eps).
         quantize: measure positions through the robot's sensor resolution.
@@ -170,8 +176,11 @@ class TrackingTrialsCollector:
     duration: float = 7.0
     speed: float = 2.0
     period: float = 3.5
-    speed_amplitude: float = 0.0
-    speed_period: float = 5.0
+    speed_amplitude: float | tuple = 0.0
+    speed_period: float | tuple = 5.0
+    dither_amplitudes: tuple | None = None
+    dither_frequencies: tuple | None = None
+    dither_scale: float | tuple = 1.0
     x0_std: tuple = (0.1, 0.1, 0.05, 0.05, 0.02, 0.02)
     eic: dict | None = None
     log_dt: float = 0.01
@@ -185,13 +194,32 @@ class TrackingTrialsCollector:
         for name in ("duration", "speed", "period", "log_dt", "plant_dt"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"data.collector.{name} must be > 0, got {getattr(self, name)}")
+        self._per_trial("speed_amplitude")
+        self._per_trial("dither_scale")
+        if (self.dither_amplitudes is None) != (self.dither_frequencies is None):
+            raise ValueError("data.collector.dither_amplitudes and dither_frequencies go together, got "
+                             f"{self.dither_amplitudes} and {self.dither_frequencies}")
+        if not bool(torch.all(self._per_trial("speed_period") > 0)):
+            raise ValueError(f"data.collector.speed_period must be > 0, got {self.speed_period}")
+
+    def _per_trial(self, name: str) -> Tensor:
+        """``name`` as one value per trial (``B``), a scalar broadcast; a list must have one entry per trial."""
+        value = getattr(self, name)
+        if isinstance(value, (int, float)):
+            return torch.full((len(self.amplitudes),), float(value), dtype=torch.float64)
+        out = torch.tensor([float(v) for v in value], dtype=torch.float64)
+        if out.numel() != len(self.amplitudes):
+            raise ValueError(f"data.collector.{name} has {out.numel()} entries, amplitudes has "
+                             f"{len(self.amplitudes)} trials; give one value or one per trial")
+        return out
 
     def collect(self, robot: Robot, seed: int, progress: bool = True) -> Dataset:
         g = torch.Generator().manual_seed(seed)
         amps = torch.tensor(self.amplitudes, dtype=torch.float64)
         B = amps.numel()
         traj = Sinusoid(speed=self.speed, amplitude=amps, period=self.period,
-                        speed_amplitude=self.speed_amplitude, speed_period=self.speed_period)
+                        speed_amplitude=self._per_trial("speed_amplitude"),
+                        speed_period=self._per_trial("speed_period"))
         ref = traj(torch.zeros(B, 1, dtype=torch.float64))
         x0 = torch.zeros(B, robot.x_dim, dtype=torch.float64)
         x0[:, : robot.m], x0[:, robot.m : 2 * robot.m] = ref.pos[:, 0], ref.vel[:, 0]
@@ -200,6 +228,14 @@ class TrackingTrialsCollector:
             raise ValueError(f"data.collector.x0_std needs {robot.x_dim} entries, got {std.numel()}")
         x0 = x0 + std * torch.randn(B, robot.x_dim, generator=g, dtype=torch.float64)
         ctrl = EICController(**(self.eic or {}))
+        if self.dither_amplitudes is not None:
+            if len(self.dither_amplitudes) != robot.m:
+                raise ValueError(f"data.collector.dither_amplitudes has {len(self.dither_amplitudes)} channels, "
+                                 f"{robot.name} has m={robot.m} inputs")
+            phase = 100.0 * torch.rand(B, generator=g, dtype=torch.float64)
+            excitation = MultiSineExcitation([list(a) for a in self.dither_amplitudes],
+                                             [list(w) for w in self.dither_frequencies], gate=math.inf, phase=phase)
+            ctrl = DitheredController(ctrl, excitation, self._per_trial("dither_scale"))
         log.info("collecting %d EIC tracking trials of %.1f s", B, self.duration)
         ro = simulate(robot, ctrl, traj, robot.from_x(x0), self.duration, dt=self.log_dt, plant_dt=self.plant_dt,
                       sensor=_sensor(robot, self.log_dt, self.quantize), progress=progress, desc="EIC trials")
