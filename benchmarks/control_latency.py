@@ -83,6 +83,7 @@ def run_config(robot, model, B: int, settings: MPCSettings, steps: int, warmup: 
     solve_s = sorted(res.info["solve_time_s"][0, warmup:].tolist())
     evals = res.info["mpc_evaluations"][0, warmup:]
     row = {"B": B, "solver": settings.solver, "max_iter": settings.max_iter, "compile": settings.compile,
+           "final_gradient": settings.final_gradient,
            "steps": steps, "warmup_steps_excluded": warmup,
            "solve_ms_median": 1e3 * statistics.median(solve_s),
            "solve_ms_p95": 1e3 * solve_s[int(0.95 * (len(solve_s) - 1))],
@@ -105,6 +106,8 @@ def main() -> None:
     parser.add_argument("--warmup", type=int, default=10, help="first steps left out of the latency statistics")
     parser.add_argument("--check-every", type=int, default=10, help="re-solve every k-th problem to convergence")
     parser.add_argument("--compile", action="store_true", help="torch.compile the cost (fixed shapes)")
+    parser.add_argument("--no-final-gradient", action="store_true",
+                        help="Gauss-Newton: skip the diagnostic gradient after the last iteration")
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--out", type=Path, default=None, help="also write the JSON here")
     args = parser.parse_args()
@@ -118,7 +121,8 @@ def main() -> None:
         model = build_model(robot, args.n_train, variance)
         for solver in args.solver:
             for max_iter in args.max_iter:
-                settings = MPCSettings(solver=solver, max_iter=max_iter, compile=args.compile)
+                settings = MPCSettings(solver=solver, max_iter=max_iter, compile=args.compile,
+                                       final_gradient=not args.no_final_gradient)
                 for B in args.batches:
                     row = {"variance": variance, **run_config(robot, model, B, settings, args.steps, args.warmup,
                                                               args.check_every if B <= 64 else 0)}

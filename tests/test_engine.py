@@ -93,6 +93,20 @@ def test_encoder_sensor_quantises_and_differentiates():
     assert abs(float(y1[0, 1]) - float(y1[0, 0]) / 0.01) < 1e-9
 
 
+def test_encoder_sensor_noise_has_its_std_and_restarts_with_reset():
+    std = torch.tensor([1e-3, 3e-3])
+    sensor = EncoderSensor(1, 1, torch.zeros(2), dt=0.01, noise_std=std, seed=3)
+    x = torch.zeros(20000, 4)
+    sensor.reset(x)
+    y = sensor(x)
+    torch.testing.assert_close(y[:, [0, 2]].std(0), std, rtol=0.03, atol=0)
+    torch.testing.assert_close(y[:, [0, 2]].mean(0), torch.zeros(2), rtol=0, atol=1e-4)
+    sensor.reset(x)
+    assert torch.equal(sensor(x), y)  # the same noise after a reset: a batch is reproducible
+    with pytest.raises(ValueError, match="noise_std needs 2 entries >= 0"):
+        EncoderSensor(1, 1, torch.zeros(2), dt=0.01, noise_std=torch.tensor([-1.0, 0.0]))
+
+
 def test_actuation_delay_shifts_input():
     robot = Furuta(mismatch="hardware")
     assert robot.delay_s == 0.02

@@ -340,3 +340,28 @@ def test_gauss_newton_batched_solve_equals_separate_solves(gp_model, compact):
         alone = solve(torch.tensor([b]))
         torch.testing.assert_close(alone.x[0], together.x[b], rtol=1e-9, atol=1e-12)
         assert int(alone.iterations[0]) == int(together.iterations[b])
+
+
+@pytest.mark.parametrize("max_iter", [1, 3])
+def test_gauss_newton_without_final_gradient_keeps_the_point_and_saves_a_pass(gp_model, max_iter):
+    """``final_gradient=False`` returns the same point and cost; only the diagnostic gradient is skipped."""
+    from gpbal.control.newton import batched_gauss_newton
+
+    s = settings(horizon=5, covariance=True, nu=5.0)
+    mpc = GPMPC(gp_model, s, DT)
+    mpc.set_terminal(torch.zeros(5))
+    g = torch.Generator().manual_seed(7)
+    B = 4
+    th, al = 0.3 * torch.randn(B, 2, generator=g), 0.1 * torch.randn(B, 2, generator=g)
+    ref, x0 = 0.2 * torch.randn(B, 7, 2, generator=g), torch.randn(B, 6, generator=g)
+    fun = lambda x, r: mpc.cost(x, th[r], al[r], al[r], ref[r])  # noqa: E731
+    curv = lambda x, r: mpc.gauss_newton_matrix(x, th[r], al[r], al[r], ref[r])  # noqa: E731
+    full = batched_gauss_newton(fun, curv, x0, max_iter=max_iter)
+    quick = batched_gauss_newton(fun, curv, x0, max_iter=max_iter, final_gradient=False)
+    torch.testing.assert_close(quick.x, full.x, rtol=0, atol=0)
+    torch.testing.assert_close(quick.cost, full.cost, rtol=1e-12, atol=0)
+    torch.testing.assert_close(quick.cost, fun(quick.x, torch.arange(B)).detach(), rtol=1e-12, atol=0)
+    assert torch.equal(quick.iterations, full.iterations)
+    moved_last = torch.isnan(quick.grad_norm)
+    assert bool(moved_last.any())
+    assert full.evaluations - quick.evaluations == int(moved_last.sum())

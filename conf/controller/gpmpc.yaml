@@ -18,6 +18,7 @@ mpc:
   alpha_d_max: ${robot.mpc.alpha_d_max}
   input_bound: ${robot.mpc.input_bound}  # fraction of the actuator limits the plan's u_d, u_f should stay in
   solver: lbfgs      # lbfgs | gauss_newton (gpbal/control/newton.py): see README "Solvers" for when each wins
+  final_gradient: true  # gauss_newton: false skips the diagnostic gradient after the last iteration (real time)
   data_bound: 0.0    # >0: soft bound of w, u_f to this multiple of the GP training box (0: off)
   max_iter: 15       # 15 vs 30 warm-started L-BFGS iterations: identical closed loop (3.713 vs 3.710 deg,
                      # 0.292 deg; Furuta nominal, 4 runs x 10 s) at 2.6x less time (with variance: lowrank)

@@ -98,6 +98,9 @@ class MPCSettings:
     gtol: float = 1e-6
     #: relative decrease below which a problem counts as converged (Gauss-Newton: also the Newton decrement)
     ftol: float = 1e-10
+    #: Gauss-Newton: evaluate the gradient at the last accepted point (diagnostics only; ``False`` saves one of
+    #: three cost passes of a one-iteration real-time step and reports grad_norm NaN for those problems)
+    final_gradient: bool = True
     #: compile the cost (forward + backward) with torch.compile: ~10x faster per evaluation at B = 96 after
     #: a one-off compile of ~90 s (measured, oracle Furuta, H = 27); off for short runs and tests
     compile: bool = False
@@ -477,7 +480,7 @@ class GPMPC:
             res = batched_gauss_newton(
                 objective, lambda x, rows: self._gn_matrix(x, theta0[rows], alpha0[rows], alpha_dk[rows], ref[rows]),
                 dec0.reshape(B, -1), max_iter=self.s.max_iter, gtol=self.s.gtol, ftol=self.s.ftol,
-                compact=not self.s.compile)
+                compact=not self.s.compile, final_gradient=self.s.final_gradient)
         else:
             res = batched_lbfgs(objective, dec0.reshape(B, -1), max_iter=self.s.max_iter, history=self.s.history,
                                 gtol=self.s.gtol, ftol=self.s.ftol,

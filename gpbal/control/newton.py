@@ -55,6 +55,7 @@ def batched_gauss_newton(
     c1: float = 1e-4,
     damping: float = 1e-9,
     compact: bool = True,
+    final_gradient: bool = True,
 ) -> SolveResult:
     """Minimise ``B`` independent objectives with Gauss-Newton steps, damped per problem (Levenberg-Marquardt)
     until they pass the Armijo test.
@@ -76,6 +77,9 @@ def batched_gauss_newton(
             nonlinearity) takes shorter steps turned towards the scaled gradient.
         compact: evaluate only the problems still in play; ``False`` always passes the whole batch (fixed shapes,
             for a compiled objective and curvature).
+        final_gradient: evaluate the gradient at the point the last budgeted iteration accepted. ``False`` saves
+            that cost + gradient pass (a third of a one-iteration warm-started MPC step) for a real-time loop:
+            the point and its cost are the same, but those problems report ``grad_norm`` NaN.
 
     Returns:
         :class:`~gpbal.control.optim.SolveResult`; ``evaluations`` counts the rows of cost + gradient calls
@@ -91,7 +95,8 @@ def batched_gauss_newton(
     converged = ~active
     iterations = torch.zeros(B, dtype=torch.long)
     lam = torch.full((B,), damping, dtype=x.dtype)
-    for _ in range(max_iter):
+    stale = torch.zeros(B, dtype=torch.bool)
+    for it in range(max_iter):
         rows = active.nonzero().squeeze(1)
         if not rows.numel():
             break
@@ -142,6 +147,14 @@ def batched_gauss_newton(
         moved = active & ~pending
         stalled = active & pending
         small_decrease = moved & ((f - f_new) <= ftol * (1 + f.abs()))
+        if not final_gradient and it == max_iter - 1:
+            # budget spent: the accepted point and its cost are known; skip the gradient nobody will use
+            x = torch.where(moved[:, None], x_new, x)
+            f = torch.where(moved, f_new, f)
+            iterations = iterations + moved.long()
+            converged = converged | small_decrease
+            stale = moved
+            break
         f_moved, g_moved, n_rows = _evaluate(fun, x_new, moved, compact, f, g)
         evaluations += n_rows
         x = torch.where(moved[:, None], x_new, x)
@@ -150,5 +163,6 @@ def batched_gauss_newton(
         done = moved & ((g.norm(dim=1) <= gtol) | small_decrease)
         converged = converged | done
         active = active & ~done & ~stalled
-    return SolveResult(x=x, cost=f, grad_norm=g.norm(dim=1), iterations=iterations, converged=converged,
+    grad_norm = torch.where(stale, torch.full_like(f, float("nan")), g.norm(dim=1))
+    return SolveResult(x=x, cost=f, grad_norm=grad_norm, iterations=iterations, converged=converged,
                        evaluations=evaluations)

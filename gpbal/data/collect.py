@@ -84,8 +84,13 @@ def rollout_to_dataset(robot: Robot, ro: Rollout, half_width: int = 3, meta: dic
     )
 
 
-def _sensor(robot: Robot, dt: float, quantize: bool) -> Sensor:
-    return EncoderSensor(robot.m, robot.n, robot.angle_resolution, dt) if quantize else Sensor(robot.m, robot.n)
+def _sensor(robot: Robot, dt: float, quantize: bool, noise_std: tuple | None = None, seed: int = 0) -> Sensor:
+    """The data-collection sensor: encoders (``quantize``) and/or white position noise, else ideal."""
+    if noise_std is None and not quantize:
+        return Sensor(robot.m, robot.n)
+    resolution = robot.angle_resolution if quantize else torch.zeros(robot.m + robot.n, dtype=torch.float64)
+    noise = None if noise_std is None else torch.tensor([float(v) for v in noise_std], dtype=torch.float64)
+    return EncoderSensor(robot.m, robot.n, resolution, dt, noise_std=noise, seed=seed)
 
 
 @dataclass
@@ -103,6 +108,9 @@ class OpenLoopCollector:
         log_dt: logging / excitation period (paper: 100 Hz).
         plant_dt: RK4 step.
         quantize: measure positions through the robot's encoders.
+        position_noise_std: ``m + n`` standard deviations of white noise on the measured positions
+            ``[theta1, alpha1]`` (before quantisation); the labels are differentiated from them, so this sets
+            the label noise (default none: quantisation only).
         diff_half_width: the derivative stencil uses ``2 w`` samples (``w = 3``: 60 ms at 100 Hz).
     """
 
@@ -117,6 +125,7 @@ class OpenLoopCollector:
     log_dt: float = 0.01
     plant_dt: float = 0.001
     quantize: bool = True
+    position_noise_std: tuple | None = None
     diff_half_width: int = 3
 
     def __post_init__(self) -> None:
@@ -137,7 +146,8 @@ class OpenLoopCollector:
                                    gate=self.gate, phase=phase)
         log.info("collecting %d open-loop swings (max %.1f s each)", B, self.max_duration)
         ro = simulate(robot, ctrl, Stationary(m), robot.from_x(x0), self.max_duration, dt=self.log_dt,
-                      plant_dt=self.plant_dt, sensor=_sensor(robot, self.log_dt, self.quantize),
+                      plant_dt=self.plant_dt,
+                      sensor=_sensor(robot, self.log_dt, self.quantize, self.position_noise_std, seed),
                       fall_angle=self.gate, progress=progress, desc="open-loop swings")
         durations = np.where(ro.failed, ro.fail_time, self.max_duration)
         meta = {
@@ -168,6 +178,7 @@ class TrackingTrialsCollector:
         x0_std: perturbation of the initial state in paper coordinates (``2m+2n``).
         eic: EIC gains (k0, k1, k_p, k_d, eps).
         quantize: measure positions through the robot's sensor resolution.
+        position_noise_std: white noise on the measured positions, as :class:`OpenLoopCollector`.
         diff_half_width: derivative stencil half width; the bikebot's slow roll (~4 rad/s) allows 10 samples
             (0.1 s), which cuts the noise of the differentiated accelerations ~3.6x against 6 samples.
     """
@@ -186,6 +197,7 @@ class TrackingTrialsCollector:
     log_dt: float = 0.01
     plant_dt: float = 0.001
     quantize: bool = False
+    position_noise_std: tuple | None = None
     diff_half_width: int = 5
 
     def __post_init__(self) -> None:
@@ -238,6 +250,7 @@ class TrackingTrialsCollector:
             ctrl = DitheredController(ctrl, excitation, self._per_trial("dither_scale"))
         log.info("collecting %d EIC tracking trials of %.1f s", B, self.duration)
         ro = simulate(robot, ctrl, traj, robot.from_x(x0), self.duration, dt=self.log_dt, plant_dt=self.plant_dt,
-                      sensor=_sensor(robot, self.log_dt, self.quantize), progress=progress, desc="EIC trials")
+                      sensor=_sensor(robot, self.log_dt, self.quantize, self.position_noise_std, seed),
+                      progress=progress, desc="EIC trials")
         meta = {"collector": "tracking_trials", "trials": B, "trials_fallen": int(ro.failed.sum()), "seed": seed}
         return rollout_to_dataset(robot, ro, half_width=self.diff_half_width, meta=meta)

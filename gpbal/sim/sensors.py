@@ -36,12 +36,21 @@ class EncoderSensor(Sensor):
         dt: sample period (s).
         cutoff: velocity low-pass cut-off (rad/s); the filter is ``v_k = v_{k-1} + a (dq/dt - v_{k-1})``
             with ``a = 1 - exp(-cutoff dt)``.
+        noise_std: ``m + n`` standard deviations of white Gaussian noise added to the positions before they
+            are quantised (electrical noise, vibration; default none).
+        seed: seed of the noise generator (each ``reset`` restarts it, so a batch is reproducible).
     """
 
-    def __init__(self, m: int, n: int, resolution: Tensor, dt: float, cutoff: float = 150.0) -> None:
+    def __init__(self, m: int, n: int, resolution: Tensor, dt: float, cutoff: float = 150.0,
+                 noise_std: Tensor | None = None, seed: int = 0) -> None:
         super().__init__(m, n)
         if resolution.numel() != m + n:
             raise ValueError(f"encoder resolution needs {m + n} entries, got {resolution.numel()}")
+        if noise_std is not None and (noise_std.numel() != m + n or bool((noise_std < 0).any())):
+            raise ValueError(f"sensor noise_std needs {m + n} entries >= 0, got {noise_std.tolist()}")
+        self.noise_std = noise_std
+        self.seed = seed
+        self._gen = torch.Generator()
         self.resolution = resolution
         self.dt = dt
         self.a = 1.0 - math.exp(-cutoff * dt)
@@ -52,11 +61,14 @@ class EncoderSensor(Sensor):
     def _positions(self, x: Tensor) -> Tensor:
         m, n = self.m, self.n
         q = torch.cat([x[:, :m], x[:, 2 * m : 2 * m + n]], dim=1)
+        if self.noise_std is not None:
+            q = q + self.noise_std.to(q) * torch.randn(q.shape, generator=self._gen, dtype=q.dtype)
         res = self.resolution.to(q)
         return torch.where(res > 0, torch.round(q / res.clamp_min(1e-30)) * res, q)
 
     def reset(self, x0: Tensor) -> None:
         m, n = self.m, self.n
+        self._gen.manual_seed(self.seed)
         self._q_prev = self._positions(x0)
         # The loop starts from a known state: velocities initialised to the true ones.
         self._v = torch.cat([x0[:, m : 2 * m], x0[:, 2 * m + n :]], dim=1).clone()
