@@ -22,9 +22,9 @@ mpc:
   data_bound: 0.0    # >0: soft bound of w, u_f to this multiple of the GP training box (0: off)
   max_iter: 15       # 15 vs 30 warm-started L-BFGS iterations: identical closed loop (3.713 vs 3.710 deg,
                      # 0.292 deg; Furuta nominal, 4 runs x 10 s) at 2.6x less time (with variance: lowrank)
-  k_p: 5.0           # paper: k_p = k_d = 5, eps = 0.1
-  k_d: 5.0
-  eps: 0.1
+  k_p: ${robot.mpc.k_p}   # inverse dynamics (17); Furuta: the paper's k_p = k_d = 5, eps = 0.1
+  k_d: ${robot.mpc.k_d}
+  eps: ${robot.mpc.eps}
   compile: false
 robust:
   enabled: false

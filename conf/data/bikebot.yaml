@@ -12,14 +12,19 @@ collector:
   # (gp_theta X_ddot held-out R2 0.82); a +-0.3 m/s speed modulation (period 5 s) excites it.
   speed_amplitude: [0.3, 0.3, 0.3, 0.3, 0.3, 0.3, 0.3, 0, 0, 0, 0, 0, 0, 0]
   speed_period: 5.0
-  # Departure: closed-loop excitation of the drive on the second seven trials. On the paper's trials alone the
-  # EIC's u_f stays within +-0.83 m/s^2, while the MPC's catch-up on the circle plans 2.0-2.4; there the GPs
-  # extrapolate (sigma_alpha 0.035 -> 111) and 64/96 circle runs fell. Modulating the reference speed instead
-  # makes the EIC saturate its steering and fall (A_y >= 0.2 at +-0.3 m/s over 1 s); a dither added to its
-  # drive command does not: no falls on seeds 0-3, u_f 1-99 % within +-2.2. Dithered trials with A_y >= 0.35
-  # saturate the steering too (3-4 of 14 trials fell), hence A_y = 0 .. 0.3 there.
-  dither_amplitudes: [[0.0], [1.5, 0.8]]     # per input channel [u_d, u_f], m/s^2 on the drive
-  dither_frequencies: [[1.0], [3.0, 7.0]]    # rad/s
+  # Departure: closed-loop excitation on the second seven trials, a multi-sine added to the EIC's command.
+  # On the paper's trials alone the EIC keeps u_f within +-0.83 m/s^2 and phi_ddot within +-0.65 rad/s^2
+  # (1-99 %), while the MPC's circle transient asks for u_f up to 2.4 and its inverse dynamics (17) for
+  # phi_ddot up to ~4; there gp_alpha extrapolates (sigma_alpha 0.035 -> 12, its prior), the implied steering
+  # is wrong, and 64/96 circle runs fell. Modulating the reference speed instead makes the EIC saturate its
+  # steering and fall (A_y >= 0.2 at +-0.3 m/s over 1 s). The dither does not: no falls on seeds 0-2 (1 of 14
+  # trials on seed 3), u_f within +-2.2 and phi_ddot within [-2.2, 3.0] (1-99 %); the steering part is fast
+  # (13, 23 rad/s), so it
+  # moves phi_ddot (which follows the steering at once) more than phi. The kappa_alpha labels stay as
+  # accurate (0.032 rad RMS against the plant, 0.025 on the undithered trials). Dithered trials with
+  # A_y >= 0.35 saturate the steering (3-4 of 14 trials fell), hence A_y = 0 .. 0.3 there.
+  dither_amplitudes: [[0.3, 0.2], [1.5, 0.8]]    # per input channel: steering (rad), drive (m/s^2)
+  dither_frequencies: [[13.0, 23.0], [3.0, 7.0]]  # rad/s
   dither_scale: [0, 0, 0, 0, 0, 0, 0, 1, 1, 1, 1, 1, 1, 1]
   x0_std: [0.1, 0.1, 0.05, 0.05, 0.02, 0.02]
   eic: ${robot.eic_gains}

@@ -21,3 +21,10 @@ mpc:
   # Soft bound on the steering and drive the plan implies, at 80 % of the limits: without it the MPC plans
   # circle transients (slow down and lean ~10 deg) that 0.6 rad of steering cannot hold, 22/96 oracle falls.
   input_bound: 0.8
+  # Inverse dynamics (17) with the EIC's gains rather than the Furuta's k_p = k_d = 5, eps = 0.1: those put
+  # the inner poles at -14 and -36 rad/s, far beyond what 0.6 rad of steering can follow; the loop then asks
+  # for phi_ddot far outside the data (v ~ 4 rad/s^2) and gp_alpha extrapolates. GP circle, 32 x 4 s:
+  # 31/32 falls -> 20/32 with these gains alone (same data).
+  k_p: 4.0
+  k_d: 6.0
+  eps: 0.25

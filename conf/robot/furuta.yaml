@@ -18,3 +18,6 @@ mpc:
   r_w: 1.0
   r_uf: 1.0
   alpha_d_max: 0.5
+  k_p: 5.0           # inverse dynamics (17): the paper's k_p = k_d = 5, eps = 0.1
+  k_d: 5.0
+  eps: 0.1

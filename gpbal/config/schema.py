@@ -49,6 +49,10 @@ class MPCWeights:
     alpha_d_max: float = 0.5
     #: soft bound on the plan's implied inputs as a fraction of the actuator limits (0: off), see MPCSettings
     input_bound: float = 0.0
+    #: inverse-dynamics gains of (17) (paper, Furuta: k_p = k_d = 5, eps = 0.1)
+    k_p: float = 5.0
+    k_d: float = 5.0
+    eps: float = 0.1
 
 
 @dataclass
