@@ -48,6 +48,22 @@ def test_evaluate_composes_and_builds(robot, controller, trajectory):
         traj.check_robot(robot, build_robot(cfg).m)
 
 
+@pytest.mark.parametrize("robot,gains", [("furuta", (5.0, 5.0, 0.1)), ("bikebot", (4.0, 6.0, 0.25))])
+def test_inverse_dynamics_gains_come_from_the_robot(robot, gains):
+    """The Furuta keeps the paper's k_p = k_d = 5, eps = 0.1; the bikebot uses its EIC's (README, Design decisions)."""
+    mpc = build(compose("evaluate", overrides=[f"robot={robot}", "controller=gpmpc"]).controller.mpc, "controller.mpc")
+    assert (mpc.k_p, mpc.k_d, mpc.eps) == gains
+    assert mpc.k_d**2 > 4 * mpc.k_p  # Lemma 2
+
+
+def test_bikebot_data_trials_are_consistent():
+    """Seven paper trials and seven dithered ones; every per-trial list has one entry per trial."""
+    col = build(compose("train", overrides=["robot=bikebot"]).data.collector, "data.collector")
+    scale = col._per_trial("dither_scale")
+    assert len(col.amplitudes) == 14 and int((scale == 0).sum()) == 7
+    assert col._per_trial("speed_amplitude").numel() == 14
+
+
 def test_robot_default_trajectory():
     assert compose("evaluate", overrides=["robot=bikebot"]).trajectory._target_.endswith("Circle")
     assert compose("evaluate").trajectory._target_.endswith("CompositeSine")
