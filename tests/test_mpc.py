@@ -316,19 +316,22 @@ def test_data_bound_penalises_decisions_outside_the_training_range(gp_model):
     assert GPMPC(LinearModel(), settings(data_bound=1.0), DT).dec_bounds is None  # no data: no bound
 
 
+def _random_gn_problems(gp_model, B: int, seed: int, **kw):
+    """``B`` random H = 5 problems on the GP model: the MPC and ``theta0, alpha0, ref, x0``."""
+    mpc = GPMPC(gp_model, settings(horizon=5, covariance=True, nu=5.0, **kw), DT)
+    mpc.set_terminal(torch.zeros(5))
+    g = torch.Generator().manual_seed(seed)
+    th, al = 0.3 * torch.randn(B, 2, generator=g), 0.1 * torch.randn(B, 2, generator=g)
+    return mpc, th, al, 0.2 * torch.randn(B, 7, 2, generator=g), torch.randn(B, 6, generator=g)
+
+
 @pytest.mark.parametrize("compact", [True, False])
 def test_gauss_newton_batched_solve_equals_separate_solves(gp_model, compact):
     """Per-problem damping and stopping: a batch of B problems gives the B separate answers, whether the solver
     passes only the rows still in play or always the whole batch (the compiled path)."""
     from gpbal.control.newton import batched_gauss_newton
 
-    s = settings(horizon=5, covariance=True, nu=5.0, alpha_d_max=0.2, alpha_d_weight=100.0)
-    mpc = GPMPC(gp_model, s, DT)
-    mpc.set_terminal(torch.zeros(5))
-    g = torch.Generator().manual_seed(6)
-    B = 3
-    th, al = 0.3 * torch.randn(B, 2, generator=g), 0.1 * torch.randn(B, 2, generator=g)
-    ref, x0 = 0.2 * torch.randn(B, 7, 2, generator=g), torch.randn(B, 6, generator=g)
+    mpc, th, al, ref, x0 = _random_gn_problems(gp_model, B := 3, seed=6, alpha_d_max=0.2, alpha_d_weight=100.0)
 
     def solve(rows):
         fun = lambda x, r: mpc.cost(x, th[rows][r], al[rows][r], al[rows][r], ref[rows][r])  # noqa: E731
@@ -347,13 +350,7 @@ def test_gauss_newton_without_final_gradient_keeps_the_point_and_saves_a_pass(gp
     """``final_gradient=False`` returns the same point and cost; only the diagnostic gradient is skipped."""
     from gpbal.control.newton import batched_gauss_newton
 
-    s = settings(horizon=5, covariance=True, nu=5.0)
-    mpc = GPMPC(gp_model, s, DT)
-    mpc.set_terminal(torch.zeros(5))
-    g = torch.Generator().manual_seed(7)
-    B = 4
-    th, al = 0.3 * torch.randn(B, 2, generator=g), 0.1 * torch.randn(B, 2, generator=g)
-    ref, x0 = 0.2 * torch.randn(B, 7, 2, generator=g), torch.randn(B, 6, generator=g)
+    mpc, th, al, ref, x0 = _random_gn_problems(gp_model, B := 4, seed=7)
     fun = lambda x, r: mpc.cost(x, th[r], al[r], al[r], ref[r])  # noqa: E731
     curv = lambda x, r: mpc.gauss_newton_matrix(x, th[r], al[r], al[r], ref[r])  # noqa: E731
     full = batched_gauss_newton(fun, curv, x0, max_iter=max_iter)
