@@ -149,18 +149,15 @@ def batched_gauss_newton(
         small_decrease = moved & ((f - f_new) <= ftol * (1 + f.abs()))
         if not final_gradient and it == max_iter - 1:
             # budget spent: the accepted point and its cost are known; skip the gradient nobody will use
-            x = torch.where(moved[:, None], x_new, x)
-            f = torch.where(moved, f_new, f)
-            iterations = iterations + moved.long()
-            converged = converged | small_decrease
             stale = moved
-            break
-        f_moved, g_moved, n_rows = _evaluate(fun, x_new, moved, compact, f, g)
-        evaluations += n_rows
+            f_moved, g_moved = f_new, g
+        else:
+            f_moved, g_moved, n_rows = _evaluate(fun, x_new, moved, compact, f, g)
+            evaluations += n_rows
         x = torch.where(moved[:, None], x_new, x)
         f, g = torch.where(moved, f_moved, f), torch.where(moved[:, None], g_moved, g)
         iterations = iterations + moved.long()
-        done = moved & ((g.norm(dim=1) <= gtol) | small_decrease)
+        done = moved & (((g.norm(dim=1) <= gtol) & ~stale) | small_decrease)
         converged = converged | done
         active = active & ~done & ~stalled
     grad_norm = torch.where(stale, torch.full_like(f, float("nan")), g.norm(dim=1))

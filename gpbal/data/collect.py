@@ -206,13 +206,12 @@ class TrackingTrialsCollector:
         for name in ("duration", "speed", "period", "log_dt", "plant_dt"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"data.collector.{name} must be > 0, got {getattr(self, name)}")
-        self._per_trial("speed_amplitude")
-        self._per_trial("dither_scale")
+        per_trial = {name: self._per_trial(name) for name in ("speed_amplitude", "speed_period", "dither_scale")}
+        if not bool(torch.all(per_trial["speed_period"] > 0)):
+            raise ValueError(f"data.collector.speed_period must be > 0, got {self.speed_period}")
         if (self.dither_amplitudes is None) != (self.dither_frequencies is None):
             raise ValueError("data.collector.dither_amplitudes and dither_frequencies go together, got "
                              f"{self.dither_amplitudes} and {self.dither_frequencies}")
-        if not bool(torch.all(self._per_trial("speed_period") > 0)):
-            raise ValueError(f"data.collector.speed_period must be > 0, got {self.speed_period}")
 
     def _per_trial(self, name: str) -> Tensor:
         """``name`` as one value per trial (``B``), a scalar broadcast; a list must have one entry per trial."""
