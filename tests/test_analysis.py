@@ -66,6 +66,23 @@ def test_bootstrap_resamples_within_points_only():
     assert bootstrap_spearman([1, 2], runs[:2])["rho"] is None  # two points: no trend statistic
 
 
+def test_bootstrap_resamples_replicate_points():
+    # two training draws per N, each with identical runs: only the draw can move a setting's median
+    x = [200, 200, 400, 400, 800, 800]
+    runs = [np.full(8, v) for v in (5.0, 3.0, 4.0, 3.5, 1.0, 2.0)]
+    flat = bootstrap_spearman(x, runs, n_boot=400, seed=3, resample_replicates=False)
+    two = bootstrap_spearman(x, runs, n_boot=400, seed=3)
+    assert flat["rho"] == two["rho"] == flat["ci_low"] == flat["ci_high"]  # runs alone: a degenerate CI
+    # a replicate where N = 200 is filled by the 3.0 draw twice and N = 400 by 4.0 twice: rho(x, y) with
+    # y = (3, 3, 4, 4, 1, 1) is -0.5; the all-ordered draw (5, 5, 3.5, 3.5, 1, 1) gives -1: both must be inside
+    assert two["ci_low"] == pytest.approx(-1.0) and two["ci_high"] >= -0.5 > two["rho"]
+    same = [np.full(8, v) for v in (5.0, 5.0, 4.0, 4.0, 1.0, 1.0)]  # identical replicates: nothing to resample
+    s = bootstrap_spearman(x, same, n_boot=100, seed=0)
+    assert s["ci_low"] == s["ci_high"] == s["rho"] == pytest.approx(-1.0)
+    unique = bootstrap_spearman([1, 2, 3, 4], runs[:4], n_boot=50, seed=1)
+    assert unique == bootstrap_spearman([1, 2, 3, 4], runs[:4], n_boot=50, seed=1, resample_replicates=False)
+
+
 def test_pooled_mean_and_distribution():
     a = np.array([[[2.0, 1.0], [6.0, 3.0]]])  # (sum, count) per run: (2 + 6) / (1 + 3)
     assert pooled_mean_stat(a).tolist() == [2.0]

@@ -1,5 +1,6 @@
 """Rank statistics for the Theorem 1 sweeps: Spearman's rho with average ranks for ties, a bootstrap confidence
-interval that resamples runs *within* points, and a distribution summary.
+interval that resamples runs *within* points (and, where several points share a setting, those replicate
+points too), and a distribution summary.
 
 Written out rather than taken from scipy (not a declared dependency); the tests check it against
 ``scipy.stats.spearmanr`` where scipy is installed.
@@ -60,18 +61,25 @@ def pooled_mean_stat(a: np.ndarray) -> np.ndarray:
 
 def bootstrap_spearman(x: Sequence[float], runs: Sequence[np.ndarray],
                        statistic: Callable[[np.ndarray], np.ndarray] = median_stat,
-                       n_boot: int = 2000, seed: int = 0, level: float = 0.95) -> dict:
+                       n_boot: int = 2000, seed: int = 0, level: float = 0.95,
+                       resample_replicates: bool = True) -> dict:
     """Spearman's rho between a point setting and a per-point statistic of its runs, with a bootstrap CI.
 
     Each replicate resamples every point's runs with replacement (the point settings ``x`` stay fixed),
     recomputes the point statistics and rho; the CI is the percentile interval of the replicates whose rho is
-    defined.
+    defined. Points that share a setting are replicates (e.g. two training draws at one N): with
+    ``resample_replicates`` a replicate first redraws, with replacement, which of them fill that setting's
+    slots, then resamples the runs of each drawn point afresh (a two-stage bootstrap). Without it, when one
+    point's runs barely vary (every run of a GP point reaches the same periodic orbit), the CI would only
+    reflect the run-to-run spread and miss the training-set draw, where the variation is.
 
     Args:
         x: ``P`` point settings (e.g. N, nu or the bound).
         runs: ``P`` arrays, point p's runs ``n_p x ...`` (what ``statistic`` reads).
         statistic: ``n_boot x n_p x ...`` -> ``n_boot``; default the median.
         n_boot: replicates; seed: the generator's seed (same inputs and seed, same CI); level: CI coverage.
+        resample_replicates: also resample the points within each setting shared by several points (no
+            effect when every setting is unique).
 
     Returns:
         ``{"rho", "ci_low", "ci_high", "n_boot", "n_valid", "n_points", "seed", "level"}``; rho/CI None when
@@ -85,10 +93,21 @@ def bootstrap_spearman(x: Sequence[float], runs: Sequence[np.ndarray],
     y = np.array([statistic(np.asarray(r, dtype=float)[None])[0] for r in runs])
     rho = float(spearman(x, y))
     rng = np.random.default_rng(seed)
+    runs = [np.asarray(r, dtype=float) for r in runs]
+
+    def resampled(q: int) -> np.ndarray:  # n_boot statistics of point q's runs drawn with replacement
+        return statistic(runs[q][rng.integers(0, len(runs[q]), size=(n_boot, len(runs[q])))])
+
     yb = np.empty((n_boot, x.size))
-    for p, r in enumerate(runs):  # points in order: the stream, hence the CI, is fixed by the seed
-        r = np.asarray(r, dtype=float)
-        yb[:, p] = statistic(r[rng.integers(0, len(r), size=(n_boot, len(r)))])
+    for p in range(x.size):  # points in order: the stream, hence the CI, is fixed by the seed
+        yb[:, p] = resampled(p)
+    levels = [np.flatnonzero(x == v) for v in np.unique(x)]
+    if resample_replicates and any(len(m) > 1 for m in levels):
+        for members in (m for m in levels if len(m) > 1):
+            picks = rng.integers(0, len(members), size=(n_boot, len(members)))
+            for j, p in enumerate(members):  # slot p is filled by a drawn replicate, its runs resampled afresh
+                cand = np.stack([resampled(q) for q in members], 1)  # n_boot x k
+                yb[:, p] = cand[np.arange(n_boot), picks[:, j]]
     rb = spearman(x[None], yb)
     rb = rb[np.isfinite(rb)]
     if np.isfinite(rho):
