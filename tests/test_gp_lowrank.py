@@ -16,7 +16,8 @@ def test_lowrank_variance_matches_exact_on_the_data_region():
     info = pred.use_lowrank_variance(max_rel_error=1e-3)
     assert info["rank"] < 400 and info["max_rel_error"] <= 1e-3
     mean1, var1 = pred(q)
-    assert torch.equal(mean0, mean1)  # the mean is untouched
+    # the mean is untouched (to rounding: the fused query reads the kernel block once for mean and variance)
+    torch.testing.assert_close(mean0, mean1, rtol=0, atol=1e-13)
     assert float(((var1 - var0).abs() / var0).max()) < 5e-3  # fresh points in the same box
     qr = q[:5].clone().requires_grad_(True)
     assert torch.autograd.gradcheck(lambda z: pred(z)[1], (qr,))

@@ -13,9 +13,8 @@ collector:
   theta0: 0.5
   log_dt: 0.01
   quantize: true
-  # white noise (rad) on the logged theta, alpha before differentiation; null: encoder quantisation only.
-  # The Fig. 10 sweeps set 0.003 (about 2 counts of the 4096-count encoders): see conf/experiment/fig10a.yaml
-  position_noise_std: null
+  # position_noise_std: [s_theta, s_alpha]: white noise (rad) on the logged positions before differentiation;
+  # unset here (quantisation only). The Fig. 10 sweeps set 0.003, about 2 counts of the 4096-count encoders.
 seed: 0
 n_train: 800
 n_test: 400

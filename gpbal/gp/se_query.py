@@ -50,19 +50,48 @@ def se_reduced(k: Tensor, basis: Tensor | None, chol: Tensor) -> tuple[Tensor, T
     return v.pow(2).sum(-2), v
 
 
+def _log_kernel_factors(s: Tensor, train: Tensor, train_sq: Tensor, outputscale: Tensor) -> tuple[Tensor, Tensor]:
+    """``(s_aug, x_aug)`` with ``s_aug @ x_aug^T = log k = s.X - |s|^2 / 2 - |X|^2 / 2 + log s_f`` (``p x Q x (d+2)``,
+    ``p x N x (d+2)``): the whole log-kernel block in one matmul instead of a broadcast sum, a matmul and a scale."""
+    ones_q = s.new_ones(*s.shape[:-1], 1)
+    s_aug = torch.cat([s, -0.5 * s.pow(2).sum(-1, keepdim=True), ones_q], -1)
+    ones_n = train.new_ones(*train.shape[:-1], 1)
+    x_aug = torch.cat([train, ones_n, (torch.log(outputscale).unsqueeze(-1) - 0.5 * train_sq).unsqueeze(-1)], -1)
+    return s_aug, x_aug
+
+
 class _SEQuery(torch.autograd.Function):
+    """Each ``p x Q x N`` block is written once and read as few times as possible: a query at N = 800 is
+    memory-bound (its matmuls have inner dimension d, r <= 64), so the passes over the block are the cost.
+
+    Forward: one matmul writes ``log k``, an in-place exp, one matmul ``k @ [alpha, alpha X, W]`` reads it for the
+    mean, the Jacobian and the low-rank variance together. Backward: one matmul writes the coefficient block
+    ``c = [c0, g_J, -2 g_var u] @ [alpha, alpha X, W]^T`` (all of ``c_i`` above), an in-place product with ``k``,
+    one matmul ``(c k) @ [X, 1]`` for the gradient. Measured at B = 1024 in ``benchmarks/control_latency.py``.
+    """
+
     @staticmethod
     def forward(ctx, s, train, train_sq, alpha, outputscale, chol, basis, want_jac: bool, want_var: bool):
-        k = se_kernel(s, train, train_sq, outputscale)
-        ka = k * alpha.unsqueeze(1)
-        mu = ka.sum(-1)
-        jac = torch.bmm(ka, train) - mu.unsqueeze(-1) * s if want_jac else None
-        if want_var:
-            reduced, factor = se_reduced(k, basis, chol)
+        d = s.shape[-1]
+        s_aug, x_aug = _log_kernel_factors(s, train, train_sq, outputscale)
+        k = torch.bmm(s_aug, x_aug.mT).exp_()
+        cols = [alpha.unsqueeze(-1)]
+        if want_jac:
+            cols.append(alpha.unsqueeze(-1) * train)
+        lowrank = want_var and basis is not None
+        if lowrank:
+            cols.append(basis)
+        out = torch.bmm(k, torch.cat(cols, -1))  # p x Q x (1 [+ d] [+ r])
+        mu = out[..., 0]
+        jac = out[..., 1 : 1 + d] - mu.unsqueeze(-1) * s if want_jac else None
+        factor, var = None, None
+        if lowrank:
+            factor = out[..., 1 + (d if want_jac else 0) :]  # u = k W
+            var = outputscale.unsqueeze(-1) - factor.pow(2).sum(-1)
+        elif want_var:
+            reduced, factor = se_reduced(k, None, chol)
             var = outputscale.unsqueeze(-1) - reduced
-        else:
-            factor, var = None, None
-        ctx.save_for_backward(s, train, alpha, k, mu, chol, basis, factor)
+        ctx.save_for_backward(s, train, alpha, k, mu, chol, basis if lowrank else None, factor)
         # an output not computed or not used (e.g. the variance) arrives as None and costs nothing backward
         ctx.set_materialize_grads(False)
         return mu, jac, var
@@ -73,18 +102,25 @@ class _SEQuery(torch.autograd.Function):
         s, train, alpha, k, mu, chol, basis, factor = ctx.saved_tensors
         if g_mu is None and g_jac is None and g_var is None:
             return (None,) * 9
-        a = alpha.unsqueeze(1)  # p x 1 x N
-        coef = torch.zeros_like(k) if g_mu is None else g_mu.unsqueeze(-1) * a
+        # c_i = alpha_i c0 + g_J . (alpha_i X_i) [- 2 g_var (W u)_i], c0 = g_mu - g_J . s
+        c0 = torch.zeros_like(mu) if g_mu is None else g_mu
+        g_cols, x_cols = [], []
         if g_jac is not None:
-            coef = coef + a * (torch.bmm(g_jac, train.mT) - (g_jac * s).sum(-1, keepdim=True))
-        if g_var is not None:
-            if basis is not None:
-                back = factor @ basis.mT  # p x Q x N: W W^T k
-            else:
-                back = torch.linalg.solve_triangular(chol.mT, factor, upper=True).mT  # L^-T L^-1 k^T, as Q x N
-            coef = coef - 2.0 * g_var.unsqueeze(-1) * back
-        ck = coef * k
-        grad_s = torch.bmm(ck, train) - ck.sum(-1, keepdim=True) * s
+            c0 = c0 - (g_jac * s).sum(-1)
+            g_cols.append(g_jac)
+            x_cols.append(alpha.unsqueeze(-1) * train)
+        g_cols.append(c0.unsqueeze(-1))
+        x_cols.append(alpha.unsqueeze(-1))
+        if g_var is not None and basis is not None:
+            g_cols.append(-2.0 * g_var.unsqueeze(-1) * factor)
+            x_cols.append(basis)
+        coef = torch.bmm(torch.cat(g_cols, -1), torch.cat(x_cols, -1).mT)  # p x Q x N
+        if g_var is not None and basis is None:  # exact variance: L^-T L^-1 k^T, as Q x N
+            coef = coef - 2.0 * g_var.unsqueeze(-1) * torch.linalg.solve_triangular(chol.mT, factor, upper=True).mT
+        ck = coef.mul_(k)
+        t = torch.bmm(ck, torch.cat([train, train.new_ones(*train.shape[:-1], 1)], -1))  # [sum c k X, sum c k]
+        d = s.shape[-1]
+        grad_s = t[..., :d] - t[..., d:] * s
         if g_jac is not None:
             grad_s = grad_s - mu.unsqueeze(-1) * g_jac
         return grad_s, None, None, None, None, None, None, None, None
