@@ -11,6 +11,11 @@ as on the robot. Per configuration it reports the median / p95 wall time of a co
 and, for a sample of the recorded steps, the cost the controller accepted against a fully converged solve of the
 same problem (Gauss-Newton, 50 iterations, ``gtol = 1e-10``): the "within 1 % of converged" criterion of issue 6.
 Prints one JSON object.
+
+The default GPs have fixed hyper-parameters (lengthscales = the inputs' standard deviations), which is
+reproducible without a fit but not what the controller runs: their low-rank variance needs rank 512 / 800 for
+1e-3 relative error, against 32 / 64 for the MLL-fitted N = 800 GPs of ``evaluate.py``. ``--checkpoint PATH``
+benchmarks a fitted checkpoint instead.
 """
 
 from __future__ import annotations
@@ -109,6 +114,9 @@ def main() -> None:
     parser.add_argument("--no-final-gradient", action="store_true",
                         help="Gauss-Newton: skip the diagnostic gradient after the last iteration")
     parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--checkpoint", type=Path, default=None,
+                        help="a Furuta gp.ckpt (train.py / evaluate.py's cache): benchmark the GPs evaluate.py runs, "
+                             "with their fitted hyper-parameters, instead of the fixed-hyper-parameter pool GPs")
     parser.add_argument("--out", type=Path, default=None, help="also write the JSON here")
     args = parser.parse_args()
     torch.set_default_dtype(torch.float64)
@@ -117,8 +125,18 @@ def main() -> None:
     out = {"benchmark": "control_latency", "cpu_count": os.cpu_count(), "torch_threads": torch.get_num_threads(),
            "torch": torch.__version__, "n_train": args.n_train, "load_average_start": load_average(), **git_state(),
            "results": []}
+    if args.checkpoint is not None and not args.checkpoint.is_file():
+        parser.error(f"--checkpoint {args.checkpoint} is not a file")
+    out["gps"] = str(args.checkpoint) if args.checkpoint else f"fixed hyper-parameters, N = {args.n_train} pool points"
     for variance in args.variance:
-        model = build_model(robot, args.n_train, variance)
+        if args.checkpoint is not None:
+            from gpbal.pipeline.controllers import load_control_model
+
+            model, info = load_control_model(str(args.checkpoint), robot, variance)
+            out.setdefault("lowrank", {})[variance] = info.get("lowrank")
+            out["n_train"] = info["n_train"]
+        else:
+            model = build_model(robot, args.n_train, variance)
         for solver in args.solver:
             for max_iter in args.max_iter:
                 settings = MPCSettings(solver=solver, max_iter=max_iter, compile=args.compile,
