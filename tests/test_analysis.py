@@ -183,6 +183,9 @@ def test_fig10a_sweep_report(fig10a):
     assert tr["e_ss_vs_n_train"]["rho"] == -1.0 and tr["e_ss_vs_n_train"]["n_points"] == 3
     assert -1.0 <= tr["e_ss_vs_n_train"]["ci_low"] <= tr["e_ss_vs_n_train"]["ci_high"] <= 1.0
     assert tr["e_ss_vs_n_train"]["n_boot"] == 200
+    # the position parts (Fig. 10(a)'s axes) are ranked too: here 0.5 and 0.1 x e_ss, the same order
+    assert tr["e_ss_theta1_vs_n_train"]["rho"] == tr["e_ss_alpha1_vs_n_train"]["rho"] == -1.0
+    assert "‖e_θ1‖" in tr["e_ss_theta1_vs_n_train"]["y"]
     assert tr["e_ss_vs_bound"]["rho"] is None and "1/3" in tr["e_ss_vs_bound"]["note"]
     assert tr["e_ss_vs_gp_error_alpha"]["rho"] == 1.0  # error bound 1000/N falls with N, as e_ss does
     assert "sigma_alpha_vs_nu" not in tr and g["nu_choice"] == []

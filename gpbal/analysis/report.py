@@ -55,7 +55,8 @@ def group_markdown(robot: str, mismatch: str, trajectory: str, rows: list[dict],
         lines.append("| " + " | ".join(cells) + " |")
     if tr:
         lines += ["", f"Trends: Spearman rho, {100 * settings['level']:.0f} % bootstrap CI ({settings['n_boot']} "
-                  f"resamples of the runs within each point, seed {settings['seed']}).", "",
+                  f"resamples: the runs within each point, and the points within a setting that several share, seed "
+                  f"{settings['seed']}).", "",
                   "| trend | given | points | rho | CI | note |", "|---|---|---|---|---|---|"]
         for t in tr:
             given = ", ".join(f"{k} = {v}" for k, v in t["given"].items()) or "all"

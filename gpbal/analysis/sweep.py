@@ -24,6 +24,8 @@ class Point:
             without an MPC); split_seed: ``data.split_seed`` (which N samples were drawn).
         e_ss: ``B`` per-run steady-state error (SI) with falls set to ``+inf`` (a fall ranks worse than any
             steady error); failed: ``B`` bool.
+        parts: ``{"e_ss_theta1": B, "e_ss_alpha1": B}`` the position parts of e_ss (the axes of Fig. 10(a)),
+            falls ``+inf`` like ``e_ss``; empty for results without them.
         steady_fraction: the final fraction of each run that e_ss (and the contour samples) cover.
         sigma_runs: ``B x 2`` per-run (sum, count) of ||Sigma_alpha|| over the steps before a fall, or None
             without ``rollouts.npz``; samples: ``S x 2`` steady-window (||e_theta1||, ||e_alpha1||) of the
@@ -38,6 +40,7 @@ class Point:
     e_ss: np.ndarray
     failed: np.ndarray
     steady_fraction: float = 0.25
+    parts: dict[str, np.ndarray] = field(default_factory=dict)
     sigma_runs: np.ndarray | None = None
     samples: np.ndarray | None = None
     notes: list[str] = field(default_factory=list)
@@ -115,12 +118,14 @@ def load_point(root: str, res: dict, scales: tuple[float, float] | None = None) 
     pr = res["per_run"]
     failed = np.asarray(pr["failed"], dtype=bool)
     e_ss = np.where(failed, np.inf, _floats(pr["e_ss"]))
+    parts = {k: np.where(failed, np.inf, _floats(pr[k])) for k in ("e_ss_theta1", "e_ss_alpha1") if k in pr}
     frac = res.get("steady_fraction", _select(cfg, "eval.steady_fraction") if cfg is not None else None)
     p = Point(dir=res["_dir"], results=res, n_train=None if n_train is None else int(n_train),
               nu=None if nu is None else float(nu),
               split_seed=(info.get("data") or {}).get(
                   "split_seed", _select(cfg, "data.split_seed") if cfg is not None and n_train is not None else None),
-              e_ss=e_ss, failed=failed, steady_fraction=float(frac) if frac is not None else 0.25, notes=notes)
+              e_ss=e_ss, failed=failed, parts=parts, steady_fraction=float(frac) if frac is not None else 0.25,
+              notes=notes)
     npz = os.path.join(path, "rollouts.npz")
     if os.path.exists(npz):
         with np.load(npz) as z:

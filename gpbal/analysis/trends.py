@@ -25,10 +25,20 @@ def _gp_error(p: Point) -> float | None:
     return float(v) if v is not None else None
 
 
+#: what a trend can rank: the full-state e_ss of Theorem 1, or one of its position parts (Fig. 10(a)'s axes)
+_Y = {"e_ss": "median e_ss (falls ranked worst)",
+      "e_ss_theta1": "median e_ss of ‖e_θ1‖ (falls ranked worst)",
+      "e_ss_alpha1": "median e_ss of ‖e_α1‖ (falls ranked worst)"}
+
+
 def _e_ss_trend(name: str, x_name: str, pts: list[Point], xs: list[float], given: dict, n_boot: int,
-                seed: int) -> dict:
-    out = {"name": name, "x": x_name, "y": "median e_ss (falls ranked worst)", "given": given}
-    out.update(bootstrap_spearman(xs, [p.e_ss for p in pts], median_stat, n_boot=n_boot, seed=seed))
+                seed: int, y: str = "e_ss") -> dict:
+    out = {"name": name if y == "e_ss" else name.replace("e_ss", y, 1), "x": x_name, "y": _Y[y], "given": given}
+    runs = [p.e_ss if y == "e_ss" else p.parts.get(y) for p in pts]
+    if any(r is None for r in runs):
+        out.update(bootstrap_spearman([], [], n_boot=0), note=f"{y} missing from some results.json")
+        return out
+    out.update(bootstrap_spearman(xs, runs, median_stat, n_boot=n_boot, seed=seed))
     return out
 
 
@@ -50,7 +60,9 @@ def _sigma_trend(pts: list[Point], given: dict, n_boot: int, seed: int) -> dict:
 def trends(points: list[Point], n_boot: int = 2000, seed: int = 0) -> list[dict]:
     """Every trend the sweep's GP points support (one group: same robot, mismatch, trajectory).
 
-    e_ss vs N per nu level (and pooled when nu varies too), mean ||Sigma_alpha|| vs nu per N level (and pooled),
+    e_ss vs N per nu level (also its position parts ``e_ss_theta1``, ``e_ss_alpha1``: the full-state e_ss is the
+    theorem's quantity, but its velocity part, largest at the reference's fast reversals, can dominate it) and
+    pooled when nu varies too, mean ||Sigma_alpha|| vs nu per N level (and pooled),
     e_ss vs the bound over the points where condition (46) holds, e_ss vs gp_alpha's error bound max_k
     beta ||Sigma_alpha^1/2|| (the quantity the bound grows with; defined even where (46) fails). Each uses
     ``seed``: the same sweep gives the same CIs.
@@ -63,8 +75,9 @@ def trends(points: list[Point], n_boot: int = 2000, seed: int = 0) -> list[dict]
         for nu in nus or [None]:
             sel = [p for p in gp if p.nu == nu]
             if len({p.n_train for p in sel}) > 1:
-                out.append(_e_ss_trend("e_ss_vs_n_train", "N", sel, [p.n_train for p in sel], {"nu": nu},
-                                       n_boot, seed))
+                for y in _Y:  # the theorem's full-state e_ss, then the position errors Fig. 10(a) plots
+                    out.append(_e_ss_trend("e_ss_vs_n_train", "N", sel, [p.n_train for p in sel], {"nu": nu},
+                                           n_boot, seed, y))
         if len(nus) > 1:
             out.append(_e_ss_trend("e_ss_vs_n_train", "N", gp, [p.n_train for p in gp], {}, n_boot, seed))
     if len(nus) > 1:
