@@ -113,8 +113,10 @@ def test_experiments_compose_with_every_controller(experiment, controller):
 
 
 SWEEPS = {  # experiment: what every point of its sweep must be
-    "fig10a": {"controller.name": "gpmpc", "controller.mpc.nu": 1.0},
-    "fig10b": {"controller.name": "gpmpc", "data.n_train": 200},
+    "fig10a": {"controller.name": "gpmpc", "controller.mpc.nu": 1.0, "data.collector.position_noise_std": [0.003] * 2,
+               "controller.mpc.solver": "gauss_newton"},
+    "fig10b": {"controller.name": "gpmpc", "data.n_train": 200, "data.collector.position_noise_std": [0.003] * 2,
+               "controller.mpc.solver": "gauss_newton"},
     "theorem1": {"controller.name": "gpmpc"},
 }
 
@@ -137,5 +139,5 @@ def test_theorem1_sweeps_compose_at_their_grid_corners(experiment, end):
     for p in point:
         key, value = p.split("=")
         assert float(OmegaConf.select(cfg, key)) == float(value)
-    assert {"fig10a": {"data.n_train"}, "fig10b": {"controller.mpc.nu"},
+    assert {"fig10a": {"data.n_train", "data.split_seed"}, "fig10b": {"controller.mpc.nu"},
             "theorem1": {"data.n_train", "controller.mpc.nu", "data.split_seed"}}[experiment] == set(params)

@@ -16,23 +16,17 @@
 #   one GP and reach the same periodic orbit (e_ss spread ~1e-8 over 64 initial conditions), so the
 #   statistic's variability lives in the training set. The compare command's bootstrap resamples the draws
 #   within each N as well as the runs within each draw.
-# - the warm-started Gauss-Newton solver, two iterations per control step: at N = 800 one iteration is
-#   already within 6.6e-6 of a converged solve (benchmarks/results/control_latency_b1_compiled_nofinalgrad.json),
-#   and a 64-run, 10 s point takes minutes instead of ~20 with L-BFGS.
+# - controller=gpmpc_gn: the warm-started Gauss-Newton solver, two iterations per control step (see its yaml).
 # nu = 1 is the gpmpc default and the paper's value for its learned controllers (Sec. VI-A); the Fig. 10(a)
 # text does not give another. Each point: 32 x 2 seeds = 64 initial conditions in one batch, 10 s.
 defaults:
   - override /robot: furuta
-  - override /controller: gpmpc
+  - override /controller: gpmpc_gn
   - override /trajectory: composite_sine
 experiment: fig10a
 data:
   collector:
     position_noise_std: [0.003, 0.003]
-controller:
-  mpc:
-    solver: gauss_newton
-    max_iter: 2
 eval:
   n_runs: 32
   seeds: [0, 1]
