@@ -94,8 +94,10 @@ def compare_gpytorch(n_train: int, q_values: list[int], repeats: int) -> list[di
     return rows
 
 
-def compare_casadi(n_train: int, n_problems: int, b_big: int, max_iters: list[int], symbolic: str) -> dict:
-    """IPOPT vs our L-BFGS on the mean-only MPC (same problems, costs by our cost function)."""
+def compare_casadi(n_train: int, n_problems: int, b_big: int, max_iters: list[int], symbolic: str,
+                   solver: str = "lbfgs") -> dict:
+    """IPOPT vs our ``solver`` (L-BFGS or Gauss-Newton) on the mean-only MPC (same problems, costs by our cost
+    function)."""
     from casadi_mpc import CasadiMPC
 
     model = mpc_solve.build_model(Furuta(), n_train)
@@ -105,6 +107,7 @@ def compare_casadi(n_train: int, n_problems: int, b_big: int, max_iters: list[in
     mpc = mpc_solve.make_mpc(model, base)
     cas = CasadiMPC(mpc, symbolic)
     out = {"N": n_train, "problems": n_problems, "symbolic": symbolic, "casadi_build_s": cas.build_seconds,
+           "solver": solver,
            "settings": "MPCSettings(covariance=False, nu=0): mean-only rollout, no tr(Q Sigma), no nu-term",
            "ipopt": [], "ours": {}}
     ipopt_cost = []
@@ -119,7 +122,7 @@ def compare_casadi(n_train: int, n_problems: int, b_big: int, max_iters: list[in
         print(json.dumps({"ipopt": b, **r}), file=sys.stderr, flush=True)
     ipopt_s = [r["seconds"] for r in out["ipopt"]]
     for it in max_iters:
-        mpc_i = mpc_solve.make_mpc(model, MPCSettings(covariance=False, nu=0.0, max_iter=it))
+        mpc_i = mpc_solve.make_mpc(model, MPCSettings(covariance=False, nu=0.0, max_iter=it, solver=solver))
         res: dict = {}
         # each problem alone (B = 1)
         t_one, c_one = [], []
@@ -181,6 +184,8 @@ def main() -> None:
     parser.add_argument("--casadi-max-iter", type=int, nargs="+", default=[15, 100],
                         help="our L-BFGS budgets on the mean-only problem (production 15, and a long one)")
     parser.add_argument("--casadi-problems", type=int, default=4)
+    parser.add_argument("--casadi-solver", default="lbfgs", choices=["lbfgs", "gauss_newton"],
+                        help="our solver in the CasADi comparison (the iteration budgets are --casadi-max-iter)")
     parser.add_argument("--casadi-symbolic", default="MX", choices=["MX", "SX"])
     parser.add_argument("--q", type=int, nargs="+", default=[1, 1024, 28 * 256], help="GP query batch sizes")
     parser.add_argument("--repeats", type=int, default=3)
@@ -206,7 +211,7 @@ def main() -> None:
 
         out["casadi_version"] = casadi.__version__
         out["casadi"] = [compare_casadi(n, args.casadi_problems, max(args.batches), args.casadi_max_iter,
-                                        args.casadi_symbolic) for n in args.n_train]
+                                        args.casadi_symbolic, args.casadi_solver) for n in args.n_train]
     if not args.skip_ours:
         out["ours"] = mpc_solve.run(args.batches, args.n_train, args.max_iter, args.repeats, 0, args.threads,
                                     args.variance, True, args.peak_size, peaks=out["peak"])

@@ -11,6 +11,7 @@ Conventions (the usual ones; every figure in the benchmarks' JSON uses them):
 Analytic counts (:func:`gp_query_flops`, :func:`mpc_cost_flops`) describe the algorithm the MPC cost needs, by
 category: ``gp_kernel`` (the ``Q x N`` SE kernel block, shared by mean, variance and Jacobian), ``gp_mean``,
 ``gp_variance`` (exact: ``N^2 Q`` per output for the triangular solve; low rank: ``2 N r Q``), ``gp_jacobian``
+(as the fused query executes them: the log-kernel product has inner dimension ``d + 2``)
 and ``other`` (rollout of the double integrators, the covariance propagation (27b), the cost sums).
 The backward pass is counted as follows: every dense GP product has one constant operand (training inputs,
 ``alpha``, the Cholesky factor or the low-rank basis), so its backward is exactly one product of the same size
@@ -70,24 +71,24 @@ def _add(acc: dict, other: dict, times: int = 1) -> dict:
 
 
 def gp_query_flops(g: GPShape, Q: int, variance: bool = True, jacobian: bool = False) -> dict[str, dict[str, int]]:
-    """Forward flops of one predictor call on ``Q`` raw queries, by category and kind (``dense``/``elementwise``).
+    """Forward flops of one predictor call on ``Q`` raw queries, by category and kind (``dense``/``elementwise``),
+    as the fused query of gpbal/gp/se_query.py executes it.
 
-    ``jacobian=True`` is ``predict_with_jacobian`` (mean as ``sum(k * alpha)``, element-wise); otherwise the mean
-    is the ``bmm`` of the kernel block with ``alpha``. Both give ``2 p Q N`` for the mean.
+    The log-kernel block is one product with inner dimension ``d + 2`` (the squared norms and ``log s_f`` ride
+    along as two extra columns), then one in-place ``exp``; mean, Jacobian (``jacobian=True``) and low-rank
+    variance are the columns of one product of the block with ``[alpha, alpha X, W]``: ``2 p Q N`` for the mean,
+    ``2 p Q N d`` for the Jacobian, ``2 p Q N r`` for the variance.
     """
     N, d, p = g.N, g.d, g.p
     f = _zero()
-    # standardise and scale the query (Qd + pQd), |s|^2 (2pQd), cross term baddbmm (2pQNd), then
-    # + |x_i|^2, * -0.5, exp, * outputscale on the Q x N block (4pQN)
-    f["gp_kernel"]["dense"] = 2 * p * Q * N * d
-    f["gp_kernel"]["elementwise"] = Q * d + 3 * p * Q * d + 4 * p * Q * N
-    if jacobian:  # k * alpha, sum; d mu/ds = (k alpha) @ S_train - mu s, raw-unit scaling
-        f["gp_mean"]["elementwise"] = 2 * p * Q * N + 2 * p * Q
+    # standardise and scale the query (Qd + pQd), |s|^2 (2pQd), log-kernel product (2pQN(d+2)), exp (pQN)
+    f["gp_kernel"]["dense"] = 2 * p * Q * N * (d + 2)
+    f["gp_kernel"]["elementwise"] = Q * d + 3 * p * Q * d + p * Q * N
+    f["gp_mean"]["dense"] = 2 * p * Q * N
+    f["gp_mean"]["elementwise"] = 2 * p * Q
+    if jacobian:  # the [alpha X] columns, then - mu s and the raw-unit scaling
         f["gp_jacobian"]["dense"] = 2 * p * Q * N * d
         f["gp_jacobian"]["elementwise"] = 4 * p * Q * d
-    else:
-        f["gp_mean"]["dense"] = 2 * p * Q * N
-        f["gp_mean"]["elementwise"] = 2 * p * Q
     if variance:
         if g.rank is None:  # L^-1 k (N^2 Q per output), then squares and their sum over N
             f["gp_variance"]["dense"] = p * N * N * Q
@@ -136,11 +137,16 @@ def mpc_cost_flops(gp_theta: GPShape, gp_alpha: GPShape, B: int, horizon: int, m
         o["dense"] += B * 2 * (H1 + 1) * s * s
     if nu:  # v(k) of (17), the variance's max and its weight
         o["elementwise"] += B * (4 * n + 6 + 2 * n)
-    # backward: dense GP products 1x (one constant operand); covariance products of two variables 2x;
+    # backward: dense GP products 1x (one constant operand; the kernel's below); covariance products of two
+    # variables 2x;
     # element-wise 1x (an estimate)
     for c in CATEGORIES:
         bwd[c]["dense"] = fwd[c]["dense"]
         bwd[c]["elementwise"] = fwd[c]["elementwise"]
+    # the kernel's backward is one product (c k) @ [X, 1]: inner dimension d + 1 against the forward's d + 2
+    bwd["gp_kernel"]["dense"] = H1 * 2 * gp_theta.p * B * gp_theta.N * (gp_theta.d + 1)
+    if nu:
+        bwd["gp_kernel"]["dense"] += 2 * gp_alpha.p * B * gp_alpha.N * (gp_alpha.d + 1)
     if covariance:
         bwd["other"]["dense"] += H1 * B * 2 * (2 * s**3)
     ft = sum(v for c in fwd.values() for v in c.values())
