@@ -60,15 +60,17 @@ class RecordingController(LearningController):
         self.mpc.solve = recording_solve
 
 
-def converged_cost_ratio(controller: RecordingController, every: int, skip: int) -> dict:
-    """Accepted cost / fully converged cost on every ``every``-th recorded problem after the first ``skip``."""
+def converged_cost_ratio(controller: RecordingController, every: int, skip: int, rows: int | None = None) -> dict:
+    """Accepted cost / fully converged cost on every ``every``-th recorded problem after the first ``skip``
+    (only its first ``rows`` robots when given: a converged re-solve of all 1024 would dominate the run)."""
     robot = controller.robot
     ref_mpc = type(controller.mpc)(controller.model, replace(controller.settings, solver="gauss_newton", max_iter=50,
                                                              gtol=1e-10, ftol=1e-15, compile=False), controller.dt,
                                    terminal_frame=robot.error_frame, u_low=robot.u_low, u_high=robot.u_high)
     ref_mpc.P_terminal = controller.mpc.P_terminal
     ratios = []
-    for theta0, alpha0, alpha_dk, ref, dec0, cost in controller.problems[skip::every]:
+    for problem in controller.problems[skip::every]:
+        theta0, alpha0, alpha_dk, ref, dec0, cost = (t[:rows] for t in problem)
         best = ref_mpc.solve(theta0, alpha0, alpha_dk, ref, dec0).result.cost
         best = torch.minimum(best, cost)  # the reference solve may stop above a point the controller reached
         ratios.extend((cost / best).tolist())
@@ -78,7 +80,8 @@ def converged_cost_ratio(controller: RecordingController, every: int, skip: int)
             "fraction_within_1pct": sum(r <= 1.01 for r in ratios) / len(ratios)}
 
 
-def run_config(robot, model, B: int, settings: MPCSettings, steps: int, warmup: int, check_every: int) -> dict:
+def run_config(robot, model, B: int, settings: MPCSettings, steps: int, warmup: int, check_every: int,
+               check_rows: int | None = None) -> dict:
     traj = CompositeSine()
     s0, _ = initial_states(robot, traj, [0.05, 0.05, 0.03, 0.05], B, [0])
     controller = RecordingController(model, settings)
@@ -96,7 +99,8 @@ def run_config(robot, model, B: int, settings: MPCSettings, steps: int, warmup: 
            "closed_loop_robot_steps_per_s": B * steps / wall,
            "failed": int(res.failed.sum())}
     if check_every > 0:
-        row.update(converged_cost_ratio(controller, check_every, warmup))
+        row.update(converged_cost_ratio(controller, check_every, warmup, check_rows))
+        row["check_rows"] = check_rows or B
     return row
 
 
@@ -110,6 +114,8 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=100)
     parser.add_argument("--warmup", type=int, default=10, help="first steps left out of the latency statistics")
     parser.add_argument("--check-every", type=int, default=10, help="re-solve every k-th problem to convergence")
+    parser.add_argument("--check-rows", type=int, default=0,
+                        help="B > 64: check the first K robots of every --check-every-th step (0: no check)")
     parser.add_argument("--compile", action="store_true", help="torch.compile the cost (fixed shapes)")
     parser.add_argument("--no-final-gradient", action="store_true",
                         help="Gauss-Newton: skip the diagnostic gradient after the last iteration")
@@ -142,8 +148,10 @@ def main() -> None:
                 settings = MPCSettings(solver=solver, max_iter=max_iter, compile=args.compile,
                                        final_gradient=not args.no_final_gradient)
                 for B in args.batches:
+                    rows = None if B <= 64 else args.check_rows
+                    every = args.check_every if B <= 64 or rows else 0
                     row = {"variance": variance, **run_config(robot, model, B, settings, args.steps, args.warmup,
-                                                              args.check_every if B <= 64 else 0)}
+                                                              every, rows)}
                     out["results"].append(row)
                     print(json.dumps(row), flush=True, file=sys.stderr)
     out["load_average_end"] = load_average()
