@@ -9,7 +9,8 @@
 # the N = 200 model is the same GP as fig10a's split-0 point.
 # Departure: the grid is log-spaced, not the paper's 0..100. Measured (8 runs x 10 s, N = 200, label noise):
 # ||Sigma_alpha|| ~ 2e-3 (rad/s^2)^2 against an MPC cost ~ 5e3, so nu <= 100 moves the cost by < 1e-4 relative;
-# the weight starts to matter near nu = 1e5 to 1e6. nu = 10 (the paper's best) is kept as the "paper's value" point.
+# measured on this grid (session 5): theta RMSE 30.6 deg for nu <= 1e4, 30.3 at 1e5, 27.8 at 1e6 (best), all 64
+# runs fall at 1e7 and 1e8. nu = 10 (the paper's best) is kept as the "paper's value" point.
 # The paper's grid is one override away: controller.mpc.nu=0.0,10.0,40.0,60.0,80.0,100.0
 defaults:
   - override /robot: furuta
