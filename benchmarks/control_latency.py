@@ -10,7 +10,8 @@ as on the robot. Per configuration it reports the median / p95 wall time of a co
 (``solve_time_s`` from the controller), the closed-loop robot-steps per second (plant integration included),
 and, for a sample of the recorded steps, the cost the controller accepted against a fully converged solve of the
 same problem (Gauss-Newton, 50 iterations, ``gtol = 1e-10``): the "within 1 % of converged" criterion of issue 6.
-Prints one JSON object.
+Prints one JSON object. Rows with B >= 256 also count the executed flops of one warm-started solve and report
+the achieved GFLOP/s against the fp64 GEMM peak measured at the start of the same run.
 
 The default GPs have fixed hyper-parameters (lengthscales = the inputs' standard deviations), which is
 reproducible without a fit but not what the controller runs: their low-rank variance needs rank 512 / 800 for
@@ -32,7 +33,7 @@ from pathlib import Path
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from flops import load_average  # noqa: E402
+from flops import count_flops, load_average, machine_peaks  # noqa: E402
 from mpc_solve import build_model, git_state  # noqa: E402
 
 from gpbal.control.learning import LearningController  # noqa: E402
@@ -80,8 +81,23 @@ def converged_cost_ratio(controller: RecordingController, every: int, skip: int,
             "fraction_within_1pct": sum(r <= 1.01 for r in ratios) / len(ratios)}
 
 
+def solve_flops(controller: RecordingController, peak_gflops: float, repeats: int = 3) -> dict:
+    """Executed flops (forward and backward, aten level) of the last recorded warm-started solve, its median
+    time over ``repeats`` re-solves, and the achieved GFLOP/s as a fraction of ``peak_gflops``."""
+    problem = controller.problems[-1][:5]
+    flops = count_flops(lambda: controller.mpc.solve(*problem)).total
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        controller.mpc.solve(*problem)
+        times.append(time.perf_counter() - t0)
+    t = statistics.median(times)
+    return {"solve_flops_executed": flops, "solve_s_flops_run": t, "achieved_gflops": flops / t / 1e9,
+            "fraction_of_peak": flops / t / 1e9 / peak_gflops}
+
+
 def run_config(robot, model, B: int, settings: MPCSettings, steps: int, warmup: int, check_every: int,
-               check_rows: int | None = None) -> dict:
+               check_rows: int | None = None, flops_peak: float | None = None) -> dict:
     traj = CompositeSine()
     s0, _ = initial_states(robot, traj, [0.05, 0.05, 0.03, 0.05], B, [0])
     controller = RecordingController(model, settings)
@@ -98,6 +114,8 @@ def run_config(robot, model, B: int, settings: MPCSettings, steps: int, warmup: 
            "evaluations_per_problem_mean": float(evals.mean()),
            "closed_loop_robot_steps_per_s": B * steps / wall,
            "failed": int(res.failed.sum())}
+    if flops_peak is not None:
+        row.update(solve_flops(controller, flops_peak))
     if check_every > 0:
         row.update(converged_cost_ratio(controller, check_every, warmup, check_rows))
         row["check_rows"] = check_rows or B
@@ -134,6 +152,10 @@ def main() -> None:
     if args.checkpoint is not None and not args.checkpoint.is_file():
         parser.error(f"--checkpoint {args.checkpoint} is not a file")
     out["gps"] = str(args.checkpoint) if args.checkpoint else f"fixed hyper-parameters, N = {args.n_train} pool points"
+    # the fp64 GEMM peak at this thread count, measured in this run: every B >= 256 row reports its fraction
+    peaks = machine_peaks((args.threads,))
+    out["peak"] = peaks
+    peak = peaks[f"float64_t{args.threads}"]["gflops_median"]
     for variance in args.variance:
         if args.checkpoint is not None:
             from gpbal.pipeline.controllers import load_control_model
@@ -151,7 +173,7 @@ def main() -> None:
                     rows = None if B <= 64 else args.check_rows
                     every = args.check_every if B <= 64 or rows else 0
                     row = {"variance": variance, **run_config(robot, model, B, settings, args.steps, args.warmup,
-                                                              every, rows)}
+                                                              every, rows, peak if B >= 256 else None)}
                     out["results"].append(row)
                     print(json.dumps(row), flush=True, file=sys.stderr)
     out["load_average_end"] = load_average()
