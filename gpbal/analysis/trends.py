@@ -61,7 +61,8 @@ def trends(points: list[Point], n_boot: int = 2000, seed: int = 0) -> list[dict]
     """Every trend the sweep's GP points support (one group: same robot, mismatch, trajectory).
 
     e_ss vs N per nu level (also its position parts ``e_ss_theta1``, ``e_ss_alpha1``: the full-state e_ss is the
-    theorem's quantity, but its velocity part, largest at the reference's fast reversals, can dominate it) and
+    theorem's quantity, but its velocity part can dominate it: fig10a, N = 400, ||e|| = 1.046 with e_theta2 = -1.045
+    rad/s, e_theta1 = 0.024 rad at the maximum) and
     pooled when nu varies too, mean ||Sigma_alpha|| vs nu per N level (and pooled),
     e_ss vs the bound over the points where condition (46) holds, e_ss vs gp_alpha's error bound max_k
     beta ||Sigma_alpha^1/2|| (the quantity the bound grows with; defined even where (46) fails). Each uses
