@@ -117,7 +117,8 @@ SWEEPS = {  # experiment: what every point of its sweep must be
                "controller.mpc.solver": "gauss_newton"},
     "fig10b": {"controller.name": "gpmpc", "data.n_train": 200, "data.collector.position_noise_std": [0.003] * 2,
                "controller.mpc.solver": "gauss_newton"},
-    "theorem1": {"controller.name": "gpmpc"},
+    "theorem1": {"controller.name": "gpmpc", "data.collector.position_noise_std": [0.003] * 2,
+                 "controller.mpc.solver": "gauss_newton"},
 }
 
 
