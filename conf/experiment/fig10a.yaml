@@ -6,10 +6,10 @@
 #   python evaluate.py experiment=fig10a controller=eic hydra.run.dir=multirun/fig10a/<time>/eic
 # then: python -m gpbal.compare multirun/fig10a/<time>   (Theorem 1 sweep detected: theorem1.md/csv/json)
 #
-# Departures from the plain defaults, each measured (README "Theorem 1 sweeps"):
+# Departures from the plain defaults, each measured (README "Measured so far", Fig. 10 sweeps):
 # - label noise: 0.003 rad white noise on the logged positions (about 2 encoder counts). On noise-free
 #   simulated data the GP is already accurate at N = 200 (theta RMSE 3.85 deg) and N moves the closed loop
-#   by run-to-run noise only (session 2: e_ss 0.262 / 0.433 / 0.271 for N = 200 / 400 / 800). With the
+#   by run-to-run noise only (session 2: e_ss 0.262 / 0.433 / 0.271 for N = 200 / 400 / 600). With the
 #   noise, 8 runs x 10 s: theta RMSE 30.7 deg at N = 200 against 10.4 deg at N = 800, e_ss 0.897 vs 0.805;
 #   the paper's own N = 200 model "barely achieved the balancing and tracking tasks with large errors".
 # - two training draws per N (data.split_seed: which N samples of the pool): the runs of one point share
