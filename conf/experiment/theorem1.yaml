@@ -7,8 +7,8 @@
 # not one training draw's luck) = 3 x 3 x 2 = 18 GP points; 6 GPs trained and cached, nu reuses them.
 # Data and solver as fig10a/fig10b (0.003 rad label noise, controller=gpmpc_gn; measurements in
 # conf/experiment/fig10a.yaml). nu: 0 and the two values where fig10b (N = 200) saw the weight act without a
-# fall (1e5: theta RMSE 30.3 deg, 1e6: 27.8, against 30.6 at nu = 0; 1e7 fell). Not yet run with these settings
-# (session 5); each point is ~2 minutes on one core here.
+# fall (1e5: theta RMSE 30.3 deg, 1e6: 27.8, against 30.6 at nu = 0; 1e7 fell). Session 5: 18 points, 0 falls,
+# ~2 minutes per point on one core; results in README "Measured so far".
 defaults:
   - override /robot: furuta
   - override /controller: gpmpc_gn
