@@ -15,7 +15,7 @@ the achieved GFLOP/s against the fp64 GEMM peak measured at the start of the sam
 
 The default GPs have fixed hyper-parameters (lengthscales = the inputs' standard deviations), which is
 reproducible without a fit but not what the controller runs: their low-rank variance needs rank 512 / 800 for
-1e-3 relative error, against 32 / 64 for the MLL-fitted N = 800 GPs of ``evaluate.py``. ``--checkpoint PATH``
+1e-3 relative error, against 64 / 128 for the MLL-fitted N = 800 GPs of ``evaluate.py``. ``--checkpoint PATH``
 benchmarks a fitted checkpoint instead.
 """
 
@@ -153,9 +153,10 @@ def main() -> None:
         parser.error(f"--checkpoint {args.checkpoint} is not a file")
     out["gps"] = str(args.checkpoint) if args.checkpoint else f"fixed hyper-parameters, N = {args.n_train} pool points"
     # the fp64 GEMM peak at this thread count, measured in this run: every B >= 256 row reports its fraction
-    peaks = machine_peaks((args.threads,))
-    out["peak"] = peaks
-    peak = peaks[f"float64_t{args.threads}"]["gflops_median"]
+    peak = None
+    if max(args.batches) >= 256:
+        out["peak"] = machine_peaks((args.threads,))
+        peak = out["peak"][f"float64_t{args.threads}"]["gflops_median"]
     for variance in args.variance:
         if args.checkpoint is not None:
             from gpbal.pipeline.controllers import load_control_model

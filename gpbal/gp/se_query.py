@@ -31,11 +31,12 @@ __all__ = ["se_kernel", "se_query", "se_reduced"]
 def se_kernel(s: Tensor, train: Tensor, train_sq: Tensor, outputscale: Tensor) -> Tensor:
     """``p x Q x N`` kernel block of scaled queries ``s`` (``p x Q x d``) against ``train`` (``p x N x d``).
 
-    No clamp of the squared distance at 0: a rounding-negative distance only occurs at a training point, where
-    ``exp`` of ``+1e-16`` is still 1 to machine precision, and the clamp costs a forward and a backward pass.
+    The log-kernel comes from one matmul (:func:`_log_kernel_factors`), then an in-place exp. No clamp of the
+    squared distance at 0: a rounding-negative distance only occurs at a training point, where ``exp`` of
+    ``+1e-16`` is still 1 to machine precision.
     """
-    sq = torch.baddbmm(s.pow(2).sum(-1, keepdim=True) + train_sq.unsqueeze(-2), s, train.mT, alpha=-2.0)
-    return outputscale.reshape(-1, 1, 1) * torch.exp(-0.5 * sq)
+    s_aug, x_aug = _log_kernel_factors(s, train, train_sq, outputscale)
+    return torch.bmm(s_aug, x_aug.mT).exp_()
 
 
 def se_reduced(k: Tensor, basis: Tensor | None, chol: Tensor) -> tuple[Tensor, Tensor]:
@@ -73,8 +74,7 @@ class _SEQuery(torch.autograd.Function):
     @staticmethod
     def forward(ctx, s, train, train_sq, alpha, outputscale, chol, basis, want_jac: bool, want_var: bool):
         d = s.shape[-1]
-        s_aug, x_aug = _log_kernel_factors(s, train, train_sq, outputscale)
-        k = torch.bmm(s_aug, x_aug.mT).exp_()
+        k = se_kernel(s, train, train_sq, outputscale)
         cols = [alpha.unsqueeze(-1)]
         if want_jac:
             cols.append(alpha.unsqueeze(-1) * train)
