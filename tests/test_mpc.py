@@ -362,3 +362,30 @@ def test_gauss_newton_without_final_gradient_keeps_the_point_and_saves_a_pass(gp
     moved_last = torch.isnan(quick.grad_norm)
     assert bool(moved_last.any())
     assert full.evaluations - quick.evaluations == int(moved_last.sum())
+
+
+def test_nu_term_options_scale_and_sum_the_variance_of_gp_alpha(gp_model):
+    """(33)'s nu-term: nu times gp_alpha's variance at z(0) ("step"), divided by its prior variance sigma_f^2 = 4
+    ("prior"), or summed over the plan inputs z(0..H) ("sum"); the cost differences equal those known values."""
+    H = 4
+    g = torch.Generator().manual_seed(5)
+    th, al = 0.3 * torch.randn(3, 2, generator=g), 0.1 * torch.randn(3, 2, generator=g)
+    ref, dec = 0.2 * torch.randn(3, H + 2, 2, generator=g), 5 * torch.randn(3, H + 1, generator=g)
+    costs = {}
+    for key, kw in {"off": {"nu": 0.0}, "step": {}, "prior": {"nu_scale": "prior"}, "sum": {"nu_horizon": "sum"},
+                    "both": {"nu_scale": "prior", "nu_horizon": "sum"}}.items():
+        mpc = GPMPC(gp_model, settings(horizon=H, covariance=False, **{"nu": 3.0, **kw}), DT)
+        mpc.set_terminal(torch.zeros(5))
+        costs[key] = mpc.cost(dec, th, al, al + 0.05, ref)
+        if key == "sum":
+            theta, _, ad = mpc.rollout(dec.reshape(3, -1, 1), th, al + 0.05, with_cov=False)
+            z = mpc._plan_inputs(dec.reshape(3, -1, 1), theta[:, :-1], ad[:, :-1], th, al, al + 0.05)
+            var = gp_model.kappa(z)[1][..., 0]
+    step = costs["step"] - costs["off"]
+    assert (step > 0).all()
+    torch.testing.assert_close(costs["prior"] - costs["off"], step / 4.0)
+    torch.testing.assert_close(step, 3.0 * var[:, 0])
+    torch.testing.assert_close(costs["sum"] - costs["off"], 3.0 * var.sum(1))
+    torch.testing.assert_close(costs["both"] - costs["off"], 3.0 * var.sum(1) / 4.0)
+    with pytest.raises(ValueError, match="nu_scale"):
+        settings(nu_scale="relative")

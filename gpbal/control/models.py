@@ -74,6 +74,10 @@ class ControlModel(abc.ABC):
         ``None`` when the model is valid everywhere (the oracle)."""
         return None
 
+    def kappa_prior_variance(self) -> Tensor:
+        """``n`` prior variances of ``kappa_alpha`` (a GP's ``sigma_f^2``; the scale of ``nu_scale="prior"``)."""
+        raise NotImplementedError(f"{type(self).__name__} has no prior variance")
+
     def kappa_mean(self, z: Tensor) -> Tensor:
         """Mean ``... x n`` of ``kappa_alpha`` only (the MPC's implied-input bound)."""
         return self.kappa(z)[0]
@@ -173,6 +177,9 @@ class GPControlModel(ControlModel):
         mean, _, jac = self._jacobian(self.gp_theta, self.idx_theta, z, z.shape[-1], h, want_var=False,
                                       world=self._theta_world)
         return mean, jac
+
+    def kappa_prior_variance(self) -> Tensor:
+        return self.gp_alpha.raw_outputscale
 
     def kappa_mean(self, z: Tensor) -> Tensor:
         return self.gp_alpha.mean(self._frame(z)[..., self.idx_alpha])

@@ -56,6 +56,11 @@ class MPCSettings:
         q3: ``2m`` diagonal of the paper's ``Q3`` (used when ``terminal == "given"``).
         r_w, r_uf: input weights ``R`` on ``w`` and ``u_f``.
         nu: weight of ``||Sigma_alpha(k)||`` (33).
+        nu_scale: ``"raw"`` (33) as printed, ``Sigma_alpha`` in ``kappa_alpha``'s units squared; ``"prior"``
+            divides it by gp_alpha's prior variance ``sigma_f^2`` so ``nu`` is dimensionless and transfers
+            between robots and data sets.
+        nu_horizon: ``"step"`` (33): only ``Sigma_alpha`` at step ``k``, where ``w(k)`` is applied;
+            ``"sum"``: summed over the plan's inputs ``z(0..H)`` (ties the whole plan to the data).
         terminal: ``"riccati"`` (extended-state DARE) or ``"given"`` (``q3`` on ``e_theta``).
         covariance: propagate (27b) and add the ``tr(Q Sigma)`` terms.
         alpha_d_max, alpha_d_weight: soft bound on ``|alpha_d1|`` (rad) and its weight.
@@ -71,6 +76,8 @@ class MPCSettings:
     r_w: float = 1.0
     r_uf: float = 1.0
     nu: float = 1.0
+    nu_scale: str = "raw"
+    nu_horizon: str = "step"
     terminal: str = "riccati"
     covariance: bool = True
     #: ``exact``: the first-order propagation ``(F + G J) Sigma (F + G J)^T + G Sigma_gp G^T``; ``paper``: (27b)
@@ -117,6 +124,10 @@ class MPCSettings:
             raise ValueError(f"controller.solver={self.solver!r}; choose 'lbfgs' or 'gauss_newton'")
         if not self.ftol >= 0:
             raise ValueError(f"controller.ftol must be >= 0, got {self.ftol}")
+        if self.nu_scale not in ("raw", "prior"):
+            raise ValueError(f"controller.nu_scale={self.nu_scale!r}; choose 'raw' or 'prior'")
+        if self.nu_horizon not in ("step", "sum"):
+            raise ValueError(f"controller.nu_horizon={self.nu_horizon!r}; choose 'step' or 'sum'")
         if self.terminal not in ("riccati", "given"):
             raise ValueError(f"controller.terminal={self.terminal!r}; choose 'riccati' or 'given'")
         for name in ("q1", "q2", "q_alpha", "q3"):
@@ -338,9 +349,22 @@ class GPMPC:
             u = self._implied_inputs(z, self.model.kappa_mean(z), dec)
             total = total + s.input_weight * _excess(u, *self.u_bounds).pow(2).sum((1, 2))
         if want_var:
-            _, var_a = self.model.kappa(z[:, 0])  # the variance gp_alpha sees when w(k) is applied now
-            total = total + s.nu * var_a.max(dim=1).values  # ||diag(var)||_2 = its largest entry
+            total = total + s.nu * self.nu_penalty(z)
         return total
+
+    def nu_penalty(self, z: Tensor) -> Tensor:
+        """``B``: the variance term of (33) without ``nu``, from the plan inputs ``z`` (``B x (H+1) x d``).
+
+        ``||Sigma_alpha||`` of the diagonal output covariance is its largest entry. ``nu_horizon="step"``
+        takes ``z(0)``, the variance gp_alpha sees when ``w(k)`` is applied now; ``"sum"`` adds ``z(1..H)``.
+        ``nu_scale="prior"`` divides by gp_alpha's prior variance per output.
+        """
+        s = self.s
+        _, var_a = self.model.kappa(z[:, 0] if s.nu_horizon == "step" else z)
+        if s.nu_scale == "prior":
+            var_a = var_a / self.model.kappa_prior_variance()
+        pen = var_a.max(dim=-1).values
+        return pen if s.nu_horizon == "step" else pen.sum(dim=1)
 
     def _plan_inputs(self, dec: Tensor, theta: Tensor, ad: Tensor, theta0: Tensor, alpha0: Tensor,
                      alpha_dk: Tensor) -> Tensor:
