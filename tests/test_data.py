@@ -67,6 +67,20 @@ def test_dataset_roundtrip_and_split(tmp_path, furuta_pool):
         ds.columns(["nope"])
 
 
+def test_split_is_nested_in_n_with_a_fixed_test_set(furuta_pool):
+    """One split seed is one draw: the training set for N contains the one for every smaller N (a learning
+    curve adds data, never swaps it), the test set does not move with N, and another seed is another draw."""
+    def rows(ds):
+        return {tuple(r) for r in np.round(ds.x, 12)}
+
+    sets = [furuta_pool.split(n, 100, seed=3) for n in (50, 100, 400)]
+    for (small, test_a), (big, test_b) in zip(sets, sets[1:]):
+        assert rows(small) < rows(big)
+        np.testing.assert_array_equal(test_a.x, test_b.x)
+    other, _ = furuta_pool.split(100, 100, seed=4)
+    assert rows(other) != rows(sets[1][0])
+
+
 def test_load_rejects_foreign_files(tmp_path):
     bad = tmp_path / "x.npz"
     np.savez(bad, a=np.zeros(3))

@@ -92,8 +92,11 @@ class Dataset:
     def split(self, n_train: int, n_test: int, seed: int, test_fraction: float = 0.3) -> tuple[Dataset, Dataset]:
         """Train/test split by segment: test points come from segments never used for training.
 
-        Segments are shuffled with ``seed``; about ``test_fraction`` of them are held out. ``n_train`` points are
-        drawn without replacement from the training segments and ``n_test`` from the held-out ones.
+        Segments are shuffled with ``seed``; about ``test_fraction`` of them are held out. The ``n_test`` test
+        points are drawn from the held-out segments, then the training points are the first ``n_train`` of one
+        random order of the training segments' points. So for one ``seed`` the training sets are *nested* (the
+        set for ``N`` contains the set for every smaller ``N``) and the test set is the same for every ``N``:
+        a sweep over ``N`` at fixed ``seed`` is a learning curve, and ``seed`` indexes the draw.
 
         Raises:
             ValueError: if there are fewer than two segments or not enough points on either side.
@@ -113,8 +116,8 @@ class Dataset:
             )
         if test_idx.size < n_test:
             raise ValueError(f"n_test={n_test} but only {test_idx.size} held-out samples")
-        train = rng.choice(train_idx, size=n_train, replace=False)
         test = rng.choice(test_idx, size=n_test, replace=False)
+        train = rng.permutation(train_idx)[:n_train]
         return self.subset(np.sort(train)), self.subset(np.sort(test))
 
     def summary(self) -> dict:
