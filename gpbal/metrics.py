@@ -21,6 +21,9 @@ def per_run_metrics(robot: Robot, ro: Rollout, steady_fraction: float = 0.25) ->
 
     - ``theta_metric``: RMS over time of ``||e_theta1||`` (robot units, e.g. degrees or metres);
     - ``alpha_metric``: RMS of ``||e_alpha1||``;
+    - ``steady_<theta_metric>`` / ``steady_<alpha_metric>``: the same RMS over the final ``steady_fraction``
+      only (the position errors ``theta1 - theta1d`` and ``alpha1 - alpha1d`` that Fig. 10 plots, once the
+      run has settled on its orbit);
     - ``e_ss``: largest ``||e||`` (``e = [e_theta, e_alpha]``, SI) over the final ``steady_fraction``;
       ``e_ss_theta1`` / ``e_ss_alpha1`` the same for the position parts;
     - ``effort_rms``: RMS of ``||u||``;
@@ -34,9 +37,9 @@ def per_run_metrics(robot: Robot, ro: Rollout, steady_fraction: float = 0.25) ->
     steady = np.zeros(T, dtype=bool)
     steady[int(round((1 - steady_fraction) * T)) :] = True
 
-    def rms(v: np.ndarray) -> np.ndarray:  # v: B x T, masked mean over valid samples
-        w = valid.astype(float)
-        return np.sqrt((v**2 * w).sum(1) / np.maximum(w.sum(1), 1))
+    def rms(v: np.ndarray, mask: np.ndarray = valid) -> np.ndarray:  # v: B x T, masked mean over valid samples
+        w = mask.astype(float)
+        return np.where(w.sum(1) > 0, np.sqrt((v**2 * w).sum(1) / np.maximum(w.sum(1), 1)), np.nan)
 
     def steady_max(v: np.ndarray) -> np.ndarray:
         out = np.where(valid & steady[None], v, -np.inf).max(1)
@@ -49,9 +52,12 @@ def per_run_metrics(robot: Robot, ro: Rollout, steady_fraction: float = 0.25) ->
     e_full = np.linalg.norm(np.concatenate([e_th, e_al], -1), axis=-1)
     th_name, th_scale = robot.theta_metric
     al_name, al_scale = robot.alpha_metric
+    e_th1, e_al1 = np.linalg.norm(e_th[..., :m], axis=-1), np.linalg.norm(e_al[..., :n], axis=-1)
     return {
-        th_name: th_scale * rms(np.linalg.norm(e_th[..., :m], axis=-1)),
-        al_name: al_scale * rms(np.linalg.norm(e_al[..., :n], axis=-1)),
+        th_name: th_scale * rms(e_th1),
+        al_name: al_scale * rms(e_al1),
+        f"steady_{th_name}": th_scale * rms(e_th1, valid & steady[None]),
+        f"steady_{al_name}": al_scale * rms(e_al1, valid & steady[None]),
         "e_ss": steady_max(e_full),
         "e_ss_theta1": steady_max(np.linalg.norm(e_th[..., :m], axis=-1)),
         "e_ss_alpha1": steady_max(np.linalg.norm(e_al[..., :n], axis=-1)),

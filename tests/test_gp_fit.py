@@ -189,3 +189,20 @@ def test_num_threads_is_restored() -> None:
         assert torch.get_num_threads() == 2
     finally:
         torch.set_num_threads(1)
+
+
+def test_restarts_keep_the_best_start_and_name_the_mode() -> None:
+    """Three starts are screened and recorded; the kept fit is at least as likely as the best screened start
+    (it continues that start); an input the target ignores is switched off, the others on."""
+    g = torch.Generator().manual_seed(7)
+    x = torch.rand(150, 3, generator=g, dtype=D64) * 4.0 - 2.0
+    y = (torch.sin(1.5 * x[:, 0] + x[:, 1]) + 0.05 * torch.randn(150, generator=g, dtype=D64)).reshape(-1, 1)
+    settings = GPFitSettings(progress_bar=False, restarts=3, restart_epochs=2)
+    gp = fit_gp(x, y, ["a", "b", "c"], ["f"], settings, name="gp_restarts")
+    assert [r["start"] for r in gp.restarts] == [0, 1, 2]
+    best_screened = min(r["neg_mll"] for r in gp.restarts)
+    assert max(gp.mll_history) >= -best_screened - 1e-9
+    assert gp.input_modes()["f"] == {"a": "on", "b": "on", "c": "off"}
+    assert len({tuple(r["lengthscale_std"][0]) for r in gp.restarts}) == 3  # distinct starts
+    with pytest.raises(ValueError, match="restart_lengthscale_range"):
+        GPFitSettings(restart_lengthscale_range=(3.0, 1.0))

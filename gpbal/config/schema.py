@@ -217,12 +217,22 @@ class GPConfig:
     #: GPFitSettings fields (validated by GPFitSettings.from_dict, which names an unknown key)
     fit: dict[str, Any] = field(default_factory=dict)
     frame: str = "none"
+    #: ``fit``: hyper-parameters by marginal likelihood on the point's own training set; ``fixed``: those of the
+    #: reference GP (same pool and GP settings, ``reference_n_train`` points of draw ``reference_split_seed``,
+    #: fitted and cached once) conditioned on the point's data, so an N sweep measures data, not fit luck
+    hypers: str = "fit"
+    reference_n_train: int = 1600
+    reference_split_seed: int = 0
 
     def __post_init__(self) -> None:
         from gpbal.gp.settings import GPFitSettings
 
         if self.frame not in ("none", "heading"):
             raise ValueError(f"gp.frame={self.frame!r} unknown; choose 'none' or 'heading'")
+        if self.hypers not in ("fit", "fixed"):
+            raise ValueError(f"gp.hypers={self.hypers!r} unknown; choose 'fit' or 'fixed'")
+        if not isinstance(self.reference_n_train, int) or self.reference_n_train < 2:
+            raise ValueError(f"gp.reference_n_train must be an integer >= 2, got {self.reference_n_train!r}")
         try:
             GPFitSettings.from_dict(dict(self.fit))
         except (TypeError, ValueError) as err:

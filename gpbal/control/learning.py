@@ -79,6 +79,7 @@ class LearningController(Controller):
         r = plan.result
         info = {
             "w": w0.detach(),
+            "v": v.detach(),  # alpha2_dot asked of the inverse dynamics: with theta, alpha, u_f, gp_alpha's input
             "sigma_alpha": var_alpha.detach(),
             "mpc_cost": r.cost,
             "mpc_grad_norm": r.grad_norm,

@@ -15,6 +15,8 @@ checkpoint.
 
 from __future__ import annotations
 
+import dataclasses
+import math
 import time
 import warnings
 from typing import Any
@@ -208,9 +210,13 @@ def fit_gp(
     if settings.num_threads is not None:
         torch.set_num_threads(settings.num_threads)
     try:
-        module = _fit_module(xt, yt, x_t, y_t, settings, logger, name)
+        starts = _screen_starts(xt, yt, x_t, y_t, settings, logger, name) if settings.restarts > 1 else []
+        best = min(starts, key=lambda s: s["neg_mll"]) if starts else None
+        module = _fit_module(xt, yt, x_t, y_t, settings, logger, name, state=best and best.pop("_state"))
     finally:
         torch.set_num_threads(threads)
+    for s in starts:
+        s.pop("_state", None)
     model = module.model
     model.load_state_dict(module.best_state)
     model.eval()
@@ -218,8 +224,26 @@ def fit_gp(
         model=model, x_transform=x_t, y_transform=y_t, train_x=xt, train_y=yt,
         input_names=list(input_names), output_names=list(output_names), name=name,
         fit_seconds=time.perf_counter() - start, mll_history=list(module.history),
-        settings=settings.to_dict(),
+        settings=settings.to_dict(), restarts=starts,
     )  # fmt: skip
+
+
+def _screen_starts(xt: Tensor, yt: Tensor, x_t: Standardizer, y_t: Standardizer, settings: GPFitSettings,
+                   logger: Any, name: str) -> list[dict]:
+    """Run every start for ``restart_epochs`` L-BFGS epochs; per start its marginal likelihood, lengthscales and
+    final state (``_state``, for the continuation of the best)."""
+    short = dataclasses.replace(settings, optimizer="lbfgs", lbfgs_max_iter=settings.restart_epochs)
+    gen = torch.Generator().manual_seed(settings.seed)
+    lo, hi = (math.log(v) for v in settings.restart_lengthscale_range)
+    p, d = yt.shape[1], xt.shape[1]
+    out = []
+    for r in range(settings.restarts):
+        init = None if r == 0 else torch.exp(lo + (hi - lo) * torch.rand(p, 1, d, generator=gen, dtype=xt.dtype))
+        module = _fit_module(xt, yt, x_t, y_t, short, logger, f"{name}[start {r}]", lengthscale=init)
+        ls = module.model.lengthscale.detach()  # the last parameters the short run reached
+        out.append({"start": r, "neg_mll": float(module.best_loss),
+                    "lengthscale_std": ls.tolist(), "_state": module.best_state})
+    return out
 
 
 def _fit_module(
@@ -230,8 +254,13 @@ def _fit_module(
     settings: GPFitSettings,
     logger: Any,
     name: str,
+    lengthscale: Tensor | None = None,
+    state: dict[str, Tensor] | None = None,
 ) -> MLLModule:
-    """Build the model in standardised units and run the Lightning loop; returns the finished module."""
+    """Build the model in standardised units and run the Lightning loop; returns the finished module.
+
+    ``lengthscale`` (``p x 1 x d``) overrides the initial lengthscales; ``state`` starts from a model state
+    (the best of the screened restarts)."""
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(settings.seed)
         model = build_model(
@@ -239,6 +268,10 @@ def _fit_module(
             init_lengthscale=settings.init_lengthscale, init_outputscale=settings.init_outputscale,
             init_noise=settings.init_noise,
         )  # fmt: skip
+        if lengthscale is not None:
+            model.covar_module.base_kernel.lengthscale = lengthscale
+        if state is not None:
+            model.load_state_dict(state)
         model.train()
         module = MLLModule(model, settings, name)
         _run_trainer(module, settings, logger)

@@ -36,6 +36,13 @@ class GPFitSettings:
         noise_lower_bound: ``GreaterThan`` bound on the noise variance (standardised).
         jitter: escalating Cholesky jitters tried after GPyTorch's default fails.
         progress_bar: show Lightning's progress bar.
+        restarts: marginal-likelihood starts. Start 0 begins at ``init_lengthscale``; the others at ARD
+            lengthscales drawn log-uniformly in ``restart_lengthscale_range`` (standardised units), which reaches
+            both of the modes seen on noisy Furuta data: an input switched on (lengthscale ~1-3) or off
+            (~1e6). Each start runs ``restart_epochs`` L-BFGS epochs; the one with the best marginal likelihood
+            is then run to convergence. Every start's likelihood and lengthscales are kept in ``TrainedGP.restarts``.
+        restart_epochs: L-BFGS epochs of each start before the best is chosen.
+        restart_lengthscale_range: ``(low, high)`` of the random starts' lengthscales (standardised).
         num_threads: torch intra-op threads during the fit (restored afterwards); None leaves torch's
             setting. On this shared 2-core machine under load, 1 thread fitted N = 50 in 0.3 s against
             8 s with 2 (every small op waits for a descheduled OpenMP thread).
@@ -56,12 +63,15 @@ class GPFitSettings:
     noise_lower_bound: float = 1e-6
     jitter: tuple[float, ...] = (1e-6, 1e-4, 1e-2)
     progress_bar: bool = True
+    restarts: int = 1
+    restart_epochs: int = 3
+    restart_lengthscale_range: tuple[float, float] = (0.3, 30.0)
     num_threads: int | None = None
 
     def __post_init__(self) -> None:
         if self.optimizer not in _OPTIMIZERS:
             raise ValueError(f"GPFitSettings.optimizer must be one of {_OPTIMIZERS}, got {self.optimizer!r}")
-        for name in ("max_iter", "lbfgs_max_iter", "lbfgs_inner_iter", "patience"):
+        for name in ("max_iter", "lbfgs_max_iter", "lbfgs_inner_iter", "patience", "restarts", "restart_epochs"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ValueError(f"GPFitSettings.{name} must be a positive int, got {value!r}")
@@ -85,6 +95,11 @@ class GPFitSettings:
                 f"got {self.jitter!r}"
             )
         object.__setattr__(self, "jitter", tuple(float(j) for j in jit))
+        rng = tuple(self.restart_lengthscale_range) if isinstance(self.restart_lengthscale_range, (list, tuple)) else ()
+        if len(rng) != 2 or not all(_real(v) and v > 0 for v in rng) or not rng[0] < rng[1]:
+            raise ValueError("GPFitSettings.restart_lengthscale_range must be (low, high) with 0 < low < high, "
+                             f"got {self.restart_lengthscale_range!r}")
+        object.__setattr__(self, "restart_lengthscale_range", (float(rng[0]), float(rng[1])))
         if self.num_threads is not None and (
             isinstance(self.num_threads, bool)
             or not isinstance(self.num_threads, int)
@@ -104,14 +119,16 @@ class GPFitSettings:
         if unknown:
             raise ValueError(f"unknown GPFitSettings field(s) {unknown}; known: {sorted(known)}")
         kwargs = dict(values)
-        if "jitter" in kwargs and isinstance(kwargs["jitter"], list):
-            kwargs["jitter"] = tuple(kwargs["jitter"])
+        for key in ("jitter", "restart_lengthscale_range"):
+            if key in kwargs and isinstance(kwargs[key], list):
+                kwargs[key] = tuple(kwargs[key])
         return cls(**kwargs)
 
     def to_dict(self) -> dict[str, Any]:
         """Plain dict (tuples as lists) for checkpoints and trackers."""
         out = asdict(self)
         out["jitter"] = list(self.jitter)
+        out["restart_lengthscale_range"] = list(self.restart_lengthscale_range)
         return out
 
 

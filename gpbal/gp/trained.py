@@ -46,6 +46,8 @@ class TrainedGP:
         fit_seconds: wall time of the fit; mll_history: per-epoch marginal log likelihood per datum
             (summed over outputs, standardised units).
         settings: the fit settings as a plain dict.
+        restarts: per marginal-likelihood start (``GPFitSettings.restarts > 1``): ``start``, ``neg_mll`` (per
+            datum, after the screening epochs) and ``lengthscale_std`` (``p x d``, standardised); empty for one start.
     """
 
     model: BatchIndependentGP
@@ -59,6 +61,7 @@ class TrainedGP:
     fit_seconds: float = 0.0
     mll_history: list[float] = field(default_factory=list)
     settings: dict[str, Any] = field(default_factory=dict)
+    restarts: list[dict[str, Any]] = field(default_factory=list)
     _predictor: GPPredictor | None = field(default=None, init=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -223,6 +226,7 @@ class TrainedGP:
             "fit_seconds": float(self.fit_seconds),
             "mll_history": [float(v) for v in self.mll_history],
             "settings": dict(self.settings),
+            "restarts": [dict(r) for r in self.restarts],
         }
 
     @classmethod
@@ -239,4 +243,17 @@ class TrainedGP:
             input_names=list(state["input_names"]), output_names=list(state["output_names"]),
             name=str(state["name"]), fit_seconds=float(state["fit_seconds"]),
             mll_history=list(state["mll_history"]), settings=dict(state["settings"]),
+            restarts=list(state.get("restarts", [])),
         )  # fmt: skip
+
+    def input_modes(self, off_above: float = 20.0) -> dict[str, dict[str, str]]:
+        """Which inputs each output's kernel uses: ``{output: {input: "on" | "off"}}``.
+
+        An input is "off" when its standardised lengthscale exceeds ``off_above``: over the data's +-3 standard
+        deviations the kernel then changes by less than ``1 - exp(-36 / (2 * 20^2))`` = 4.4 %, so the GP is
+        (nearly) linear in it. The marginal likelihood of noisy Furuta data has optima that differ exactly
+        in which inputs are on, so this names the mode a fit landed in.
+        """
+        ls = self.model.lengthscale.detach()
+        return {out: {inp: "off" if float(ls[j, i]) > off_above else "on" for i, inp in enumerate(self.input_names)}
+                for j, out in enumerate(self.output_names)}

@@ -8,12 +8,13 @@ import json
 import logging
 import os
 
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig, OmegaConf, open_dict
 
 from gpbal.control.base import Controller
 from gpbal.control.learning import LearningController
 from gpbal.control.models import ControlModel, GPControlModel, OracleControlModel
 from gpbal.gp import load_gp
+from gpbal.io import write_json
 from gpbal.pipeline.common import build, collect_or_load
 from gpbal.pipeline.train import checkpoint_config, train_and_save
 from gpbal.robots.base import Robot
@@ -50,10 +51,25 @@ def resolve_checkpoint(cfg: DictConfig, robot: Robot) -> str:
     if os.path.exists(path):
         log.info("reusing cached GPs %s", path)
         return path
+    reference = None
+    if cfg.gp.hypers == "fixed":
+        ref_cfg = reference_config(cfg)
+        reference = load_gp(resolve_checkpoint(ref_cfg, robot), robot=robot.name)
     log.info("no checkpoint given: training GPs into %s", path)
     ds = collect_or_load(cfg, robot, os.path.dirname(path))
-    train_and_save(cfg, robot, ds, path)
+    _, metrics = train_and_save(cfg, robot, ds, path, reference=reference)
+    write_json(os.path.join(os.path.dirname(path), "train_metrics.json"), metrics)
     return path
+
+
+def reference_config(cfg: DictConfig) -> DictConfig:
+    """The config of the reference GP whose hyper-parameters ``gp.hypers=fixed`` reuses: the same pool and GP
+    settings, ``gp.reference_n_train`` points of draw ``gp.reference_split_seed``, fitted by marginal likelihood."""
+    ref = cfg.copy()
+    with open_dict(ref):
+        ref.data.n_train, ref.data.split_seed = cfg.gp.reference_n_train, cfg.gp.reference_split_seed
+        ref.gp.hypers = "fit"
+    return ref
 
 
 def load_control_model(path: str, robot: Robot, variance: str = "exact",
@@ -69,7 +85,9 @@ def load_control_model(path: str, robot: Robot, variance: str = "exact",
     model = GPControlModel(gps["gp_theta"].predictor(), gps["gp_alpha"].predictor(), z_names, robot.m, robot.n,
                            frame=robot.input_frame(frame_name))
     info = {"checkpoint": path, "data_hash": meta.get("data_hash"), "frame": frame_name,
-            "n_train": int(gps["gp_alpha"].train_x.shape[0]), "variance": variance, "_gps": gps}
+            "n_train": int(gps["gp_alpha"].train_x.shape[0]), "variance": variance, "_gps": gps,
+            "gp_modes": {name: gp.input_modes() for name, gp in gps.items()},
+            "gp_hypers": {name: gp.kernel_params() for name, gp in gps.items()}}
     if variance == "lowrank":
         info["lowrank"] = {name: gps[name].predictor().use_lowrank_variance(variance_tol) for name in gps}
         log.info("low-rank GP variance: %s", info["lowrank"])
@@ -103,5 +121,5 @@ def build_controller(cfg: DictConfig, robot: Robot) -> tuple[Controller, dict]:
     info["mpc"] = {"nu": settings.nu, "horizon": settings.horizon, "max_iter": settings.max_iter}
     if cfg.controller.model != "oracle":
         info["data"] = {"n_train": int(cfg.data.n_train), "seed": int(cfg.data.seed),
-                        "split_seed": int(cfg.data.split_seed)}
+                        "split_seed": int(cfg.data.split_seed), "hypers": str(cfg.gp.hypers)}
     return LearningController(model, settings, robust=robust), info

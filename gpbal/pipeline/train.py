@@ -46,10 +46,27 @@ def gp_training_arrays(robot: Robot, ds: Dataset, inputs: list[str], frame_name:
     }
 
 
-def fit_models(cfg: DictConfig, robot: Robot, ds: Dataset, logger=None) -> tuple[dict[str, TrainedGP], dict]:
+def with_hypers_of(x: torch.Tensor, y: torch.Tensor, input_names: list[str], output_names: list[str],
+                   reference: TrainedGP) -> TrainedGP:
+    """A GP on ``x`` (``N x d``), ``y`` (``N x p``) with ``reference``'s raw-unit hyper-parameters (no fit)."""
+    if reference.input_names != list(input_names) or reference.output_names != list(output_names):
+        raise ValueError(f"reference GP {reference.name} has inputs {reference.input_names} -> "
+                         f"{reference.output_names}, not {list(input_names)} -> {list(output_names)}")
+    k = reference.kernel_params()
+    ls = torch.tensor([[k[o]["lengthscale"][i] for i in input_names] for o in output_names])
+    return TrainedGP.from_hyperparameters(
+        x, y, input_names, output_names, ls, torch.tensor([k[o]["outputscale"] for o in output_names]),
+        torch.tensor([k[o]["noise"] for o in output_names]), name=reference.name,
+        noise_lower_bound=reference.noise_lower_bound)
+
+
+def fit_models(cfg: DictConfig, robot: Robot, ds: Dataset, logger=None,
+               reference: dict[str, TrainedGP] | None = None) -> tuple[dict[str, TrainedGP], dict]:
     """Split ``ds`` (``data.n_train`` / ``data.n_test`` by segment), fit both GPs, score them held out.
 
-    Returns the GPs and a metrics dict ``{gp_name: {"heldout": {...}, "kernel": {...}, "fit_seconds": s}}``.
+    With ``reference`` (``gp.hypers=fixed``) each GP takes the reference GP's hyper-parameters instead of a fit.
+    Returns the GPs and a metrics dict ``{gp_name: {"heldout": {...}, "kernel": {...}, "fit_seconds": s,
+    "modes": which inputs each kernel uses, "restarts": the screened starts}}``.
     """
     settings = GPFitSettings.from_dict(OmegaConf.to_container(cfg.gp.fit, resolve=True))
     inputs = list(cfg.robot.gp_inputs) or ds.x_names
@@ -58,8 +75,12 @@ def fit_models(cfg: DictConfig, robot: Robot, ds: Dataset, logger=None) -> tuple
     te = gp_training_arrays(robot, test, tr["gp_alpha"][2], cfg.gp.frame, drop_constant=False)
     gps, metrics = {}, {}
     for name, (x, y, in_names, out_names) in tr.items():
-        log.info("fitting %s on %d points, inputs %s", name, x.shape[0], in_names)
-        gp = fit_gp(x, y, in_names, out_names, settings=settings, logger=logger, name=name)
+        if reference is not None:
+            log.info("conditioning %s on %d points with the reference GP's hyper-parameters", name, x.shape[0])
+            gp = with_hypers_of(x, y, in_names, out_names, reference[name])
+        else:
+            log.info("fitting %s on %d points, inputs %s", name, x.shape[0], in_names)
+            gp = fit_gp(x, y, in_names, out_names, settings=settings, logger=logger, name=name)
         gps[name] = gp
         metrics[name] = {
             "heldout": gp.score(te[name][0], te[name][1]),
@@ -67,7 +88,10 @@ def fit_models(cfg: DictConfig, robot: Robot, ds: Dataset, logger=None) -> tuple
             "fit_seconds": gp.fit_seconds,
             "n_train": int(x.shape[0]),
             "final_mll_per_datum": gp.mll_history[-1] if gp.mll_history else None,
+            "modes": gp.input_modes(),
+            "restarts": gp.restarts,
         }
+        log.info("%s kernel inputs: %s", name, gp.input_modes())
         for out, sc in metrics[name]["heldout"].items():
             log.info("%s/%s held out: R2 %.4f, RMSE %.4g, NLL %.3f, 2-sigma coverage %.3f, fit %.1f s",
                      name, out, sc["r2"], sc["rmse"], sc["nll"], sc["coverage_2sigma"], gp.fit_seconds)
@@ -81,9 +105,10 @@ def checkpoint_config(cfg: DictConfig) -> dict:
     return OmegaConf.to_container(OmegaConf.masked_copy(cfg, ["robot", "data", "gp", "sim"]), resolve=True)
 
 
-def train_and_save(cfg: DictConfig, robot: Robot, ds: Dataset, path: str, logger=None) -> tuple[dict, dict]:
+def train_and_save(cfg: DictConfig, robot: Robot, ds: Dataset, path: str, logger=None,
+                   reference: dict[str, TrainedGP] | None = None) -> tuple[dict, dict]:
     """Fit the GPs on ``ds`` and write the checkpoint to ``path``; returns ``(gps, metrics)``."""
-    gps, metrics = fit_models(cfg, robot, ds, logger=logger)
+    gps, metrics = fit_models(cfg, robot, ds, logger=logger, reference=reference)
     arrays = [gps["gp_alpha"].train_x.numpy(), gps["gp_alpha"].train_y.numpy(), gps["gp_theta"].train_y.numpy()]
     save_gp_checkpoint(path, gps, robot.name, checkpoint_config(cfg), data_hash(*arrays))
     return gps, metrics
@@ -100,8 +125,14 @@ def run_train(cfg: DictConfig, out_dir: str) -> dict:
     summary = ds.summary()
     log.info("data: %d samples, %d segments, mean segment %.2f s", summary["samples"], summary["segments"],
              summary["mean_segment_duration_s"])
+    reference = None
+    if cfg.gp.hypers == "fixed":
+        from gpbal.gp import load_gp
+        from gpbal.pipeline.controllers import reference_config, resolve_checkpoint  # it imports this module
+
+        reference = load_gp(resolve_checkpoint(reference_config(cfg), robot), robot=robot.name)
     _, gp_metrics = train_and_save(cfg, robot, ds, os.path.join(out_dir, "gp.ckpt"),
-                                   logger=lightning_logger(cfg, tracker, out_dir))
+                                   logger=lightning_logger(cfg, tracker, out_dir), reference=reference)
     metrics = {"robot": robot.name, "data": summary, **gp_metrics, "checkpoint": os.path.join(out_dir, "gp.ckpt")}
     write_json(os.path.join(out_dir, "train_metrics.json"), metrics)
     flat = {f"{g}/{o}/{k}": v for g in ("gp_alpha", "gp_theta") for o, sc in gp_metrics[g]["heldout"].items()

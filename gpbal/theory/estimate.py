@@ -8,6 +8,12 @@ Run-dependent constants (documented estimators):
   (``alpha2_dot`` by differences of the measured ``alpha2``, ``u_f`` as applied);
 - ``alpha_dmax^2 = max ||alpha_d||^2_Q2``, ``w_dmax = max |w|``, ``u_fdmax = max ||u_f||`` over the runs (the
   nominal inputs of Lemma 4 are not known in closed form; the plan's own inputs stand in for them).
+
+Theorem 1's mechanism is that the closed-loop error grows with the GP errors along the path. The simulator knows
+the plant, so beside the GP error *bounds* ``beta ||Sigma^1/2||`` the estimate reports the GP *errors* at the
+visited inputs (``gp_error_path_*``): ``|mu_alpha(z) - kappa_alpha(z)|`` and ``||mu_theta(z) - f_theta(z)||`` with
+the plant's true ``kappa_alpha``, ``f_theta`` (:class:`OracleControlModel` of ``robot.plant``). Only the analysis
+sees them; the controller never does.
 """
 
 from __future__ import annotations
@@ -15,7 +21,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from gpbal.control.models import GPControlModel
+from gpbal.control.models import GPControlModel, OracleControlModel
 from gpbal.control.mpc import MPCSettings
 from gpbal.robots.base import Robot
 from gpbal.sim.engine import Rollout
@@ -25,12 +31,35 @@ from gpbal.theory.robust import second_derivative_bound
 
 
 def _z_from_rollout(robot: Robot, ro: Rollout) -> np.ndarray:
-    """``B x T x (3m+2n)`` GP inputs ``(theta, alpha, alpha2_dot, u_f)`` along the runs."""
+    """``B x T x (3m+2n)`` GP inputs ``(theta, alpha, alpha2_dot, u_f)`` along the runs: the inputs gp_alpha was
+    queried at (``alpha2_dot = v`` of (17), recorded by the learning controller), else ``alpha2_dot`` by
+    differences of the measured ``alpha2``."""
     m, n = robot.m, robot.n
     x = ro.measured
-    a2 = x[..., 2 * m + n :]
-    a2dot = np.gradient(a2, ro.t, axis=1)
+    if "v" in ro.info:
+        a2dot = ro.info["v"].reshape(*x.shape[:2], n)
+    else:
+        a2dot = np.gradient(x[..., 2 * m + n :], ro.t, axis=1)
     return np.concatenate([x, a2dot, ro.u[..., n:]], axis=-1)
+
+
+def _summary(v: torch.Tensor) -> dict:
+    """``{"mean", "rms", "max"}`` of a 1-D tensor of per-sample errors."""
+    return {"mean": float(v.mean()), "rms": float(v.pow(2).mean().sqrt()), "max": float(v.max())}
+
+
+def path_gp_errors(model: GPControlModel, robot: Robot, z: torch.Tensor) -> dict:
+    """GP mean errors against the plant's true functions at the visited inputs ``z`` (``S x (3m+2n)``).
+
+    Returns:
+        ``{"gp_error_path_alpha": {mean, rms, max} of |mu_alpha - kappa_alpha|`` (norm over the ``n`` outputs),
+        ``"gp_error_path_theta": ...`` of ``||mu_theta - f_theta||``}, SI units.
+    """
+    truth = OracleControlModel(robot.plant)
+    with torch.no_grad():
+        err_a = (model.kappa_mean(z) - truth.kappa_mean(z)).norm(dim=-1)
+        err_t = (model.theta_accel_mean(z) - truth.theta_accel_mean(z)).norm(dim=-1)
+    return {"gp_error_path_alpha": _summary(err_a), "gp_error_path_theta": _summary(err_t)}
 
 
 def theorem1_for_rollout(model: GPControlModel, settings: MPCSettings, robot: Robot, ro: Rollout,
@@ -80,8 +109,9 @@ def theorem1_for_rollout(model: GPControlModel, settings: MPCSettings, robot: Ro
     out.update({
         "delta": delta,
         "beta_alpha": beta_a.tolist(), "beta_theta": beta_t.tolist(),
-        "gp_error_bound_alpha": {"mean": float(err_a.mean()), "max": float(err_a.max())},
-        "gp_error_bound_theta": {"mean": float(err_t.mean()), "max": float(err_t.max())},
+        "gp_error_bound_alpha": _summary(err_a),
+        "gp_error_bound_theta": _summary(err_t),
+        **path_gp_errors(model, robot, z),
         "e_ss_measured": {"median": float(np.median(e_ss[ok])) if ok.any() else None,
                           "p95": float(np.percentile(e_ss[ok], 95)) if ok.any() else None},
         "fraction_within_bound": float(np.mean(e_ss[ok] <= bound)) if (ok.any() and np.isfinite(bound)) else None,
