@@ -113,3 +113,24 @@ def test_actuation_delay_shifts_input():
     s0 = torch.zeros(1, 4)
     ro = simulate(robot, EICController(), CompositeSine(), s0, duration=0.2, progress=False)
     assert np.all(ro.u[0, 0] == 0.0)  # the first period still holds the initial (zero) input
+
+
+def test_steady_rmse_covers_the_final_window_only():
+    """A position error of 0.1 rad before the steady window and 0.02 rad in it (final half of 10 samples): the
+    steady RMS is 0.02 rad in degrees, the whole-run RMS mixes both; a run that fell in the first half has none."""
+    from gpbal.sim.engine import Rollout
+
+    T, B = 10, 2
+    t = np.arange(T) * 0.02
+    state = np.zeros((B, T, 4))
+    state[:, :5, 0], state[:, 5:, 0] = 0.1, 0.02
+    state[:, 5:, 2] = 0.01
+    zeros = np.zeros((B, T, 2))
+    ro = Rollout(t=t, state=state, measured=state, reference=zeros, reference_acc=np.zeros((B, T, 1)),
+                 alpha_d=zeros, u=np.zeros((B, T, 1)), failed=np.array([False, True]),
+                 fail_time=np.array([np.nan, 0.05]))
+    runs = per_run_metrics(Furuta(), ro, steady_fraction=0.5)
+    assert runs["steady_rmse_theta_deg"][0] == pytest.approx(math.degrees(0.02))
+    assert runs["steady_rmse_alpha_deg"][0] == pytest.approx(math.degrees(0.01))
+    assert runs["rmse_theta_deg"][0] == pytest.approx(math.degrees(math.sqrt((0.1**2 + 0.02**2) / 2)))
+    assert math.isnan(runs["steady_rmse_theta_deg"][1])

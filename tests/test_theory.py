@@ -116,3 +116,36 @@ def test_infeasible_condition_reports_nan():
     assert not out["condition_46_holds"] and math.isnan(out["e_ss_bound"])
     with pytest.raises(ValueError, match="c2"):
         theorem1_bound(constants(c2=0.0))
+
+
+def test_path_gp_errors_are_the_plant_function_far_from_the_data():
+    """Far from its data the GP (zero mean in standardised units) predicts its training targets' mean, so its error
+    along a path there is |kappa_alpha - mean| and |f_theta - mean| of the plant's own functions (known from the
+    oracle); on its own training inputs an interpolating GP errs ~0."""
+    import torch
+
+    from gpbal.control.models import GPControlModel, OracleControlModel
+    from gpbal.gp import TrainedGP
+    from gpbal.robots.furuta import Furuta
+    from gpbal.theory.estimate import path_gp_errors
+
+    torch.set_default_dtype(torch.float64)
+    robot = Furuta()
+    truth = OracleControlModel(robot.plant)
+    g = torch.Generator().manual_seed(0)
+    z = 0.2 * torch.randn(80, 6, generator=g)
+    names = ["theta", "theta_dot", "alpha", "alpha_dot", "alpha_ddot", "u_f"][:5]
+    cols = [1, 2, 3, 4]
+    zz = z[:, :5]
+    kap, acc = truth.kappa_mean(zz), truth.theta_accel_mean(zz)
+    gp_t = TrainedGP.from_hyperparameters(zz[:, cols], acc, [names[c] for c in cols], ["theta_ddot"], 0.5, 1e4, 1e-8)
+    gp_a = TrainedGP.from_hyperparameters(zz[:, cols], kap, [names[c] for c in cols], ["kappa_alpha"], 0.5, 1e4, 1e-8)
+    model = GPControlModel(gp_t.predictor(), gp_a.predictor(), names, 1, 1)
+    near = path_gp_errors(model, robot, zz)
+    assert near["gp_error_path_alpha"]["max"] < 1e-3 * kap.abs().max()
+    far = zz + torch.tensor([0.0, 30.0, 0.0, 30.0, 0.0])
+    out = path_gp_errors(model, robot, far)
+    expect = (truth.kappa_mean(far) - kap.mean()).abs()
+    assert out["gp_error_path_alpha"]["mean"] == pytest.approx(float(expect.mean()), rel=1e-6)
+    expect_t = (truth.theta_accel_mean(far) - acc.mean()).abs()
+    assert out["gp_error_path_theta"]["max"] == pytest.approx(float(expect_t.max()), rel=1e-6)

@@ -121,3 +121,40 @@ def plot_bound(rows: list[dict], path: str, title: str = "") -> str:
         a.legend(fontsize=8, loc="best")
     fig.suptitle(title)
     return _save(fig, path)
+
+
+def plot_learning_curves(c, path: str, title: str = "") -> str:
+    """Learning curves on log-log axes: each draw a thin line, the median over draws thick with the draw IQR
+    shaded; one panel per metric (closed-loop errors first, then the GP errors along the path).
+
+    Args:
+        c: :class:`gpbal.analysis.learning_curve.Curves` of one arm; path: PNG to write.
+    """
+    from gpbal.analysis.learning_curve import METRICS
+
+    keys = ["steady_rmse_theta", "steady_rmse_alpha", "e_ss", "gp_error_path_alpha", "gp_error_path_theta",
+            "gp_bound_path_alpha"]
+    ns = np.asarray(c.ns, dtype=float)
+    fig, axes = plt.subplots(2, 3, figsize=(15, 8))
+    for ax, key in zip(axes.ravel(), keys, strict=True):
+        v = c.values[key]
+        finite = np.where(np.isfinite(v), v, np.nan)
+        for d in range(v.shape[0]):
+            ax.plot(ns, finite[d], color="0.6", lw=0.8, alpha=0.7)
+        med = np.nanmedian(finite, axis=0) if np.isfinite(finite).any() else np.full(ns.size, np.nan)
+        q25, q75 = (np.nanpercentile(finite, q, axis=0) for q in (25, 75))
+        ax.fill_between(ns, q25, q75, color="C0", alpha=0.25, label="draw IQR")
+        ax.plot(ns, med, "o-", color="C0", lw=2, label=f"median of {v.shape[0]} draws")
+        falls = c.falls.sum(0)
+        for x, f in zip(ns, falls, strict=True):
+            if f:
+                ax.annotate(f"{f} falls", (x, ax.get_ylim()[1]), fontsize=7, color="C3", ha="center", va="top")
+        ax.set_xscale("log")
+        if np.nanmin(finite) > 0:
+            ax.set_yscale("log")
+        ax.set_xlabel("training-set size N")
+        ax.set_title(METRICS[key][0], fontsize=10)
+        ax.grid(alpha=0.3, which="both")
+    axes[0, 0].legend(fontsize=8)
+    fig.suptitle(title)
+    return _save(fig, path)

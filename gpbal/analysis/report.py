@@ -11,6 +11,13 @@ import os
 import numpy as np
 
 from gpbal.analysis.hull import convex_hull
+from gpbal.analysis.learning_curve import (
+    METRICS,
+    bound_with_fixed_structure,
+    curves,
+    learning_trends,
+    per_n_summary,
+)
 from gpbal.analysis.sweep import Point, is_theorem1_sweep, load_point, point_row
 from gpbal.analysis.trends import nu_choice, trends
 from gpbal.io import atomic_write, write_json
@@ -71,6 +78,43 @@ def group_markdown(robot: str, mismatch: str, trajectory: str, rows: list[dict],
     return "\n".join(lines) + "\n"
 
 
+def is_learning_curve(gp_points: list[Point]) -> bool:
+    """Several draws (split seeds), each at three or more N: a nested-data learning-curve sweep."""
+    by_draw: dict = {}
+    for p in gp_points:
+        by_draw.setdefault(p.split_seed, set()).add(p.n_train)
+    return len(by_draw) >= 2 and all(len(v) >= 3 for v in by_draw.values())
+
+
+def learning_markdown(lc: dict, settings: dict) -> str:
+    """The learning-curve section: per-N medians over draws and the trend table."""
+    keys = ["steady_rmse_theta", "steady_rmse_alpha", "e_ss", "gp_error_path_alpha", "gp_error_path_theta",
+            "gp_bound_path_alpha", "bound_gp_part"]
+    head = ["N", "falls"] + [METRICS[k][0] for k in keys]
+    lines = ["", f"Learning curves over {len(lc['draws'])} nested draws (split seeds {lc['draws']}): per N the median "
+             "over draws [draw IQR] of each point's median over its runs.", "",
+             "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for j, n in enumerate(lc["ns"]):
+        cells = [str(n), str(lc["per_n"]["e_ss"][j]["falls"])]
+        for k in keys:
+            r = lc["per_n"][k][j]
+            cells.append(f"{_f(r['median'])} [{_f(r['q25'])}, {_f(r['q75'])}]")
+        lines.append("| " + " | ".join(cells) + " |")
+    lines += ["", f"Trends: Spearman rho and log-log slope over all (draw, N) points, "
+              f"{100 * settings['level']:.0f} % CIs from {settings['n_boot']} cluster-bootstrap resamples of whole "
+              f"draws (seed {settings['seed']}); per draw: the median of each draw's own rho and how many are < 0.",
+              "", "| y | x | points | rho | CI | slope (log-log) | CI | rho per draw | draws rho < 0 |",
+              "|---|---|---|---|---|---|---|---|---|"]
+    for t in lc["trends"]:
+        def ci(v):
+            return f"[{_f(v[0], '{:.2f}')}, {_f(v[1], '{:.2f}')}]" if v else "—"
+
+        lines.append(f"| {t['y_label']} | {t['x_label']} | {t['points']} | {_f(t['rho'], '{:.2f}')} | "
+                     f"{ci(t['rho_ci'])} | {_f(t['slope'], '{:.3f}')} | {ci(t['slope_ci'])} | "
+                     f"{_f(t['rho_per_draw_median'], '{:.2f}')} | {t['draws_with_negative_rho'] or '—'} |")
+    return "\n".join(lines) + "\n"
+
+
 def analyse(root: str, results: list[dict], figures: bool = True, force: bool = False, n_boot: int = 2000,
             seed: int = 0, level: float = 0.95) -> str | None:
     """Write the Theorem 1 report of ``root`` and return its markdown (None when ``root`` is not an N / nu sweep
@@ -87,6 +131,8 @@ def analyse(root: str, results: list[dict], figures: bool = True, force: bool = 
     points = [load_point(root, r, scales[r["robot"]]) for r in results]
     if not force and not is_theorem1_sweep(points):
         return None
+    for d, b in bound_with_fixed_structure([p for p in points if p.is_gp]).items():
+        next(p for p in points if p.dir == d).results["_bound_gp_part"] = b
     settings = {"n_boot": n_boot, "seed": seed, "level": level,
                 "e_ss": "largest ‖[e_θ, e_α]‖ (SI) over the final eval.steady_fraction of a run; table "
                         "columns over the runs that did not fall, trends with falls ranked worst",
@@ -98,25 +144,41 @@ def analyse(root: str, results: list[dict], figures: bool = True, force: bool = 
     md = (f"\n## Theorem 1 / Fig. 10 analysis\n\ne_ss: {settings['e_ss']}. Within bound: {settings['within_bound']}. "
           "Contour area: of the convex hull of the steady-window (‖e_θ‖, ‖e_α‖) samples, robot units.\n")
     all_rows = []
-    for (robot, mismatch, traj), pts in sorted(groups.items()):
-        pts.sort(key=lambda p: (p.is_gp, p.n_train or 0, p.nu or 0.0, p.split_seed or 0, p.dir))
-        rows = [point_row(p) for p in pts]
-        tr, choice = trends(pts, n_boot=n_boot, seed=seed), nu_choice(pts)
-        md += group_markdown(robot, mismatch, traj, rows, tr, choice, settings)
-        figs = []
-        if figures:
-            from gpbal.analysis.figures import plot_bound, plot_contours
+    for (robot, mismatch, traj), group_pts in sorted(groups.items()):
+        arms = sorted({p.hypers for p in group_pts if p.is_gp}) or ["fit"]
+        for arm in arms:  # fitted and fixed hyper-parameters are different experiments, never replicates
+            pts = [p for p in group_pts if not p.is_gp or p.hypers == arm]
+            pts.sort(key=lambda p: (p.is_gp, p.n_train or 0, p.nu or 0.0, p.split_seed or 0, p.dir))
+            name = traj if len(arms) == 1 and arm == "fit" else f"{traj} / gp.hypers={arm}"
+            rows = [point_row(p) for p in pts]
+            tr, choice = trends(pts, n_boot=n_boot, seed=seed), nu_choice(pts)
+            md += group_markdown(robot, mismatch, name, rows, tr, choice, settings)
+            figs, curves_report = [], None
+            tag = f"{robot}_{mismatch}_{traj}" + ("" if name == traj else f"_{arm}")
+            gp_pts = [p for p in pts if p.is_gp]
+            if is_learning_curve(gp_pts):
+                c = curves(gp_pts)
+                curves_report = {"draws": c.draws, "ns": c.ns, "trends": learning_trends(c, n_boot, seed, level),
+                                 "per_n": {k: per_n_summary(c, k) for k in METRICS}}
+                md += learning_markdown(curves_report, settings)
+                if figures:
+                    from gpbal.analysis.figures import plot_learning_curves
 
-            tag, title = f"{robot}_{mismatch}_{traj}", f"{robot} / {mismatch} / {traj}"
-            figs.append(plot_contours(pts, os.path.join(root, f"fig10_contours_{tag}.png"), scales[robot], title))
-            gp_rows = [r for r, p in zip(rows, pts, strict=True) if p.is_gp]
-            figs.append(plot_bound(gp_rows, os.path.join(root, f"fig_e_ss_vs_bound_{tag}.png"), title))
-        contours = [convex_hull(p.samples).tolist() if p.samples is not None else None for p in pts]
-        report["groups"].append({"robot": robot, "mismatch": mismatch, "trajectory": traj,
-                                 "points": [{**r, "contour": c} for r, c in zip(rows, contours, strict=True)],
-                                 "trends": tr, "nu_choice": choice,
-                                 "figures": [os.path.basename(f) for f in figs if f]})
-        all_rows += rows
+                    figs.append(plot_learning_curves(c, os.path.join(root, f"learning_curves_{tag}.png"),
+                                                     f"{robot} / {mismatch} / {name}"))
+            if figures:
+                from gpbal.analysis.figures import plot_bound, plot_contours
+
+                title = f"{robot} / {mismatch} / {name}"
+                figs.append(plot_contours(pts, os.path.join(root, f"fig10_contours_{tag}.png"), scales[robot], title))
+                gp_rows = [r for r, p in zip(rows, pts, strict=True) if p.is_gp]
+                figs.append(plot_bound(gp_rows, os.path.join(root, f"fig_e_ss_vs_bound_{tag}.png"), title))
+            contours = [convex_hull(p.samples).tolist() if p.samples is not None else None for p in pts]
+            report["groups"].append({"robot": robot, "mismatch": mismatch, "trajectory": traj, "hypers": arm,
+                                     "points": [{**r, "contour": c} for r, c in zip(rows, contours, strict=True)],
+                                     "trends": tr, "nu_choice": choice, "learning_curves": curves_report,
+                                     "figures": [os.path.basename(f) for f in figs if f]})
+            all_rows += rows
     unbounded = [r["dir"] for r in all_rows if r["n_train"] is not None and r["e_ss_bound"] is None]
     if unbounded:
         report["notes"].append(f"no finite Theorem 1 bound (condition (46) fails or no theorem1 entry) at "

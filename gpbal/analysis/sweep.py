@@ -21,7 +21,8 @@ class Point:
     Attributes:
         dir: its directory relative to the sweep root; results: the parsed ``results.json``.
         n_train: GP training-set size (None for controllers without GPs); nu: the MPC's variance weight (None
-            without an MPC); split_seed: ``data.split_seed`` (which N samples were drawn).
+            without an MPC); split_seed: ``data.split_seed`` (which N samples were drawn); hypers: ``gp.hypers``
+            (``fit`` by marginal likelihood, ``fixed`` from a reference GP).
         e_ss: ``B`` per-run steady-state error (SI) with falls set to ``+inf`` (a fall ranks worse than any
             steady error); failed: ``B`` bool.
         parts: ``{"e_ss_theta1": B, "e_ss_alpha1": B}`` the position parts of e_ss (the axes of Fig. 10(a)),
@@ -44,6 +45,7 @@ class Point:
     sigma_runs: np.ndarray | None = None
     samples: np.ndarray | None = None
     notes: list[str] = field(default_factory=list)
+    hypers: str = "fit"
 
     @property
     def is_gp(self) -> bool:
@@ -125,7 +127,7 @@ def load_point(root: str, res: dict, scales: tuple[float, float] | None = None) 
               split_seed=(info.get("data") or {}).get(
                   "split_seed", _select(cfg, "data.split_seed") if cfg is not None and n_train is not None else None),
               e_ss=e_ss, failed=failed, parts=parts, steady_fraction=float(frac) if frac is not None else 0.25,
-              notes=notes)
+              notes=notes, hypers=str((info.get("data") or {}).get("hypers", "fit")))
     npz = os.path.join(path, "rollouts.npz")
     if os.path.exists(npz):
         with np.load(npz) as z:
