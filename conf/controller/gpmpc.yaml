@@ -13,6 +13,8 @@ mpc:
   r_w: ${robot.mpc.r_w}
   r_uf: ${robot.mpc.r_uf}
   nu: 1.0            # paper: nu = 1
+  nu_scale: raw      # raw ((33) as printed) | prior (Sigma_alpha / gp_alpha's prior variance: dimensionless nu)
+  nu_horizon: step   # step ((33): Sigma_alpha at step k only) | sum (over the plan's inputs z(0..H))
   terminal: riccati  # riccati (extended-state DARE, Lemma 3) | given (q3 on e_theta)
   covariance: true   # propagate (27b) and add tr(Q Sigma)
   alpha_d_max: ${robot.mpc.alpha_d_max}

@@ -36,6 +36,16 @@ def _theorem1(p: Point, key: str, stat: str = "mean") -> float | None:
     return float(v) if v is not None and np.isfinite(v) else None
 
 
+def _posterior_std(p: Point, which: str) -> float | None:
+    """Mean posterior std along the path, ``beta sqrt(Sigma)`` over Lemma 1's ``beta`` (exact for one output).
+
+    Lemma 1's ``beta`` grows with N (information gain, ``ln^3 N``) while ``Sigma`` shrinks; the std alone is the
+    GP's own uncertainty, with the bound's N-dependent confidence multiplier taken out."""
+    bound = _theorem1(p, f"gp_error_bound_{which}")
+    beta = (p.results.get("theorem1") or {}).get(f"beta_{which}")
+    return bound / max(beta) if bound is not None and beta else None
+
+
 #: metric name -> (label, reader of one point's value); errors in SI (rad) or robot units as labelled
 METRICS: dict[str, tuple[str, Callable[[Point], float | None]]] = {
     "steady_rmse_theta": ("steady RMS |θ − θ_1d| (deg)", lambda p: _median_over_runs(
@@ -47,6 +57,8 @@ METRICS: dict[str, tuple[str, Callable[[Point], float | None]]] = {
     "gp_error_path_theta": ("mean |μ_θ − f_θ| along the path", lambda p: _theorem1(p, "gp_error_path_theta")),
     "gp_bound_path_alpha": ("mean β_α √Σ_α along the path", lambda p: _theorem1(p, "gp_error_bound_alpha")),
     "gp_bound_path_theta": ("mean ‖β_θ Σ_θ^½‖ along the path", lambda p: _theorem1(p, "gp_error_bound_theta")),
+    "gp_std_path_alpha": ("mean √Σ_α along the path", lambda p: _posterior_std(p, "alpha")),
+    "gp_std_path_theta": ("mean √Σ_θ along the path", lambda p: _posterior_std(p, "theta")),
     # set by :func:`bound_with_fixed_structure` (analysis-derived keys of a result start with "_")
     "bound_gp_part": ("Theorem 1 bound, structure fixed", lambda p: p.results.get("_bound_gp_part")),
 }
@@ -149,9 +161,12 @@ def draw_bootstrap(x: np.ndarray, y: np.ndarray, n_boot: int = 2000, seed: int =
 #: (x metric or "N", y metric): the trends Theorem 1 predicts on nested data
 TRENDS = [("N", "steady_rmse_theta"), ("N", "steady_rmse_alpha"), ("N", "e_ss"), ("N", "gp_error_path_alpha"),
           ("N", "gp_error_path_theta"), ("N", "gp_bound_path_alpha"), ("N", "gp_bound_path_theta"),
-          ("N", "bound_gp_part"), ("gp_bound_path_alpha", "steady_rmse_theta"),
-          ("gp_bound_path_theta", "steady_rmse_theta"), ("gp_error_path_theta", "steady_rmse_theta"),
-          ("gp_bound_path_alpha", "e_ss"), ("gp_bound_path_theta", "e_ss")]
+          ("N", "gp_std_path_alpha"), ("N", "gp_std_path_theta"), ("N", "bound_gp_part"),
+          ("gp_bound_path_alpha", "steady_rmse_theta"), ("gp_bound_path_theta", "steady_rmse_theta"),
+          ("gp_std_path_alpha", "steady_rmse_theta"), ("gp_std_path_theta", "steady_rmse_theta"),
+          ("bound_gp_part", "steady_rmse_theta"), ("gp_error_path_theta", "steady_rmse_theta"),
+          ("gp_error_path_alpha", "steady_rmse_alpha"), ("gp_bound_path_alpha", "e_ss"), ("gp_bound_path_theta", "e_ss"),
+          ("bound_gp_part", "e_ss")]
 
 
 def learning_trends(c: Curves, n_boot: int = 2000, seed: int = 0, level: float = 0.95) -> list[dict]:
