@@ -2,8 +2,9 @@
 # Fig. 10(a) in simulation: learning curves of the closed-loop error in the training-set size N (Furuta,
 # composite sine). Nested training sets: for each draw (data.split_seed) the N points are the first N of one
 # random order of the pool's training swings, so N = 50 ... 1600 only adds data; 8 draws make the band.
-# Two arms: gp.hypers=fit (marginal likelihood, 4 restarts) and gp.hypers=fixed (the N = 1600, draw-0 GP's
-# hyper-parameters for every point: the effect of the data alone). Each point: 16 initial conditions, two
+# Two arms: gp.hypers=fit (marginal likelihood, 4 restarts) and gp.hypers=fixed (the N = 400, draw-0 GP's
+# hyper-parameters for every point: the effect of the data alone; that GP's kernel has theta_dot and alpha_dot
+# switched off, the mode the physics supports, see docs/results.md). Each point: 16 initial conditions, two
 # periods of the reference (the second is the steady window).
 #   python evaluate.py -m experiment=fig10a hydra/launcher=joblib hydra.launcher.n_jobs=2
 #   python evaluate.py experiment=fig10a controller=eic hydra.run.dir=<sweep dir>/eic    (the EIC's point)
@@ -19,6 +20,7 @@ data:
     n_swings: 300                                # 7814 samples; the 70 % training swings hold ~5500
     position_noise_std: [0.0030680, 0.0030680]   # 2 counts of the 4096-count encoders, on top of quantisation
 gp:
+  reference_n_train: 400
   fit:
     restarts: 4
 controller:

@@ -25,7 +25,8 @@ from gpbal.io import atomic_write, write_json
 COLUMNS = [("controller", "controller", "{}"), ("n_train", "N", "{}"), ("nu", "nu", "{:g}"),
            ("split_seed", "split", "{}"), ("falls", "falls", "{}"), ("e_ss_median", "e_ss median", "{:.3g}"),
            ("e_ss_iqr", "e_ss IQR", "{:.2g}"), ("e_ss_p95", "e_ss p95", "{:.3g}"),
-           ("sigma_alpha_mean", "mean ‖Σ_α‖", "{:.3g}"), ("e_ss_bound", "bound", "{:.3g}"),
+           ("sigma_alpha_mean", "mean ‖Σ_α‖", "{:.3g}"), ("nu_sigma_over_cost", "ν‖Σ_α‖ / cost", "{:.2g}"),
+           ("e_ss_bound", "bound", "{:.3g}"),
            ("condition_46_holds", "(46)", "{}"), ("within_bound", "within bound", "{:.2f}"),
            ("contour_area", "contour area", "{:.3g}")]
 
@@ -145,16 +146,17 @@ def analyse(root: str, results: list[dict], figures: bool = True, force: bool = 
           "Contour area: of the convex hull of the steady-window (‖e_θ‖, ‖e_α‖) samples, robot units.\n")
     all_rows = []
     for (robot, mismatch, traj), group_pts in sorted(groups.items()):
-        arms = sorted({p.hypers for p in group_pts if p.is_gp}) or ["fit"]
-        for arm in arms:  # fitted and fixed hyper-parameters are different experiments, never replicates
-            pts = [p for p in group_pts if not p.is_gp or p.hypers == arm]
+        arms = sorted({p.arm for p in group_pts if p.is_gp}) or [""]
+        for arm in arms:  # e.g. fitted and fixed hyper-parameters are different experiments, never replicates
+            pts = [p for p in group_pts if not p.is_gp or p.arm == arm]
             pts.sort(key=lambda p: (p.is_gp, p.n_train or 0, p.nu or 0.0, p.split_seed or 0, p.dir))
-            name = traj if len(arms) == 1 and arm == "fit" else f"{traj} / gp.hypers={arm}"
+            name = f"{traj} / {arm}" if arm else traj
             rows = [point_row(p) for p in pts]
             tr, choice = trends(pts, n_boot=n_boot, seed=seed), nu_choice(pts)
             md += group_markdown(robot, mismatch, name, rows, tr, choice, settings)
             figs, curves_report = [], None
-            tag = f"{robot}_{mismatch}_{traj}" + ("" if name == traj else f"_{arm}")
+            tag = f"{robot}_{mismatch}_{traj}" + ("" if not arm else "_" + "".join(
+                ch if ch.isalnum() else "_" for ch in arm))
             gp_pts = [p for p in pts if p.is_gp]
             if is_learning_curve(gp_pts):
                 c = curves(gp_pts)
@@ -174,7 +176,7 @@ def analyse(root: str, results: list[dict], figures: bool = True, force: bool = 
                 gp_rows = [r for r, p in zip(rows, pts, strict=True) if p.is_gp]
                 figs.append(plot_bound(gp_rows, os.path.join(root, f"fig_e_ss_vs_bound_{tag}.png"), title))
             contours = [convex_hull(p.samples).tolist() if p.samples is not None else None for p in pts]
-            report["groups"].append({"robot": robot, "mismatch": mismatch, "trajectory": traj, "hypers": arm,
+            report["groups"].append({"robot": robot, "mismatch": mismatch, "trajectory": traj, "arm": arm,
                                      "points": [{**r, "contour": c} for r, c in zip(rows, contours, strict=True)],
                                      "trends": tr, "nu_choice": choice, "learning_curves": curves_report,
                                      "figures": [os.path.basename(f) for f in figs if f]})

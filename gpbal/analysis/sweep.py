@@ -46,6 +46,15 @@ class Point:
     samples: np.ndarray | None = None
     notes: list[str] = field(default_factory=list)
     hypers: str = "fit"
+    nu_term: str = "raw/step"
+
+    @property
+    def arm(self) -> str:
+        """What separates experiments that share (robot, mismatch, trajectory) but are never replicates: the
+        hyper-parameter arm and the form of the nu-term (``controller.mpc.nu_scale/nu_horizon``)."""
+        parts = [f"gp.hypers={self.hypers}"] if self.hypers != "fit" else []
+        parts += [f"nu term {self.nu_term}"] if self.nu_term != "raw/step" else []
+        return ", ".join(parts)
 
     @property
     def is_gp(self) -> bool:
@@ -127,7 +136,10 @@ def load_point(root: str, res: dict, scales: tuple[float, float] | None = None) 
               split_seed=(info.get("data") or {}).get(
                   "split_seed", _select(cfg, "data.split_seed") if cfg is not None and n_train is not None else None),
               e_ss=e_ss, failed=failed, parts=parts, steady_fraction=float(frac) if frac is not None else 0.25,
-              notes=notes, hypers=str((info.get("data") or {}).get("hypers", "fit")))
+              notes=notes, hypers=str((info.get("data") or {}).get("hypers", "fit")),
+              nu_term="/".join(str((info.get("mpc") or {}).get(k) or (_select(cfg, f"controller.mpc.{k}") if cfg
+                                                                        is not None else None) or d)
+                               for k, d in (("nu_scale", "raw"), ("nu_horizon", "step"))))
     npz = os.path.join(path, "rollouts.npz")
     if os.path.exists(npz):
         with np.load(npz) as z:
@@ -169,6 +181,9 @@ def point_row(p: Point) -> dict:
         row[f"{key}_std"] = _finite(r["metrics"][key].get("std"))
     sig = ((r.get("mpc") or {}).get("sigma_alpha") or {}).get("mean")
     row["sigma_alpha_mean"] = _finite(sig)
+    cost = ((r.get("mpc") or {}).get("mpc_cost") or {}).get("median")
+    # nu ||Sigma_alpha|| against the MPC cost: the scale of the nu-term that transfers between set-ups
+    row["nu_sigma_over_cost"] = _finite(p.nu * sig / cost) if None not in (p.nu, sig, cost) and cost else None
     th = r.get("theorem1") or {}
     bound = _finite(th.get("e_ss_bound"))
     row["e_ss_bound"] = bound

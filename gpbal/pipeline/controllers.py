@@ -37,6 +37,9 @@ def cache_key(cfg: DictConfig) -> str:
         c["robot"].pop(k, None)
     for k in ("progress_bar", "num_threads"):  # how the fit is shown / run, not what it produces
         c["gp"]["fit"].pop(k, None)
+    if c["gp"].get("hypers", "fit") == "fit":  # the reference GP only matters to gp.hypers=fixed
+        c["gp"].pop("reference_n_train", None)
+        c["gp"].pop("reference_split_seed", None)
     c["sim"] = {"plant_dt": c["sim"]["plant_dt"]}
     return hashlib.sha256(json.dumps(c, sort_keys=True).encode()).hexdigest()[:16]
 
@@ -118,7 +121,8 @@ def build_controller(cfg: DictConfig, robot: Robot) -> tuple[Controller, dict]:
         info["robust"] = {"beta": robust.beta, "c2": robust.c[2], "lambda_min_a_kappa": robust.lam,
                           "xi": robust.xi}
     # what the analysis of a sweep needs without the Hydra config beside it (gpbal.analysis)
-    info["mpc"] = {"nu": settings.nu, "horizon": settings.horizon, "max_iter": settings.max_iter}
+    info["mpc"] = {"nu": settings.nu, "nu_scale": settings.nu_scale, "nu_horizon": settings.nu_horizon,
+                   "horizon": settings.horizon, "max_iter": settings.max_iter}
     if cfg.controller.model != "oracle":
         info["data"] = {"n_train": int(cfg.data.n_train), "seed": int(cfg.data.seed),
                         "split_seed": int(cfg.data.split_seed), "hypers": str(cfg.gp.hypers)}
