@@ -3,6 +3,8 @@
 import itertools
 import os
 
+import math
+
 import pytest
 from hydra import compose, initialize_config_dir
 from hydra.core.global_hydra import GlobalHydra
@@ -104,41 +106,58 @@ def test_misspelt_trajectory_parameter_named():
         build(cfg.trajectory, "trajectory")
 
 
+#: initial conditions per point: the paper's tables 64 or more; the Theorem 1 sweeps 16 (their replicates are the
+#: training draws: within one GP every run reaches the same orbit)
+MIN_RUNS = {"fig10a": 16, "fig10b": 16, "theorem1": 16}
+
+
 @pytest.mark.parametrize("experiment,controller",
                          [(e, c) for e in options("experiment") for c in options("controller")])
 def test_experiments_compose_with_every_controller(experiment, controller):
     cfg = compose("evaluate", overrides=[f"experiment={experiment}", f"controller={controller}"])
     validate(cfg)
-    assert cfg.experiment == experiment and cfg.eval.n_runs * len(cfg.eval.seeds) >= 64  # initial conditions/point
+    assert cfg.experiment == experiment and cfg.eval.n_runs * len(cfg.eval.seeds) >= MIN_RUNS.get(experiment, 64)
 
 
+NOISE = [0.0030680] * 2  # 2 counts of the 4096-count encoders
 SWEEPS = {  # experiment: what every point of its sweep must be
-    "fig10a": {"controller.name": "gpmpc", "controller.mpc.nu": 1.0, "data.collector.position_noise_std": [0.003] * 2,
-               "controller.mpc.solver": "gauss_newton"},
-    "fig10b": {"controller.name": "gpmpc", "data.n_train": 200, "data.collector.position_noise_std": [0.003] * 2,
-               "controller.mpc.solver": "gauss_newton"},
-    "theorem1": {"controller.name": "gpmpc", "data.collector.position_noise_std": [0.003] * 2,
+    "fig10a": {"controller.name": "gpmpc", "controller.mpc.nu": 1.0, "data.collector.position_noise_std": NOISE,
+               "controller.mpc.solver": "gauss_newton", "data.collector.n_swings": 300, "gp.fit.restarts": 4},
+    "fig10b": {"controller.name": "gpmpc", "data.n_train": 50, "data.split_seed": 0,
+               "data.collector.position_noise_std": NOISE, "controller.mpc.solver": "gauss_newton"},
+    "theorem1": {"controller.name": "gpmpc", "data.collector.position_noise_std": NOISE,
                  "controller.mpc.solver": "gauss_newton"},
 }
+
+
+def _grid(value) -> list[str]:
+    """A sweeper parameter's values: ``a,b,c`` or ``range(n)``."""
+    text = str(value)
+    if text.startswith("range("):
+        return [str(v) for v in range(*(int(a) for a in text[6:-1].split(",")))]
+    return text.split(",")
 
 
 @pytest.mark.parametrize("experiment", sorted(SWEEPS))
 @pytest.mark.parametrize("end", [0, -1])
 def test_theorem1_sweeps_compose_at_their_grid_corners(experiment, end):
     """Every swept key exists and validates at the first and at the last value of its grid; the points are the
-    learning controller on the Furuta composite sine, 10 s, with the Theorem 1 estimate on."""
+    learning controller on the Furuta composite sine over two periods, with the Theorem 1 estimate on."""
     from omegaconf import OmegaConf
 
     params = compose("evaluate", overrides=[f"experiment={experiment}"], return_hydra_config=True).hydra.sweeper.params
-    point = [f"{k}={str(v).split(',')[end]}" for k, v in params.items()]
+    point = [f"{k}={_grid(v)[end]}" for k, v in params.items()]
     cfg = compose("evaluate", overrides=[f"experiment={experiment}", *point])
     validate(cfg)
     assert cfg.robot.name == "furuta" and cfg.trajectory._target_.endswith("CompositeSine")
-    assert cfg.eval.duration == 10.0 and cfg.eval.theorem1 and cfg.eval.n_runs * len(cfg.eval.seeds) >= 64
+    assert cfg.eval.duration == pytest.approx(4 * math.pi) and cfg.eval.steady_fraction == 0.5 and cfg.eval.theorem1
+    assert cfg.eval.n_runs * len(cfg.eval.seeds) >= MIN_RUNS[experiment]
     for key, want in SWEEPS[experiment].items():
         assert OmegaConf.select(cfg, key) == want
     for p in point:
         key, value = p.split("=")
-        assert float(OmegaConf.select(cfg, key)) == float(value)
-    assert {"fig10a": {"data.n_train", "data.split_seed"}, "fig10b": {"controller.mpc.nu"},
+        got = OmegaConf.select(cfg, key)
+        assert (float(got) == float(value)) if isinstance(got, (int, float)) else (got == value)
+    assert {"fig10a": {"gp.hypers", "data.n_train", "data.split_seed"},
+            "fig10b": {"controller.mpc.nu", "controller.mpc.nu_horizon"},
             "theorem1": {"data.n_train", "controller.mpc.nu", "data.split_seed"}}[experiment] == set(params)

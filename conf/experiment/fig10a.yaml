@@ -23,10 +23,6 @@ gp:
   reference_n_train: 400
   fit:
     restarts: 4
-controller:
-  mpc:
-    max_iter: 1
-    final_gradient: false
 eval:
   n_runs: 16
   seeds: [0]

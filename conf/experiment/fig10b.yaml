@@ -19,10 +19,6 @@ data:
 gp:
   fit:
     restarts: 4
-controller:
-  mpc:
-    max_iter: 1
-    final_gradient: false
 eval:
   n_runs: 16
   seeds: [0]
