@@ -6,8 +6,8 @@ import hydra
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig
 
-from gpbal.config.schema import register_configs
-from gpbal.pipeline.evaluate import run_evaluate
+from gpbal.config.schema import register_configs, validate
+from gpbal.config.seeds import resolve_seeds
 
 register_configs()
 
@@ -15,6 +15,11 @@ register_configs()
 @hydra.main(config_path="conf", config_name="evaluate", version_base="1.3")
 def main(cfg: DictConfig) -> None:
     try:
+        # the config first: torch, GPyTorch, Lightning and wandb take seconds to import
+        resolve_seeds(cfg)
+        validate(cfg)
+        from gpbal.pipeline.evaluate import run_evaluate
+
         run_evaluate(cfg, HydraConfig.get().runtime.output_dir)
     except ValueError as err:  # bad configuration or input: one clear line, no traceback
         sys.exit(f"error: {err}")

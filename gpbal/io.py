@@ -1,5 +1,6 @@
 """Atomic file writes: results are written to a temporary file in the same directory and renamed, so an
-interrupted run never leaves a partial ``results.json`` and never corrupts an existing one."""
+interrupted run never leaves a partial ``results.json`` and never corrupts an existing one. The file gets
+the mode ``open()`` would give it (``0666`` less the umask)."""
 
 from __future__ import annotations
 
@@ -13,11 +14,20 @@ from typing import IO, Any
 import numpy as np
 
 
+def _umask() -> int:
+    mask = os.umask(0)  # the only portable way to read it is to set it
+    os.umask(mask)
+    return mask
+
+
 def atomic_write(path: str, write: Callable[[IO[bytes]], None]) -> None:
     """Call ``write(fh)`` on a temporary file next to ``path``, then atomically rename it to ``path``."""
     directory = os.path.dirname(os.path.abspath(path))
     os.makedirs(directory, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=directory, prefix=".tmp-", suffix=os.path.basename(path))
+    # mkstemp makes the file 0600; give it the mode open() would (0666 less the umask): a shared results
+    # directory stays readable by whoever the umask allows
+    os.fchmod(fd, 0o666 & ~_umask())
     try:
         with os.fdopen(fd, "wb") as fh:
             write(fh)

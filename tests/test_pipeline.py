@@ -75,7 +75,9 @@ def test_sweep_through_launcher_and_compare(launcher, tmp_path):
            "logger=none", "eval.figures=false", f"hydra.sweep.dir={sweep}"]
     if launcher == "joblib":
         cmd.append("hydra.launcher.n_jobs=2")
-    subprocess.run(cmd, check=True, cwd=tmp_path, capture_output=True, timeout=300)
+    # the launched jobs import gpbal from this tree, not from wherever the package is installed
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([root, os.environ.get("PYTHONPATH", "")])}
+    subprocess.run(cmd, check=True, cwd=tmp_path, capture_output=True, timeout=300, env=env)
     from gpbal.compare import compare
 
     md = compare(str(sweep), figures=False)

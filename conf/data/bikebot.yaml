@@ -30,6 +30,6 @@ collector:
   eic: ${robot.eic_gains}
   log_dt: 0.01
   quantize: true    # measured through the robot's sensor resolution (0.1 mm, 0.2 mrad)
-seed: 0
+# seed: derived from the run's root seed (gpbal/config/seeds.py)
 n_train: 800
 n_test: 400

@@ -15,6 +15,6 @@ collector:
   quantize: true
   # position_noise_std: [s_theta, s_alpha]: white noise (rad) on the logged positions before differentiation;
   # unset here (quantisation only). The Fig. 10 sweeps set 0.003, about 2 counts of the 4096-count encoders.
-seed: 0
+# seed: derived from the run's root seed (gpbal/config/seeds.py)
 n_train: 800
 n_test: 400

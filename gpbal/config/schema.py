@@ -8,7 +8,10 @@ Groups whose options take different fields (controller, trajectory, data collect
 
 from __future__ import annotations
 
+import importlib.util
 import math
+import os
+import sys
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -16,6 +19,10 @@ from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING, DictConfig, OmegaConf
 
 ROBOTS = ("furuta", "bikebot")
+#: sane ranges checked before any work (a value outside is almost surely a typo or a unit slip)
+MAX_CONTROL_PERIOD = 0.1  # s: the balance loops need >= 10 Hz (paper: 50 Hz)
+MAX_HORIZON = 500  # MPC steps (paper: 27); the solve time grows with H, 1e5 steps never finishes
+MIN_TRAIN_POINTS = 10  # a GP over 5-9 inputs with fewer points is not a model of anything
 
 
 def _positive(prefix: str, **values: float) -> None:
@@ -148,9 +155,11 @@ class SimConfig:
 class EvalSettings:
     n_runs: int = 8
     duration: float = 20.0
-    seed: int = 0
-    #: seeds (initial-condition draws) per configuration; runs = n_runs x len(seeds) in one batch
-    seeds: list[int] = field(default_factory=lambda: [0])
+    #: seeds (initial-condition draws) per configuration; runs = n_runs x len(seeds) in one batch; None: the
+    #: run's root ``seed`` alone (gpbal.config.seeds)
+    seeds: list[int] | None = None
+    #: not a setting: present only so that ``eval.seed=...`` fails pointing to the root ``seed``
+    seed: int | None = None
     #: the steady-state error e_ss is the largest ||e|| over this final fraction of a run
     steady_fraction: float = 0.25
     progress: bool = True
@@ -172,7 +181,10 @@ class EvalSettings:
         _positive("eval", duration=self.duration)
         if not 0 < self.steady_fraction <= 1:
             raise ValueError(f"eval.steady_fraction must be in (0, 1], got {self.steady_fraction}")
-        if not self.seeds:
+        if self.seed is not None:
+            raise ValueError(f"eval.seed={self.seed} does nothing: the run's seed is the top-level `seed` "
+                             f"(e.g. seed={self.seed}); several initial-condition draws in one batch: eval.seeds")
+        if self.seeds is not None and not self.seeds:
             raise ValueError("eval.seeds must name at least one seed")
         if not 0 < self.delta < 1:
             raise ValueError(f"eval.delta must be in (0, 1), got {self.delta}")
@@ -183,16 +195,18 @@ class EvalSettings:
 @dataclass
 class DataConfig:
     collector: Any = MISSING  # an OpenLoopCollector / TrackingTrialsCollector node with _target_
-    seed: int = 0
+    #: pool collection (pushes, initial states, the collector's sensor noise); None: the root ``seed``
+    seed: int | None = None
     n_train: int = 800
     n_test: int = 400
-    split_seed: int = 0
+    #: which segments form the training subset; None: the root ``seed``
+    split_seed: int | None = None
     #: reuse a previously written dataset.npz instead of collecting
     path: str | None = None
 
     def __post_init__(self) -> None:
-        if not isinstance(self.n_train, int) or self.n_train < 1:
-            raise ValueError(f"data.n_train must be an integer >= 1, got {self.n_train!r}")
+        if not isinstance(self.n_train, int) or self.n_train < MIN_TRAIN_POINTS:
+            raise ValueError(f"data.n_train must be an integer >= {MIN_TRAIN_POINTS}, got {self.n_train!r}")
         if not isinstance(self.n_test, int) or self.n_test < 1:
             raise ValueError(f"data.n_test must be an integer >= 1, got {self.n_test!r}")
 
@@ -212,6 +226,20 @@ class LoggerConfig:
             raise ValueError(f"logger.mode={self.mode!r} unknown; choose offline, online or disabled")
 
 
+def _fit_settings_class() -> type:
+    """``gpbal.gp.settings.GPFitSettings`` without running ``gpbal/gp/__init__`` (which imports torch and
+    GPyTorch): the module is plain Python, and registering it under its own name lets the package reuse it,
+    so a config error is reported before the heavy imports."""
+    name = "gpbal.gp.settings"
+    if name not in sys.modules:
+        path = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "gp", "settings.py")
+        spec = importlib.util.spec_from_file_location(name, path)
+        module = importlib.util.module_from_spec(spec)
+        sys.modules[name] = module
+        spec.loader.exec_module(module)
+    return sys.modules[name].GPFitSettings
+
+
 @dataclass
 class GPConfig:
     #: GPFitSettings fields (validated by GPFitSettings.from_dict, which names an unknown key)
@@ -219,12 +247,12 @@ class GPConfig:
     frame: str = "none"
 
     def __post_init__(self) -> None:
-        from gpbal.gp.settings import GPFitSettings
-
+        GPFitSettings = _fit_settings_class()
         if self.frame not in ("none", "heading"):
             raise ValueError(f"gp.frame={self.frame!r} unknown; choose 'none' or 'heading'")
+        fit = {k: v for k, v in self.fit.items() if not (k == "seed" and v is None)}  # None: derived
         try:
-            GPFitSettings.from_dict(dict(self.fit))
+            GPFitSettings.from_dict(fit)
         except (TypeError, ValueError) as err:
             raise ValueError(f"gp.fit: {err}") from err
 
@@ -236,6 +264,7 @@ class TrainConfig:
     sim: SimConfig = field(default_factory=SimConfig)
     logger: LoggerConfig = field(default_factory=LoggerConfig)
     gp: GPConfig = field(default_factory=GPConfig)
+    #: root of every random draw of the run; sub-seeds left None derive from it (gpbal.config.seeds)
     seed: int = 0
     experiment: str | None = None
 
@@ -264,17 +293,52 @@ def register_configs() -> None:
     cs.store(group="gp", name="gp_schema", node=GPConfig)
 
 
+def check_finite(node: Any, prefix: str = "") -> None:
+    """Raise ``ValueError`` naming the first NaN or infinite float anywhere in a (resolved) config tree."""
+    items = node.items() if isinstance(node, dict) else enumerate(node) if isinstance(node, list) else ()
+    for key, value in items:
+        name = f"{prefix}[{key}]" if isinstance(key, int) else f"{prefix}.{key}" if prefix else str(key)
+        if isinstance(value, float) and not math.isfinite(value):
+            raise ValueError(f"{name}={value} is not a finite number")
+        check_finite(value, name)
+
+
+def _has_wandb_key() -> bool:
+    if os.environ.get("WANDB_API_KEY"):
+        return True
+    netrc = os.environ.get("NETRC", os.path.join(os.path.expanduser("~"), ".netrc"))
+    try:
+        with open(netrc) as fh:
+            return "api.wandb.ai" in fh.read()
+    except OSError:
+        return False
+
+
 def validate(cfg: DictConfig) -> Any:
     """Check every value of a composed config; raises ``ValueError`` naming the first bad one.
 
-    Converting to the dataclass objects runs each schema's ``__post_init__``; cross-field checks follow.
-    Returns the typed object.
+    Every float anywhere (trajectory and controller parameters included) must be finite; converting to the
+    dataclass objects runs each schema's ``__post_init__``; cross-field and range checks follow. Needs no
+    torch import, so the entry points call it first. Returns the typed object.
     """
     try:
+        check_finite(OmegaConf.to_container(cfg, resolve=True))
         obj = OmegaConf.to_object(cfg)
     except Exception as err:  # omegaconf wraps errors raised in __post_init__
         cause = err.__cause__ or err
         raise ValueError(str(cause).split("\n")[0]) from err
-    if isinstance(cfg.get("eval"), DictConfig) and obj.eval.duration < 2 * obj.sim.dt:
-        raise ValueError(f"eval.duration={obj.eval.duration} is shorter than two control periods")
+    if obj.sim.dt > MAX_CONTROL_PERIOD:
+        raise ValueError(f"sim.dt={obj.sim.dt} is a {1 / obj.sim.dt:.3g} Hz control loop; balance control needs "
+                         f"sim.dt <= {MAX_CONTROL_PERIOD} (the paper: 0.02)")
+    lg = obj.logger
+    if lg.kind == "wandb" and lg.mode == "online" and not _has_wandb_key():
+        raise ValueError("logger.mode=online needs a wandb API key: run `wandb login` or set WANDB_API_KEY, "
+                         "or keep logger.mode=offline (upload later with `wandb sync`)")
+    if isinstance(cfg.get("eval"), DictConfig):
+        if obj.eval.duration < 2 * obj.sim.dt:
+            raise ValueError(f"eval.duration={obj.eval.duration} is shorter than two control periods")
+        horizon = OmegaConf.select(cfg, "controller.mpc.horizon", default=None)
+        if isinstance(horizon, int) and horizon > MAX_HORIZON:
+            raise ValueError(f"controller.mpc.horizon={horizon} is a {horizon * obj.sim.dt:.3g} s preview at "
+                             f"sim.dt={obj.sim.dt}; use <= {MAX_HORIZON} steps (the paper: 27)")
     return obj

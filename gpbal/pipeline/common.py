@@ -10,11 +10,34 @@ from hydra.errors import InstantiationException
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
+from gpbal.config.schema import validate
+from gpbal.config.seeds import resolve_seeds
 from gpbal.data.dataset import Dataset
+from gpbal.experiment_log import Tracker, make_tracker
 from gpbal.robots import Robot, make_robot
-from gpbal.tracking import Tracker, make_tracker
 
 log = logging.getLogger(__name__)
+
+
+def prepare(cfg: DictConfig, out_dir: str) -> tuple[Any, dict]:
+    """Before any work: fix the effective seeds in ``cfg`` (in place), validate it, seed torch's global RNG
+    with the root seed and check that ``out_dir`` can be written. Returns the typed config and the seeds."""
+    import torch
+
+    seeds = resolve_seeds(cfg)
+    obj = validate(cfg)
+    try:
+        os.makedirs(out_dir, exist_ok=True)
+        probe = os.path.join(out_dir, ".write-test")
+        with open(probe, "w"):
+            pass
+        os.remove(probe)
+    except OSError as err:
+        raise ValueError(f"output directory {out_dir} is not writable ({err.strerror}); choose another with "
+                         f"hydra.run.dir=... (or hydra.sweep.dir=... for -m)") from err
+    torch.set_default_dtype(torch.float64)
+    torch.manual_seed(seeds["root"])
+    return obj, seeds
 
 
 def build(node: DictConfig, where: str, **kwargs: Any) -> Any:

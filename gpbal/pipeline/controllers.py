@@ -10,6 +10,7 @@ import os
 
 from omegaconf import DictConfig, OmegaConf
 
+from gpbal.config.seeds import effective_seeds
 from gpbal.control.base import Controller
 from gpbal.control.learning import LearningController
 from gpbal.control.models import ControlModel, GPControlModel, OracleControlModel
@@ -29,9 +30,13 @@ def cache_key(cfg: DictConfig) -> str:
     """Hash of what determines the GPs: robot (plant, mismatch, inputs), data collection and GP settings.
 
     Evaluation-only robot fields (initial-condition spread, MPC weights) and display settings of the fit are
-    left out so sweeps over them reuse one checkpoint.
+    left out so sweeps over them reuse one checkpoint. The seeds hashed are the effective ones, so a seed
+    derived from the root and the same seed spelt out share a checkpoint, and different seeds never do.
     """
     c = checkpoint_config(cfg)
+    seeds = effective_seeds(cfg)
+    c["data"].update(seed=seeds["data"], split_seed=seeds["split"])
+    c["gp"]["fit"]["seed"] = seeds["fit"]
     for k in ("x0_std", "mpc"):
         c["robot"].pop(k, None)
     for k in ("progress_bar", "num_threads"):  # how the fit is shown / run, not what it produces
@@ -76,10 +81,21 @@ def load_control_model(path: str, robot: Robot, variance: str = "exact",
     return model, info
 
 
+def warn_unused_checkpoint(cfg: DictConfig) -> None:
+    """A GP checkpoint given to a controller without GPs: an error if missing, else a warning (not silent)."""
+    if not cfg.checkpoint:
+        return
+    if not os.path.exists(cfg.checkpoint):
+        raise ValueError(f"checkpoint={cfg.checkpoint} does not exist")
+    log.warning("checkpoint=%s is ignored: controller=%s uses no GP", cfg.checkpoint, cfg.controller.get("name"))
+
+
 def build_controller(cfg: DictConfig, robot: Robot) -> tuple[Controller, dict]:
     """The controller of ``cfg.controller`` and a dict describing what it was built from."""
     node = OmegaConf.to_container(cfg.controller, resolve=True)
     node.pop("name", None)
+    if not is_learning(cfg) or cfg.controller.model == "oracle":
+        warn_unused_checkpoint(cfg)
     if not is_learning(cfg):
         return build(OmegaConf.create(node), "controller"), {}
     settings = build(cfg.controller.mpc, "controller.mpc")

@@ -12,14 +12,15 @@ import numpy as np
 import torch
 from omegaconf import DictConfig
 
-from gpbal.config.schema import validate
 from gpbal.control.models import GPControlModel
 from gpbal.io import write_json, write_npz
 from gpbal.metrics import aggregate, per_run_metrics
-from gpbal.pipeline.common import build, build_robot, build_tracker
+from gpbal.pipeline.common import build, build_robot, build_tracker, prepare
 from gpbal.pipeline.controllers import build_controller
+from gpbal.pipeline.resume import mark_complete, run_config, should_skip, write_run_config
 from gpbal.plots import rollout_figures
 from gpbal.sim.engine import simulate
+from gpbal.sim.health import mark_numerical_failures
 from gpbal.sim.initial import initial_states
 from gpbal.sim.sensors import make_sensor
 from gpbal.theory.estimate import theorem1_for_rollout
@@ -50,11 +51,11 @@ def controller_diagnostics(ro) -> dict:
 
 def run_evaluate(cfg: DictConfig, out_dir: str) -> dict:
     """Evaluate ``cfg.controller`` on ``cfg.trajectory``; write results into ``out_dir``; return results."""
-    torch.set_default_dtype(torch.float64)
-    obj = validate(cfg)
+    obj, seeds = prepare(cfg, out_dir)
+    stored = run_config(cfg)
     done = os.path.join(out_dir, "results.json")
-    if obj.eval.skip_existing and os.path.exists(done):
-        log.info("%s exists: point already evaluated, skipped (eval.skip_existing=false reruns it)", done)
+    if should_skip(out_dir, stored, force=not obj.eval.skip_existing):
+        log.info("%s: complete run of this config, skipped (eval.skip_existing=false reruns it)", out_dir)
         with open(done) as fh:
             return json.load(fh)
     torch.set_num_threads(obj.eval.threads)
@@ -64,7 +65,7 @@ def run_evaluate(cfg: DictConfig, out_dir: str) -> dict:
     ev, sim = obj.eval, obj.sim
     s0, run_seeds = initial_states(robot, trajectory, obj.robot.x0_std, ev.n_runs, ev.seeds)
     controller, controller_info = build_controller(cfg, robot)
-    sensor = make_sensor(sim.sensor, robot.m, robot.n, robot.angle_resolution, sim.dt)
+    sensor = make_sensor(sim.sensor, robot.m, robot.n, robot.angle_resolution, sim.dt, seed=seeds["eval"][0])
     traj_name = type(trajectory).__name__
     mismatch = getattr(robot, "mismatch", "none")
     label = f"{controller_name(cfg)} / {traj_name} / mismatch={mismatch}"
@@ -75,6 +76,10 @@ def run_evaluate(cfg: DictConfig, out_dir: str) -> dict:
     ro = simulate(robot, controller, trajectory, s0, ev.duration, dt=sim.dt, plant_dt=sim.plant_dt,
                   sensor=sensor, progress=ev.progress, desc=f"{robot.name} {controller_name(cfg)}")
     wall = time.perf_counter() - t0
+    reasons = mark_numerical_failures(ro)
+    for b, why in enumerate(reasons):
+        if why not in (None, "fall"):
+            log.warning("run %d failed: %s", b, why)
     runs = per_run_metrics(robot, ro, ev.steady_fraction)
     results = {
         "robot": robot.name,
@@ -85,7 +90,9 @@ def run_evaluate(cfg: DictConfig, out_dir: str) -> dict:
         "n_failed": int(ro.failed.sum()),
         "metrics": aggregate(runs, ro.failed),
         "per_run": {**{k: v.tolist() for k, v in runs.items()}, "seed": run_seeds.tolist(),
-                    "failed": ro.failed.tolist()},
+                    "failed": ro.failed.tolist(), "failure": reasons},
+        "failures": {why: reasons.count(why) for why in sorted({r for r in reasons if r is not None})},
+        "seeds": seeds,
         "timing": {"wall_s": wall, "robot_steps_per_s": s0.shape[0] * ro.t.size / wall,
                    "control_step_ms": 1e3 * wall / ro.t.size},
         "controller_info": controller_info,
@@ -102,7 +109,8 @@ def run_evaluate(cfg: DictConfig, out_dir: str) -> dict:
             log.warning("Theorem 1 estimation failed: %s", err)
             results["theorem1"] = {"error": str(err)}
     write_npz(os.path.join(out_dir, "rollouts.npz"), ro.to_npz_dict())
-    write_json(os.path.join(out_dir, "results.json"), results)
+    write_json(done, results)
+    write_run_config(out_dir, stored)
     figures = rollout_figures(robot, ro, out_dir, label=label) if ev.figures else {}
     logged = {"metrics": results["metrics"], "n_failed": results["n_failed"], "mpc": results.get("mpc", {})}
     t1 = results.get("theorem1", {})
@@ -111,6 +119,7 @@ def run_evaluate(cfg: DictConfig, out_dir: str) -> dict:
     tracker.log_metrics(logged)
     tracker.log_figures(figures)
     tracker.finish()
+    mark_complete(out_dir, ["rollouts.npz", "results.json", *[os.path.basename(p) for p in figures.values()]])
     m = results["metrics"]
     th, al = robot.theta_metric[0], robot.alpha_metric[0]
     log.info("%s: %s %.3f ± %.3f, %s %.3f ± %.3f, failed %d/%d", label, th, m[th]["mean"], m[th]["std"], al,

@@ -9,14 +9,16 @@ import os
 import torch
 from omegaconf import DictConfig, OmegaConf
 
-from gpbal.config.schema import validate
 from gpbal.data.dataset import Dataset
 from gpbal.gp import GPFitSettings, TrainedGP, data_hash, fit_gp, save_gp_checkpoint
 from gpbal.io import write_json
-from gpbal.pipeline.common import build_robot, build_tracker, collect_or_load, lightning_logger
+from gpbal.pipeline.common import build_robot, build_tracker, collect_or_load, lightning_logger, prepare
 from gpbal.robots.base import Robot
 
 log = logging.getLogger(__name__)
+
+#: a held-out R2 below this gets a loud warning (the paper-size fits score > 0.9)
+POOR_R2 = 0.5
 
 
 def gp_training_arrays(robot: Robot, ds: Dataset, inputs: list[str], frame_name: str,
@@ -71,6 +73,10 @@ def fit_models(cfg: DictConfig, robot: Robot, ds: Dataset, logger=None) -> tuple
         for out, sc in metrics[name]["heldout"].items():
             log.info("%s/%s held out: R2 %.4f, RMSE %.4g, NLL %.3f, 2-sigma coverage %.3f, fit %.1f s",
                      name, out, sc["r2"], sc["rmse"], sc["nll"], sc["coverage_2sigma"], gp.fit_seconds)
+            if not sc["r2"] >= POOR_R2:  # NaN included
+                log.warning("POOR GP FIT: %s/%s explains only R2 = %.3g of the held-out variance (< %.2g) with "
+                            "%d training points; the controller built on it will be poor: raise data.n_train "
+                            "or check the data", name, out, sc["r2"], POOR_R2, x.shape[0])
     metrics["split"] = {"n_train": len(train), "n_test": len(test), "train_segments": train.n_segments,
                         "test_segments": test.n_segments, "inputs": tr["gp_alpha"][2], "frame": cfg.gp.frame}
     return gps, metrics
@@ -91,8 +97,7 @@ def train_and_save(cfg: DictConfig, robot: Robot, ds: Dataset, path: str, logger
 
 def run_train(cfg: DictConfig, out_dir: str) -> dict:
     """Collect data for ``cfg.robot``, fit the GPs; write ``dataset.npz``, ``gp.ckpt``, ``train_metrics.json``."""
-    torch.set_default_dtype(torch.float64)
-    validate(cfg)
+    _, seeds = prepare(cfg, out_dir)
     robot = build_robot(cfg)
     robot.input_frame(cfg.gp.frame)  # fail on a frame this robot does not have, before any work
     tracker = build_tracker(cfg, out_dir, job_type="train")
@@ -102,7 +107,8 @@ def run_train(cfg: DictConfig, out_dir: str) -> dict:
              summary["mean_segment_duration_s"])
     _, gp_metrics = train_and_save(cfg, robot, ds, os.path.join(out_dir, "gp.ckpt"),
                                    logger=lightning_logger(cfg, tracker, out_dir))
-    metrics = {"robot": robot.name, "data": summary, **gp_metrics, "checkpoint": os.path.join(out_dir, "gp.ckpt")}
+    metrics = {"robot": robot.name, "seeds": seeds, "data": summary, **gp_metrics,
+               "checkpoint": os.path.join(out_dir, "gp.ckpt")}
     write_json(os.path.join(out_dir, "train_metrics.json"), metrics)
     flat = {f"{g}/{o}/{k}": v for g in ("gp_alpha", "gp_theta") for o, sc in gp_metrics[g]["heldout"].items()
             for k, v in sc.items()}

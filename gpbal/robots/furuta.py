@@ -23,6 +23,9 @@ from torch import Tensor
 from gpbal.robots.base import DynamicsModel, Robot, StateSpec, robot_parameters
 
 G = 9.81
+#: bem: residual tolerance (relative to 1 + |l_r z|, m/s^2) and iteration cap (bisection alone needs ~45)
+BEM_TOL = 1e-12
+BEM_MAX_ITER = 100
 
 
 @dataclass(frozen=True)
@@ -133,18 +136,44 @@ class FurutaModel(DynamicsModel):
         return self.voltage(x[:, 1], tau).unsqueeze(1)
 
     def bem(self, x: Tensor, z_f: Tensor) -> tuple[Tensor, Tensor]:
-        """Root of ``D3(alpha) z_f + H2(alpha, alpha_dot = 0, theta_dot) = 0`` near upright (Newton).
+        """Root of ``D3(alpha) z_f + H2(alpha, alpha_dot = 0, theta_dot) = 0`` on ``(-pi/2, pi/2)``.
 
-        Divided by ``-m_p l_p / 2``: ``g(a) = l_r z cos a + (l_p/2) sin a cos a theta_dot^2 + g sin a``.
+        Divided by ``-m_p l_p / 2``: ``g(a) = l_r z cos a + (l_p/2) sin a cos a theta_dot^2 + g sin a``; divided
+        further by ``cos a``, ``h(a) = l_r z + (l_p/2) theta_dot^2 sin a + g tan a`` is strictly increasing on
+        ``(-pi/2, pi/2)`` (``h' = (l_p/2) theta_dot^2 cos a + g / cos^2 a > 0``) and runs from ``-inf`` to
+        ``+inf``: exactly one root. Safeguarded Newton on ``h`` inside a shrinking bracket (a step that leaves
+        the bracket is replaced by bisection) converges for every finite input; the residual is checked.
+
+        Args:
+            x: ``B x 4`` paper coordinates (only ``theta_dot`` is used); z_f: ``B x 1`` desired ``theta_ddot``.
+
+        Returns:
+            ``alpha_e`` (``B x 1``) and an empty ``u_f`` (``B x 0``).
         """
         p = self.p
         z, w2 = z_f[:, 0], x[:, 1] ** 2
         a = torch.atan(-p.l_r * z / G)  # exact root when theta_dot = 0
-        for _ in range(4):
-            s, c = torch.sin(a), torch.cos(a)
-            g = p.l_r * z * c + 0.5 * p.l_p * s * c * w2 + G * s
-            dg = -p.l_r * z * s + 0.5 * p.l_p * (c**2 - s**2) * w2 + G * c
-            a = (a - g / dg).clamp(-1.2, 1.2)
+        edge = math.pi / 2 * (1 - 1e-12)
+        lo, hi = torch.full_like(a, -edge), torch.full_like(a, edge)
+
+        def h(a: Tensor) -> Tensor:
+            return p.l_r * z + 0.5 * p.l_p * w2 * torch.sin(a) + G * torch.tan(a)
+
+        tol = BEM_TOL * (1 + p.l_r * z.abs())
+        for _ in range(BEM_MAX_ITER):
+            r = h(a)
+            if bool(((r.abs() <= tol) | ~torch.isfinite(r)).all()):
+                break
+            lo, hi = torch.where(r < 0, a, lo), torch.where(r > 0, a, hi)
+            step = a - r / (0.5 * p.l_p * w2 * torch.cos(a) + G / torch.cos(a) ** 2)
+            a = torch.where((step > lo) & (step < hi), step, 0.5 * (lo + hi))
+        else:
+            r = h(a)
+            bad = torch.isfinite(z) & torch.isfinite(w2) & ~(r.abs() <= tol)
+            if bool(bad.any()):
+                raise RuntimeError(f"FurutaModel.bem did not converge: residual {float(r[bad].abs().max()):.3g} "
+                                   f"after {BEM_MAX_ITER} iterations")
+        a = torch.where(torch.isfinite(z) & torch.isfinite(w2), a, math.nan)  # no equilibrium of a NaN
         return a.unsqueeze(1), z_f.new_zeros(z_f.shape[0], 0)
 
     def energy(self, x: Tensor) -> Tensor:

@@ -87,10 +87,10 @@ class EncoderSensor(Sensor):
         return torch.cat([q[:, :m], self._v[:, :m], q[:, m:], self._v[:, m:]], dim=1)
 
 
-def make_sensor(kind: str, m: int, n: int, resolution: Tensor, dt: float) -> Sensor:
-    """Build the sensor ``kind`` (``ideal`` or ``encoder``)."""
+def make_sensor(kind: str, m: int, n: int, resolution: Tensor, dt: float, seed: int = 0) -> Sensor:
+    """Build the sensor ``kind`` (``ideal`` or ``encoder``; ``seed`` seeds any noise it adds)."""
     if kind == "ideal":
         return Sensor(m, n)
     if kind == "encoder":
-        return EncoderSensor(m, n, resolution, dt)
+        return EncoderSensor(m, n, resolution, dt, seed=seed)
     raise ValueError(f"sim.sensor={kind!r} unknown; choose 'ideal' or 'encoder'")

@@ -1,12 +1,15 @@
-"""Experiment tracking behind one small interface: Weights & Biases (offline by default: nothing needs the
+"""Experiment logging behind one small interface: Weights & Biases (offline by default: nothing needs the
 network; ``wandb sync`` uploads later), a CSV file, or nothing."""
 
 from __future__ import annotations
 
 import csv
+import io
 import logging
 import os
 from typing import Any
+
+from gpbal.io import atomic_write
 
 log = logging.getLogger(__name__)
 
@@ -36,20 +39,41 @@ class Tracker:
 
 
 class CSVTracker(Tracker):
-    """Appends flattened metrics to ``<dir>/metrics.csv`` (one row per call)."""
+    """Appends flattened metrics to ``<dir>/metrics.csv`` (one row per call).
+
+    ``step`` is the given step, else one more than the file's last row. A row with columns the file's header
+    lacks rewrites the file under the union of the columns (old rows keep their values, blank in the new
+    columns), so a value never lands under another column's name.
+    """
 
     def __init__(self, directory: str, config: dict) -> None:
         self.path = os.path.join(directory, "metrics.csv")
         self.config = config
 
+    def _read(self) -> tuple[list[str], list[dict]]:
+        if not os.path.exists(self.path):
+            return [], []
+        with open(self.path, newline="") as fh:
+            reader = csv.DictReader(fh)
+            rows = list(reader)
+            return list(reader.fieldnames or []), rows
+
     def log_metrics(self, metrics: dict, step: int | None = None) -> None:
+        header, rows = self._read()
+        if step is None:
+            steps = [int(r["step"]) for r in rows if (r.get("step") or "").lstrip("-").isdigit()]
+            step = max(steps) + 1 if steps else 0
         row = {"step": step, **_flatten(metrics)}
-        new = not os.path.exists(self.path)
-        with open(self.path, "a", newline="") as fh:
-            writer = csv.DictWriter(fh, fieldnames=list(row))
-            if new:
-                writer.writeheader()
-            writer.writerow(row)
+        if header and set(row) <= set(header):
+            with open(self.path, "a", newline="") as fh:
+                csv.DictWriter(fh, fieldnames=header).writerow(row)
+            return
+        fields = header + [k for k in row if k not in header]
+        buf = io.StringIO()
+        writer = csv.DictWriter(buf, fieldnames=fields)
+        writer.writeheader()
+        writer.writerows([*rows, row])
+        atomic_write(self.path, lambda fh: fh.write(buf.getvalue().encode()))
 
 
 class WandbTracker(Tracker):
@@ -61,8 +85,13 @@ class WandbTracker(Tracker):
 
         os.environ.setdefault("WANDB_SILENT", "true")
         self._wandb = wandb
-        self.run = wandb.init(project=project, mode=mode, dir=directory, config=config, group=group,
-                              name=name, tags=tags, job_type=job_type, reinit="finish_previous")
+        try:
+            self.run = wandb.init(project=project, mode=mode, dir=directory, config=config, group=group,
+                                  name=name, tags=tags, job_type=job_type, reinit="finish_previous")
+        except Exception as err:  # wandb raises its own types (auth, network, init timeout): one line each
+            first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
+            raise ValueError(f"wandb could not start a {mode} run ({first}); logger.mode=offline needs no "
+                             f"network or key (upload later with `wandb sync`)") from err
 
     def log_metrics(self, metrics: dict, step: int | None = None) -> None:
         self.run.log(_flatten(metrics), step=step)
