@@ -16,6 +16,9 @@ experiment: null
 seed: 0
 
 hydra:
+  callbacks:
+    output_dir:  # an unwritable hydra.run.dir / hydra.sweep.dir: one line, no traceback
+      _target_: gpbal.pipeline.output_dir.OutputDirCheck
   run:
     dir: outputs/evaluate/${robot.name}/${now:%Y-%m-%d_%H-%M-%S}
   sweep:

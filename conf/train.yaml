@@ -12,6 +12,9 @@ experiment: null
 seed: 0
 
 hydra:
+  callbacks:
+    output_dir:  # an unwritable hydra.run.dir / hydra.sweep.dir: one line, no traceback
+      _target_: gpbal.pipeline.output_dir.OutputDirCheck
   run:
     dir: outputs/train/${robot.name}/${now:%Y-%m-%d_%H-%M-%S}
   sweep:

@@ -2,7 +2,8 @@
 
 Reads every ``results.json`` below the directory, groups runs by (robot, mismatch, trajectory), and writes
 ``table.md`` and ``table.csv`` beside them: mean ± std of the tracking and balance RMSEs, falls, the ratio
-to the EIC baseline of the same group, and the paper's own (hardware) numbers.
+to the EIC baseline of the same group evaluated on the same settings, and the paper's own (hardware)
+numbers. A truncated or foreign ``results.json`` is named, left out, and listed in the table's notes.
 
 A sweep whose GP points differ in the training-set size N and/or the variance weight nu (``experiment=fig10a``,
 ``fig10b``, ``theorem1``; or any directory with ``--theorem1``) also gets the Theorem 1 / Fig. 10 analysis of
@@ -26,18 +27,78 @@ TRAJ_KEYS = {"CompositeSine": "composite_sine", "SquareWave": "square_wave", "St
 METRICS = {"furuta": ("rmse_theta_deg", "rmse_alpha_deg"), "bikebot": ("rmse_position_m", "rmse_roll_deg")}
 
 
-def load_results(root: str) -> list[dict]:
-    """All ``results.json`` under ``root`` (each with its directory as ``_dir``)."""
-    rows = []
-    for dirpath, _, files in os.walk(root):
-        if "results.json" in files:
-            with open(os.path.join(dirpath, "results.json")) as fh:
+#: what a results.json of this package always holds; a file without these keys is not one of ours
+REQUIRED_KEYS = ("robot", "controller", "trajectory", "n_runs", "n_failed", "metrics", "per_run")
+
+
+def load_results(root: str, skipped: list[str] | None = None) -> list[dict]:
+    """All readable ``results.json`` under ``root`` (each with its directory as ``_dir``).
+
+    A truncated or foreign file is left out and named in ``skipped`` (when given), so one bad point never
+    hides the others. Raises ``ValueError`` when ``root`` does not exist or holds no readable result.
+    """
+    if not os.path.isdir(root):
+        raise ValueError(f"{root} does not exist or is not a directory")
+    rows, bad = [], []
+    for dirpath, dirnames, files in os.walk(root):
+        dirnames.sort()
+        if "results.json" not in files:
+            continue
+        path = os.path.join(dirpath, "results.json")
+        rel = os.path.relpath(path, root)
+        try:
+            with open(path) as fh:
                 res = json.load(fh)
-            res["_dir"] = os.path.relpath(dirpath, root)
-            rows.append(res)
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
+            bad.append(f"{rel}: skipped, not readable JSON ({err})")
+            continue
+        missing = [k for k in REQUIRED_KEYS if not isinstance(res, dict) or k not in res]
+        if missing:
+            bad.append(f"{rel}: skipped, not a gpbal results file (no {', '.join(missing)})")
+            continue
+        res["_dir"] = os.path.relpath(dirpath, root)
+        rows.append(res)
+    for note in bad:
+        print(f"warning: {note}", file=sys.stderr)
+    if skipped is not None:
+        skipped.extend(bad)
     if not rows:
-        raise ValueError(f"no results.json found under {root}")
+        raise ValueError(f"no readable results.json found under {root}" + (f" ({len(bad)} skipped)" if bad else ""))
     return rows
+
+
+def scenario(root: str, res: dict) -> dict:
+    """What a point was evaluated on, apart from the controller: the keys an EIC reference must share with
+    the point it is compared to (from ``results.json`` and the point's stored config)."""
+    from gpbal.analysis.sweep import point_config
+
+    out = {k: res.get(k) for k in ("duration_s", "dt", "steady_fraction", "n_runs")}
+    out["eval_seeds"] = (res.get("seeds") or {}).get("eval")
+    cfg = point_config(os.path.join(root, res["_dir"]))
+    if cfg is not None:
+        from omegaconf import OmegaConf
+
+        for key in ("trajectory", "sim", "robot.x0_std", "robot.params", "eval.seeds"):
+            node = OmegaConf.select(cfg, key, default=None)
+            out[key] = OmegaConf.to_container(node, resolve=True) if OmegaConf.is_config(node) else node
+    return out
+
+
+def eic_reference(root: str, r: dict, candidates: list[dict], notes: list[str]) -> dict | None:
+    """The EIC point of the same (robot, mismatch, trajectory) group evaluated on the same scenario as ``r``;
+    None (with a note listing the candidates) when none or several match."""
+    if not candidates:
+        return None
+    want = scenario(root, r)
+    same = [c for c in candidates
+            if all(want[k] == v for k, v in scenario(root, c).items() if k in want and v is not None
+                   and want[k] is not None)]
+    if len(same) == 1:
+        return same[0]
+    names = ", ".join(c["_dir"] for c in (same or candidates))
+    notes.append(f"{r['_dir']}: no × EIC ratio: {'several' if same else 'no'} EIC point(s) of its group "
+                 f"match its evaluation settings (candidates: {names})")
+    return None
 
 
 def _fmt(mean, std) -> str:
@@ -46,17 +107,23 @@ def _fmt(mean, std) -> str:
     return f"{mean:.3g} ± {std:.2g}" if std is not None else f"{mean:.3g}"
 
 
-def table_rows(results: list[dict]) -> list[dict]:
-    """One row per result, with the EIC ratio and the paper's numbers."""
+def table_rows(results: list[dict], root: str = ".", notes: list[str] | None = None) -> list[dict]:
+    """One row per result, with the ratio to the matching EIC point (:func:`eic_reference`; notes about
+    ambiguous matches go to ``notes``) and the paper's numbers."""
+    notes = [] if notes is None else notes
     order = {"eic": 0, "gpmpc": 1, "oracle": 2}
     results = sorted(results, key=lambda r: (r["robot"], r.get("mismatch", ""), r["trajectory"],
                                              order.get(r["controller"], 9), r["_dir"]))
-    eic = {(r["robot"], r.get("mismatch"), r["trajectory"]): r for r in results if r["controller"] == "eic"}
+    eic: dict[tuple, list[dict]] = {}
+    for r in results:
+        if r["controller"] == "eic":
+            eic.setdefault((r["robot"], r.get("mismatch"), r["trajectory"]), []).append(r)
     rows = []
     for r in results:
         th, al = METRICS.get(r["robot"], tuple(list(r["metrics"])[:2]))
         traj = TRAJ_KEYS.get(r["trajectory"], r["trajectory"])
-        base = eic.get((r["robot"], r.get("mismatch"), r["trajectory"]))
+        group = eic.get((r["robot"], r.get("mismatch"), r["trajectory"]), [])
+        base = r if r["controller"] == "eic" else eic_reference(root, r, group, notes)
         paper = PAPER.get(r["robot"], {}).get((traj, r["controller"]), {})
         row = {
             "robot": r["robot"], "mismatch": r.get("mismatch", ""), "trajectory": traj,
@@ -126,13 +193,16 @@ def compare(root: str, figures: bool = True, theorem1: bool | None = None, n_boo
         theorem1: the Theorem 1 analysis: None detects an N / nu sweep, True forces it, False skips it;
         n_boot, seed: its bootstrap replicates and seed.
     """
-    results = load_results(root)
-    rows = table_rows(results)
+    notes: list[str] = []
+    results = load_results(root, skipped=notes)
+    rows = table_rows(results, root, notes)
     if figures:
         comparison_figures(root, results)
     md = ""
     for robot in sorted({r["robot"] for r in rows}):
         md += f"\n### {robot}\n\n" + markdown([r for r in rows if r["robot"] == robot])
+    if notes:
+        md += "\nNotes:\n\n" + "".join(f"- {n}\n" for n in notes)
     buf = io.StringIO()
     writer = csv.DictWriter(buf, fieldnames=sorted({k for r in rows for k in r}))
     writer.writeheader()

@@ -1,6 +1,7 @@
 """Points of a sweep directory for the Theorem 1 / Fig. 10 analysis: each ``results.json`` with the values
-that were swept (read from the point's ``.hydra/config.yaml``, not from directory names), its per-run
-steady-state errors and, from ``rollouts.npz``, per-run Sigma_alpha and the steady-window error samples.
+that were swept (read from the point's ``run_config.yaml`` or ``.hydra/config.yaml``, not from directory
+names), its per-run steady-state errors and, from ``rollouts.npz``, per-run Sigma_alpha and the
+steady-window error samples.
 """
 
 from __future__ import annotations
@@ -55,6 +56,17 @@ class Point:
         return r["robot"], r.get("mismatch", "none"), r["trajectory"]
 
 
+def point_config(path: str):
+    """The config that produced the point in directory ``path``: its ``run_config.yaml`` (resolved, effective
+    seeds; written with the results) if present, else Hydra's ``.hydra/config.yaml``, else None."""
+    from omegaconf import OmegaConf
+
+    for name in ("run_config.yaml", os.path.join(".hydra", "config.yaml")):
+        if os.path.exists(os.path.join(path, name)):
+            return OmegaConf.load(os.path.join(path, name))
+    return None
+
+
 def _select(cfg, key: str):
     from omegaconf import OmegaConf
 
@@ -97,12 +109,7 @@ def sigma_per_run(z) -> np.ndarray | None:
 def load_point(root: str, res: dict, scales: tuple[float, float] | None = None) -> Point:
     """A :class:`Point` from a result (``res["_dir"]`` relative to ``root``) and the files beside it."""
     path = os.path.join(root, res["_dir"])
-    cfg_path = os.path.join(path, ".hydra", "config.yaml")
-    cfg = None
-    if os.path.exists(cfg_path):
-        from omegaconf import OmegaConf
-
-        cfg = OmegaConf.load(cfg_path)
+    cfg = point_config(path)
     info = res.get("controller_info") or {}
     notes = []
     n_train = info.get("n_train")  # present exactly when the controller's model is a trained GP
@@ -114,7 +121,7 @@ def load_point(root: str, res: dict, scales: tuple[float, float] | None = None) 
         if want is not None and int(want) != int(n_train):  # checkpoint=PATH: the GP's own N is the truth
             notes.append(f"{res['_dir']}: data.n_train={want} but its GP was trained on {n_train} points")
     if n_train is not None and nu is None:
-        notes.append(f"{res['_dir']}: no .hydra/config.yaml: nu unknown")
+        notes.append(f"{res['_dir']}: no run_config.yaml or .hydra/config.yaml: nu unknown")
     pr = res["per_run"]
     failed = np.asarray(pr["failed"], dtype=bool)
     e_ss = np.where(failed, np.inf, _floats(pr["e_ss"]))

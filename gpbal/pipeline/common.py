@@ -14,6 +14,7 @@ from gpbal.config.schema import validate
 from gpbal.config.seeds import resolve_seeds
 from gpbal.data.dataset import Dataset
 from gpbal.experiment_log import Tracker, make_tracker
+from gpbal.pipeline.output_dir import check_writable
 from gpbal.robots import Robot, make_robot
 
 log = logging.getLogger(__name__)
@@ -26,15 +27,7 @@ def prepare(cfg: DictConfig, out_dir: str) -> tuple[Any, dict]:
 
     seeds = resolve_seeds(cfg)
     obj = validate(cfg)
-    try:
-        os.makedirs(out_dir, exist_ok=True)
-        probe = os.path.join(out_dir, ".write-test")
-        with open(probe, "w"):
-            pass
-        os.remove(probe)
-    except OSError as err:
-        raise ValueError(f"output directory {out_dir} is not writable ({err.strerror}); choose another with "
-                         f"hydra.run.dir=... (or hydra.sweep.dir=... for -m)") from err
+    check_writable(out_dir, "hydra.run.dir")
     torch.set_default_dtype(torch.float64)
     torch.manual_seed(seeds["root"])
     return obj, seeds

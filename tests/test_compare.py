@@ -1,0 +1,55 @@
+"""The sweep table survives bad points and divides by the EIC point evaluated like the GP point."""
+
+import json
+
+from gpbal.compare import compare, main, table_rows
+
+
+def result(controller, theta, duration=4.0, **extra):
+    return {"robot": "furuta", "controller": controller, "trajectory": "CompositeSine", "mismatch": "none",
+            "n_runs": 2, "n_failed": 0, "duration_s": duration, "dt": 0.02, "steady_fraction": 0.25,
+            "metrics": {"rmse_theta_deg": {"mean": theta, "std": 0.1}, "rmse_alpha_deg": {"mean": 1.0, "std": 0.1}},
+            "per_run": {}, **extra}
+
+
+def write(root, name, content):
+    (root / name).mkdir(parents=True)
+    text = content if isinstance(content, str) else json.dumps(content)
+    (root / name / "results.json").write_text(text)
+
+
+def test_truncated_and_foreign_results_are_named_and_the_table_still_written(tmp_path, capsys):
+    write(tmp_path, "0_eic", result("eic", 8.0))
+    write(tmp_path, "1_gp", result("gpmpc", 4.0))
+    write(tmp_path, "2_cut", json.dumps(result("gpmpc", 1.0))[:60])
+    write(tmp_path, "3_other", {"loss": 0.3})
+    assert main([str(tmp_path), "--no-figures", "--no-theorem1"]) == 0
+    md = (tmp_path / "table.md").read_text()
+    assert "2_cut/results.json: skipped, not readable JSON" in md
+    assert "3_other/results.json: skipped, not a gpbal results file (no robot, controller" in md
+    assert "| none | composite_sine | gpmpc | 0/2 | 4 ± 0.1 | 0.50 |" in md
+    assert "2_cut/results.json" in capsys.readouterr().err
+
+
+def test_missing_directory_says_so(tmp_path, capsys):
+    assert main([str(tmp_path / "nope"), "--no-figures"]) == 2
+    assert "nope does not exist" in capsys.readouterr().err
+
+
+def test_the_eic_reference_matches_the_gp_points_settings(tmp_path):
+    write(tmp_path, "a_eic_long", result("eic", 10.0, duration=8.0))
+    write(tmp_path, "b_eic_short", result("eic", 8.0, duration=4.0))
+    write(tmp_path, "c_gp", result("gpmpc", 4.0, duration=4.0))
+    write(tmp_path, "d_gp", result("gpmpc", 5.0, duration=8.0))
+    write(tmp_path, "e_gp", result("gpmpc", 5.0, duration=2.0))
+    md = compare(str(tmp_path), figures=False, theorem1=False)
+    from gpbal.compare import load_results
+
+    notes: list[str] = []
+    rows = {r["dir"]: r for r in table_rows(load_results(str(tmp_path)), str(tmp_path), notes)}
+    assert rows["c_gp"]["rmse_theta_deg_vs_eic"] == 0.5  # 4 / 8, not 4 / 10 (the last in directory order)
+    assert rows["d_gp"]["rmse_theta_deg_vs_eic"] == 0.5  # 5 / 10
+    assert rows["e_gp"]["rmse_theta_deg_vs_eic"] is None
+    assert notes == ["e_gp: no × EIC ratio: no EIC point(s) of its group match its evaluation settings "
+                     "(candidates: a_eic_long, b_eic_short)"]
+    assert notes[0] in md
