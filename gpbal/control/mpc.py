@@ -458,7 +458,8 @@ class GPMPC:
             self._cache[key] = torch.einsum("tid,ij,tje->de", S, self.Qa, S) + torch.diag(r.repeat(H1))
         return self._cache[key]
 
-    def solve(self, theta0: Tensor, alpha0: Tensor, alpha_dk: Tensor, ref: Tensor, dec0: Tensor) -> Plan:
+    def solve(self, theta0: Tensor, alpha0: Tensor, alpha_dk: Tensor, ref: Tensor, dec0: Tensor,
+              gamma0: Tensor | None = None) -> Plan:
         """One batched solve.
 
         Args:
@@ -466,6 +467,8 @@ class GPMPC:
             alpha_dk: ``B x 2n`` start of the balance profile.
             ref: ``B x (H+2) x 2m`` reference ``[theta_1d, theta_2d]`` at ``k .. k+H+1``.
             dec0: ``B x (H+1) x m`` warm start ``[w, u_f]``.
+            gamma0: ``B`` L-BFGS initial scale, e.g. the previous step's ``plan.result.gamma`` (ignored by
+                Gauss-Newton); ``None``: unit-length first step.
 
         Returns:
             :class:`Plan`.
@@ -483,7 +486,7 @@ class GPMPC:
                 compact=not self.s.compile, final_gradient=self.s.final_gradient)
         else:
             res = batched_lbfgs(objective, dec0.reshape(B, -1), max_iter=self.s.max_iter, history=self.s.history,
-                                gtol=self.s.gtol, ftol=self.s.ftol,
+                                gtol=self.s.gtol, ftol=self.s.ftol, gamma0=gamma0,
                                 compact=not self.s.compile)  # a compiled cost keeps fixed shapes (no recompiles)
         dec = res.x.reshape(B, -1, self.m)
         with torch.no_grad():  # mean only: the controller needs alpha_d and the inputs, not the covariance again

@@ -90,7 +90,7 @@ def batched_gauss_newton(
     B, D = x0.shape
     x = x0.detach().clone()
     f, g = _value_and_grad(fun, x, torch.arange(B))
-    evaluations = B
+    evaluations, rejected = B, 0
     active = g.norm(dim=1) > gtol
     converged = ~active
     iterations = torch.zeros(B, dtype=torch.long)
@@ -139,6 +139,7 @@ def batched_gauss_newton(
             ok = torch.isfinite(f_try) & (f_try <= f[idx] + c1 * slope)
             x_new[idx[ok]], f_new[idx[ok]] = x_try[ok], f_try[ok]
             pending[idx[ok]] = False
+            rejected += int((~ok).sum())
             # Levenberg-Marquardt: a rejected step raises the damping (the step shrinks and turns towards
             # -g / diag); an accepted one lowers it for the next iteration.
             lam[idx[ok]] = (lam[idx[ok]] / 3).clamp_min(damping)
@@ -162,4 +163,4 @@ def batched_gauss_newton(
         active = active & ~done & ~stalled
     grad_norm = torch.where(stale, torch.full_like(f, float("nan")), g.norm(dim=1))
     return SolveResult(x=x, cost=f, grad_norm=grad_norm, iterations=iterations, converged=converged,
-                       evaluations=evaluations)
+                       evaluations=evaluations, rejected=rejected)

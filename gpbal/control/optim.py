@@ -9,6 +9,16 @@ independent, so each row of the gradient is that problem's gradient).
 Problems that have converged, stalled, or already accepted their line-search step are not evaluated again:
 the objective is called on the rows still in play only (``compact=True``), so the closed loop pays for the
 hard problems, not for the whole batch at every backtracking step.
+
+Scale. A warm-started MPC solve begins with an empty history, so its first direction is the gradient. The
+MPC's gradient has norm ~1e4 (``q1 = 1000`` on radians), and the raw gradient at unit step length moved the
+decisions by ~1e4 rad/s^2: twelve halvings never got it accepted, and on a noisy N = 200 Furuta model the
+solver took zero iterations on 99 % of control steps. Two things fix that: without curvature information the
+first trial step has unit *length* (the direction is ``-g / ||g||``, as in ``torch.optim.LBFGS``), or the
+caller passes the previous solve's scale ``gamma`` (:attr:`SolveResult.gamma`), and the backtracking step is
+the minimiser of the quadratic through ``f(0)``, ``f'(0)`` and the rejected trial, safeguarded to
+``[0.1, 0.5]`` of the rejected step, so a line search shrinks by up to 1e-20 within its budget instead of
+``2^-12``.
 """
 
 from __future__ import annotations
@@ -34,6 +44,9 @@ class SolveResult:
         iterations: ``B`` iterations used.
         converged: ``B`` gradient norm below ``gtol`` (or relative decrease below ``ftol``).
         evaluations: total rows the objective was evaluated on (all problems, all calls).
+        gamma: ``B`` initial inverse-Hessian scale ``s^T y / y^T y`` of the last stored pair (``1 / ||g0||`` if
+            none was stored): pass it as ``gamma0`` to the next, similar solve (a warm-started MPC step).
+        rejected: total rejected line-search trials (all problems).
     """
 
     x: Tensor
@@ -42,6 +55,8 @@ class SolveResult:
     iterations: Tensor
     converged: Tensor
     evaluations: int = 0
+    gamma: Tensor | None = None
+    rejected: int = 0
 
 
 def _value_and_grad(fun: Objective, x: Tensor, rows: Tensor) -> tuple[Tensor, Tensor]:
@@ -65,6 +80,16 @@ def _evaluate(fun: Objective, x: Tensor, mask: Tensor, compact: bool, f: Tensor,
     return f, g, int(rows.numel())
 
 
+def _backtrack(step: Tensor, slope: Tensor, rise: Tensor, finite: Tensor) -> Tensor:
+    """Next trial step (``B``) after rejecting ``step``: the minimiser of the quadratic with value 0 and slope
+    ``slope`` at 0 and value ``rise`` (``f_try - f``) at ``step``, kept within ``[0.1, 0.5] * step``; a
+    non-finite trial shrinks by 0.1."""
+    curv = rise - slope * step  # > 0 whenever the Armijo test failed with slope < 0
+    t = -slope * step * step / (2 * curv.clamp_min(1e-300))
+    t = torch.minimum(torch.maximum(t, 0.1 * step), 0.5 * step)
+    return torch.where(finite & torch.isfinite(t), t, 0.1 * step)
+
+
 def batched_lbfgs(
     fun: Objective,
     x0: Tensor,
@@ -72,9 +97,10 @@ def batched_lbfgs(
     history: int = 8,
     gtol: float = 1e-6,
     ftol: float = 1e-10,
-    max_linesearch: int = 12,
+    max_linesearch: int = 20,
     c1: float = 1e-4,
     compact: bool = True,
+    gamma0: Tensor | None = None,
 ) -> SolveResult:
     """Minimise ``B`` independent objectives with L-BFGS and a per-problem Armijo backtracking line search.
 
@@ -86,10 +112,13 @@ def batched_lbfgs(
         history: number of curvature pairs kept.
         gtol: a problem stops once its gradient norm is below this.
         ftol: ... or once an accepted step decreases its cost by less than ``ftol * (1 + |f|)``.
-        max_linesearch: halvings tried before a problem is declared stalled (it then keeps its point).
+        max_linesearch: trial steps before a problem is declared stalled (it then keeps its point); each
+            rejection shrinks the step by a factor in ``[0.1, 0.5]`` (safeguarded quadratic interpolation).
         c1: Armijo constant.
         compact: evaluate only the problems still in play; ``False`` always passes the whole batch (fixed shapes,
             for a compiled objective).
+        gamma0: ``B`` positive initial inverse-Hessian scales (e.g. :attr:`SolveResult.gamma` of the previous
+            solve); ``None``: the first step of each problem has unit length, ``-g / ||g||``.
 
     Returns:
         :class:`SolveResult`.
@@ -103,8 +132,14 @@ def batched_lbfgs(
     Y = x.new_zeros(history, B, D)
     rho = x.new_zeros(history, B)
     valid = torch.zeros(history, B, dtype=torch.bool)
-    gamma = torch.ones(B, dtype=x.dtype)
-    evaluations = B
+    if gamma0 is None:
+        gamma = 1.0 / g.norm(dim=1).clamp_min(1e-300)
+    else:
+        gamma = torch.as_tensor(gamma0, dtype=x.dtype).reshape(-1)
+        if gamma.shape != (B,) or not bool(((gamma > 0) & torch.isfinite(gamma)).all()):
+            raise ValueError(f"gamma0 must be {B} positive finite scales, got {gamma0}")
+        gamma = gamma.clone()
+    evaluations, rejected = B, 0
     active = g.norm(dim=1) > gtol
     converged = ~active
     iterations = torch.zeros(B, dtype=torch.long)
@@ -127,9 +162,11 @@ def batched_lbfgs(
         d = -r
         slope = (g * d).sum(1)
         not_descent = slope >= 0
-        d = torch.where(not_descent[:, None], -g, d)
-        slope = torch.where(not_descent, -(g * g).sum(1), slope)
-        valid &= ~not_descent[None, :]  # a bad direction means the history is stale
+        # a bad direction means the history is stale: restart from the unit-length gradient step
+        gamma = torch.where(not_descent, 1.0 / g.norm(dim=1).clamp_min(1e-300), gamma)
+        d = torch.where(not_descent[:, None], -gamma[:, None] * g, d)
+        slope = torch.where(not_descent, -gamma * (g * g).sum(1), slope)
+        valid &= ~not_descent[None, :]
 
         step = torch.where(active, torch.ones_like(f), torch.zeros_like(f))
         accepted = ~active
@@ -138,14 +175,16 @@ def batched_lbfgs(
             x_try = x + step[:, None] * d
             f_try, g_try, n_rows = _evaluate(fun, x_try, ~accepted, compact, f, g)
             evaluations += n_rows
-            ok = (~accepted) & torch.isfinite(f_try) & (f_try <= f + c1 * step * slope)
+            finite = torch.isfinite(f_try)
+            ok = (~accepted) & finite & (f_try <= f + c1 * step * slope)
             x_new = torch.where(ok[:, None], x_try, x_new)
             f_new = torch.where(ok, f_try, f_new)
             g_new = torch.where(ok[:, None], g_try, g_new)
+            rejected += int(((~accepted) & ~ok).sum())
             accepted = accepted | ok
             if accepted.all():
                 break
-            step = torch.where(accepted, step, 0.5 * step)
+            step = torch.where(accepted, step, _backtrack(step, slope, f_try - f, finite))
         stalled = active & ~accepted
         moved = active & accepted
         s, y = x_new - x, g_new - g
@@ -165,4 +204,4 @@ def batched_lbfgs(
         converged = converged | done
         active = active & ~done & ~stalled
     return SolveResult(x=x, cost=f, grad_norm=g.norm(dim=1), iterations=iterations, converged=converged,
-                       evaluations=evaluations)
+                       evaluations=evaluations, gamma=gamma, rejected=rejected)
