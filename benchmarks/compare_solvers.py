@@ -32,7 +32,8 @@ from pathlib import Path
 import gpytorch
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
+# this checkout's gpbal, not whichever one the venv has installed (git_state reports this checkout)
+sys.path[:0] = [str(Path(__file__).resolve().parents[1]), str(Path(__file__).resolve().parent)]
 import mpc_solve  # noqa: E402
 from flops import GPShape, count_flops, load_average, machine_peaks, mpc_cost_flops  # noqa: E402
 from gp_predict import median_seconds  # noqa: E402

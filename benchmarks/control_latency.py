@@ -32,7 +32,8 @@ from pathlib import Path
 
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
+# this checkout's gpbal, not whichever one the venv has installed (git_state reports this checkout)
+sys.path[:0] = [str(Path(__file__).resolve().parents[1]), str(Path(__file__).resolve().parent)]
 from flops import count_flops, load_average, machine_peaks  # noqa: E402
 from mpc_solve import build_model, git_state  # noqa: E402
 
@@ -52,8 +53,8 @@ class RecordingController(LearningController):
         self.problems: list[tuple] = []
         solve = self.mpc.solve
 
-        def recording_solve(theta0, alpha0, alpha_dk, ref, dec0):
-            plan = solve(theta0, alpha0, alpha_dk, ref, dec0)
+        def recording_solve(theta0, alpha0, alpha_dk, ref, dec0, **kwargs):
+            plan = solve(theta0, alpha0, alpha_dk, ref, dec0, **kwargs)
             self.problems.append((theta0.clone(), alpha0.clone(), alpha_dk.clone(), ref.clone(), dec0.clone(),
                                   plan.result.cost.clone()))
             return plan

@@ -25,7 +25,8 @@ from pathlib import Path
 
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
+# this checkout's gpbal, not whichever one the venv has installed (git_state reports this checkout)
+sys.path[:0] = [str(Path(__file__).resolve().parents[1]), str(Path(__file__).resolve().parent)]
 from flops import GPShape, count_flops, load_average, machine_peaks, mpc_cost_flops, summarise  # noqa: E402
 
 from gpbal.control.learning import LearningController  # noqa: E402
