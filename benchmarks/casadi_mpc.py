@@ -24,7 +24,7 @@ import casadi as ca
 import numpy as np
 import torch
 
-from gpbal.control.mpc import double_integrator
+from gpbal.control.linear import double_integrator
 
 
 def gp_mean_expr(predictor, x):

@@ -5,7 +5,8 @@ import pytest
 import torch
 
 from gpbal.control.models import ControlModel, GPControlModel
-from gpbal.control.mpc import GPMPC, MPCSettings, double_integrator, solve_dare
+from gpbal.control.linear import double_integrator, solve_dare
+from gpbal.control.mpc import GPMPC, MPCSettings
 from gpbal.gp import TrainedGP
 
 DT = 0.02
