@@ -4,8 +4,8 @@ linearised propagation vs Monte Carlo, batched vs separate solves."""
 import pytest
 import torch
 
-from gpbal.control.models import ControlModel, GPControlModel
 from gpbal.control.linear import double_integrator, solve_dare
+from gpbal.control.models import ControlModel, GPControlModel
 from gpbal.control.mpc import GPMPC, MPCSettings
 from gpbal.gp import TrainedGP
 

@@ -45,7 +45,7 @@ def test_problems_of_very_different_scale_are_solved_as_if_alone():
 
     both = batched_lbfgs(scaled, x0, max_iter=40)
     for b in range(2):
-        alone = batched_lbfgs(lambda x, rows: scaled(x, rows + b), x0[b : b + 1], max_iter=40)
+        alone = batched_lbfgs(lambda x, rows, b=b: scaled(x, rows + b), x0[b : b + 1], max_iter=40)
         assert torch.allclose(both.x[b], alone.x[0], rtol=1e-10, atol=1e-12)
         assert int(both.iterations[b]) == int(alone.iterations[0])
 
