@@ -1,6 +1,8 @@
 # The paper's learning controller: GP inverse dynamics (16)-(17) + batched gradient-based MPC (25)-(34).
 defaults:
   - learning_schema
+  - _self_
+  - solver: null     # controller/solver=lbfgs | gauss_newton; unset: the robot's measured best (robot.mpc.solver)
 name: gpmpc
 model: gp            # gp | oracle (the plant's analytic f_theta, kappa_alpha in place of the GPs)
 mpc:
@@ -17,11 +19,10 @@ mpc:
   covariance: true   # propagate (27b) and add tr(Q Sigma)
   alpha_d_max: ${robot.mpc.alpha_d_max}
   input_bound: ${robot.mpc.input_bound}  # fraction of the actuator limits the plan's u_d, u_f should stay in
-  solver: lbfgs      # lbfgs | gauss_newton (gpbal/control/newton.py): see README "Solvers" for when each wins
+  solver: ${robot.mpc.solver}      # lbfgs | gauss_newton, per robot (conf/robot/*.yaml)
   final_gradient: true  # gauss_newton: false skips the diagnostic gradient after the last iteration (real time)
   data_bound: 0.0    # >0: soft bound of w, u_f to this multiple of the GP training box (0: off)
-  max_iter: 15       # 15 vs 30 warm-started L-BFGS iterations: identical closed loop (3.713 vs 3.710 deg,
-                     # 0.292 deg; Furuta nominal, 4 runs x 10 s) at 2.6x less time (with variance: lowrank)
+  max_iter: ${robot.mpc.max_iter}
   k_p: ${robot.mpc.k_p}   # inverse dynamics (17); Furuta: the paper's k_p = k_d = 5, eps = 0.1
   k_d: ${robot.mpc.k_d}
   eps: ${robot.mpc.eps}

@@ -53,6 +53,9 @@ class MPCWeights:
     k_p: float = 5.0
     k_d: float = 5.0
     eps: float = 0.1
+    #: the solver controller=gpmpc uses on this robot unless controller/solver=... picks one (the measured best)
+    solver: str = "lbfgs"
+    max_iter: int = 15
 
 
 @dataclass
