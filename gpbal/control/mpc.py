@@ -34,6 +34,7 @@ Solvers: batched L-BFGS (:mod:`gpbal.control.optim`) or batched Gauss-Newton / L
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass
 
 import torch
@@ -106,6 +107,10 @@ class MPCSettings:
     #: compile the cost (forward + backward) with torch.compile: ~10x faster per evaluation at B = 96 after
     #: a one-off compile of ~90 s (measured, oracle Furuta, H = 27); off for short runs and tests
     compile: bool = False
+    #: directory for Inductor's compiled artefacts (FX graph and autotune caches) when ``compile``, so later
+    #: processes load instead of recompiling; None: torch's default (a per-user directory under /tmp).
+    #: TORCHINDUCTOR_CACHE_DIR, when set, wins
+    compile_cache_dir: str | None = None
     k_p: float = 5.0
     k_d: float = 5.0
     eps: float = 0.1
@@ -198,6 +203,8 @@ class GPMPC(GaussNewtonCurvature):
         self.Qa = torch.diag(torch.tensor(settings.q_alpha, dtype=torch.float64))
         self.P_terminal: Tensor | None = None  # (2m+2n) square, set by set_terminal
         self.with_cov = settings.covariance and not model.deterministic
+        if settings.compile and settings.compile_cache_dir:
+            os.environ.setdefault("TORCHINDUCTOR_CACHE_DIR", os.path.abspath(settings.compile_cache_dir))
         self._cost = torch.compile(self.cost, dynamic=False) if settings.compile else self.cost
         self._gn_matrix = (torch.compile(self.gauss_newton_matrix, dynamic=False) if settings.compile
                            else self.gauss_newton_matrix)
