@@ -218,11 +218,7 @@ def main() -> None:
                                     args.variance, True, args.peak_size, peaks=out["peak"])
     out["load_average_end"] = load_average()
     out["peak_end"] = machine_peaks(tuple(sorted({1, args.threads, os.cpu_count() or 1})), n=args.peak_size)
-    text = json.dumps(out, indent=1)
-    if args.out is not None:
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        args.out.write_text(text + "\n")
-    print(text)
+    mpc_solve.emit(out, args.out)
 
 
 if __name__ == "__main__":

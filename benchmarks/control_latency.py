@@ -35,7 +35,7 @@ import torch
 # this checkout's gpbal, not whichever one the venv has installed (git_state reports this checkout)
 sys.path[:0] = [str(Path(__file__).resolve().parents[1]), str(Path(__file__).resolve().parent)]
 from flops import count_flops, load_average, machine_peaks  # noqa: E402
-from mpc_solve import build_model, git_state  # noqa: E402
+from mpc_solve import build_model, emit, git_state  # noqa: E402
 
 from gpbal.control.learning import LearningController  # noqa: E402
 from gpbal.control.mpc import MPCSettings  # noqa: E402
@@ -179,13 +179,7 @@ def main() -> None:
                     out["results"].append(row)
                     print(json.dumps(row), flush=True, file=sys.stderr)
     out["load_average_end"] = load_average()
-    text = json.dumps(out, indent=1)
-    if args.out is not None:
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        tmp = args.out.with_suffix(".tmp")
-        tmp.write_text(text + "\n")
-        tmp.replace(args.out)
-    print(text)
+    emit(out, args.out)
 
 
 if __name__ == "__main__":

@@ -16,7 +16,6 @@ difference, and the cost the closed loop accepted over the better of the two.
 from __future__ import annotations
 
 import argparse
-import json
 import statistics
 import sys
 import time
@@ -29,7 +28,7 @@ import torch
 sys.path[:0] = [str(Path(__file__).resolve().parents[1]), str(Path(__file__).resolve().parent)]
 from control_latency import RecordingController  # noqa: E402
 from flops import load_average  # noqa: E402
-from mpc_solve import git_state  # noqa: E402
+from mpc_solve import emit, git_state  # noqa: E402
 
 from gpbal.control.mpc import GPMPC, MPCSettings  # noqa: E402
 from gpbal.pipeline.controllers import load_control_model  # noqa: E402
@@ -116,11 +115,7 @@ def main() -> None:
     out["convergence_check"] = converged_optima(controller, args.check_every, args.check_rows, args.lbfgs_iter,
                                                 args.gn_iter)
     out["load_average_end"] = load_average()
-    text = json.dumps(out, indent=1)
-    if args.out is not None:
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        args.out.write_text(text + "\n")
-    print(text)
+    emit(out, args.out)
 
 
 if __name__ == "__main__":

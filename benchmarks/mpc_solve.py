@@ -165,6 +165,17 @@ def git_state() -> dict:
             "modified_gpbal_files": [ln[3:] for ln in run("git", "status", "--porcelain", "gpbal").splitlines()]}
 
 
+def emit(out: dict, path: Path | None) -> None:
+    """Print the benchmark's JSON ``out`` and, with ``path``, also write it there (atomically)."""
+    text = json.dumps(out, indent=1)
+    if path is not None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(".tmp")
+        tmp.write_text(text + "\n")
+        tmp.replace(path)
+    print(text)
+
+
 def closed_loop_rate(robot: Furuta, model: GPControlModel, B: int, settings: MPCSettings, steps: int) -> float:
     traj = CompositeSine()
     s0, _ = initial_states(robot, traj, [0.05, 0.05, 0.03, 0.05], B, [0])

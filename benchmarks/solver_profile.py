@@ -16,7 +16,6 @@ decisions are for a first-order step).
 from __future__ import annotations
 
 import argparse
-import json
 import statistics
 import sys
 import time
@@ -30,7 +29,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path[:0] = [str(ROOT), str(Path(__file__).resolve().parent)]
 from control_latency import RecordingController  # noqa: E402
 from flops import load_average  # noqa: E402
-from mpc_solve import git_state  # noqa: E402
+from mpc_solve import emit, git_state  # noqa: E402
 
 from gpbal.control.mpc import GPMPC  # noqa: E402
 
@@ -116,11 +115,7 @@ def main() -> None:
             out[key.removeprefix("mpc_") + "_per_solve"] = _stats(torch.as_tensor(ro.info[key])[0].tolist())
     out["problems"] = [problem_profile(controller, p) for p in controller.problems[:: args.check_every]]
     out["load_average_end"] = load_average()
-    text = json.dumps(out, indent=1)
-    if args.out is not None:
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        args.out.write_text(text + "\n")
-    print(text)
+    emit(out, args.out)
 
 
 if __name__ == "__main__":
