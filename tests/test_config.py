@@ -142,3 +142,17 @@ def test_theorem1_sweeps_compose_at_their_grid_corners(experiment, end):
         assert float(OmegaConf.select(cfg, key)) == float(value)
     assert {"fig10a": {"data.n_train", "data.split_seed"}, "fig10b": {"controller.mpc.nu"},
             "theorem1": {"data.n_train", "controller.mpc.nu", "data.split_seed"}}[experiment] == set(params)
+
+
+@pytest.mark.parametrize("robot,default", [("furuta", ("gauss_newton", 1)), ("bikebot", ("lbfgs", 15))])
+def test_solver_group_defaults_per_robot_and_overrides_on_any_robot(robot, default):
+    def solver(*overrides):
+        mpc = compose("evaluate", overrides=[f"robot={robot}", *overrides]).controller.mpc
+        return mpc.solver, mpc.max_iter
+
+    assert solver("controller=gpmpc") == default
+    assert solver("controller=gpmpc", "controller/solver=lbfgs") == ("lbfgs", 15)
+    assert solver("controller=gpmpc", "controller/solver=gauss_newton") == ("gauss_newton", 2)
+    assert solver("controller=gpmpc_gn") == ("gauss_newton", 2)
+    assert solver("controller=gpmpc_gn", "controller/solver=lbfgs") == ("lbfgs", 15)
+    assert solver("controller=oracle") == ("lbfgs", 15)

@@ -2,6 +2,7 @@
 # from formulation error.
 defaults:
   - gpmpc
+  - override solver: lbfgs   # the solver its Table I / II columns were measured with
   - _self_
 name: oracle
 model: oracle

@@ -28,3 +28,7 @@ mpc:
   k_p: 4.0
   k_d: 6.0
   eps: 0.25
+  # controller=gpmpc's solver here: L-BFGS, 15 iterations (Gauss-Newton's converged plan exploits the GP's
+  # extrapolation on the bikebot circle, see controller.mpc.data_bound)
+  solver: lbfgs
+  max_iter: 15

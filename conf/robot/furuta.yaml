@@ -21,3 +21,8 @@ mpc:
   k_p: 5.0           # inverse dynamics (17): the paper's k_p = k_d = 5, eps = 0.1
   k_d: 5.0
   eps: 0.1
+  # controller=gpmpc's solver here (controller/solver=lbfgs picks L-BFGS): one warm-started Gauss-Newton
+  # iteration; the four Table I GP cells with it equal the L-BFGS ones (nominal composite sine 3.848 +- 0.454 /
+  # 0.291 deg, 96 runs x 10 s, 0 falls), 1.5-2.3 min per cell instead of 25-27
+  solver: gauss_newton
+  max_iter: 1
