@@ -23,6 +23,7 @@ mpc:
   eps: 0.1
   # controller=gpmpc's solver here (controller/solver=lbfgs picks L-BFGS): one warm-started Gauss-Newton
   # iteration; the four Table I GP cells with it equal the L-BFGS ones (nominal composite sine 3.848 +- 0.454 /
-  # 0.291 deg, 96 runs x 10 s, 0 falls), 1.5-2.3 min per cell instead of 25-27
+  # 0.291 deg, 96 runs x 10 s, 0 falls; measured with final_gradient=false, which skips a diagnostic pass, not
+  # a step), 1.5-2.3 min per cell instead of 25-27
   solver: gauss_newton
   max_iter: 1
