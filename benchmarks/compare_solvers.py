@@ -32,7 +32,8 @@ from pathlib import Path
 import gpytorch
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
+# this checkout's gpbal, not whichever one the venv has installed (git_state reports this checkout)
+sys.path[:0] = [str(Path(__file__).resolve().parents[1]), str(Path(__file__).resolve().parent)]
 import mpc_solve  # noqa: E402
 from flops import GPShape, count_flops, load_average, machine_peaks, mpc_cost_flops  # noqa: E402
 from gp_predict import median_seconds  # noqa: E402
@@ -217,11 +218,7 @@ def main() -> None:
                                     args.variance, True, args.peak_size, peaks=out["peak"])
     out["load_average_end"] = load_average()
     out["peak_end"] = machine_peaks(tuple(sorted({1, args.threads, os.cpu_count() or 1})), n=args.peak_size)
-    text = json.dumps(out, indent=1)
-    if args.out is not None:
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        args.out.write_text(text + "\n")
-    print(text)
+    mpc_solve.emit(out, args.out)
 
 
 if __name__ == "__main__":

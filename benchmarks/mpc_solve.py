@@ -25,7 +25,8 @@ from pathlib import Path
 
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
+# this checkout's gpbal, not whichever one the venv has installed (git_state reports this checkout)
+sys.path[:0] = [str(Path(__file__).resolve().parents[1]), str(Path(__file__).resolve().parent)]
 from flops import GPShape, count_flops, load_average, machine_peaks, mpc_cost_flops, summarise  # noqa: E402
 
 from gpbal.control.learning import LearningController  # noqa: E402
@@ -162,6 +163,17 @@ def git_state() -> dict:
 
     return {"commit": run("git", "rev-parse", "HEAD").strip(),
             "modified_gpbal_files": [ln[3:] for ln in run("git", "status", "--porcelain", "gpbal").splitlines()]}
+
+
+def emit(out: dict, path: Path | None) -> None:
+    """Print the benchmark's JSON ``out`` and, with ``path``, also write it there (atomically)."""
+    text = json.dumps(out, indent=1)
+    if path is not None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(".tmp")
+        tmp.write_text(text + "\n")
+        tmp.replace(path)
+    print(text)
 
 
 def closed_loop_rate(robot: Furuta, model: GPControlModel, B: int, settings: MPCSettings, steps: int) -> float:

@@ -2,8 +2,8 @@
 # after it (the real-time fast path: Table I unchanged against L-BFGS, docs/results.md); the Fig. 10 sweeps use it.
 defaults:
   - gpmpc
+  - override solver: gauss_newton
   - _self_
 mpc:
-  solver: gauss_newton
   max_iter: 1
   final_gradient: false
