@@ -171,7 +171,7 @@ def test_solver_group_defaults_per_robot_and_overrides_on_any_robot(robot, defau
 
     assert solver("controller=gpmpc") == default
     assert solver("controller=gpmpc", "controller/solver=lbfgs") == ("lbfgs", 15)
-    assert solver("controller=gpmpc", "controller/solver=gauss_newton") == ("gauss_newton", 2)
-    assert solver("controller=gpmpc_gn") == ("gauss_newton", 2)
+    assert solver("controller=gpmpc", "controller/solver=gauss_newton") == ("gauss_newton", 1)
+    assert solver("controller=gpmpc_gn") == ("gauss_newton", 1)
     assert solver("controller=gpmpc_gn", "controller/solver=lbfgs") == ("lbfgs", 15)
     assert solver("controller=oracle") == ("lbfgs", 15)
