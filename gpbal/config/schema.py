@@ -15,7 +15,6 @@ from typing import Any
 from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING, DictConfig, OmegaConf
 
-ROBOTS = ("furuta", "bikebot")
 
 
 def _positive(prefix: str, **values: float) -> None:
@@ -69,6 +68,8 @@ class RobotConfig:
     gp_inputs: list[str] = field(default_factory=list)
 
     def __post_init__(self) -> None:
+        from gpbal.robots import ROBOTS  # the registry is the one list of robots
+
         if self.name not in ROBOTS:
             raise ValueError(f"robot.name={self.name!r} unknown; choose from {list(ROBOTS)}")
         if any((not math.isfinite(s)) or s < 0 for s in self.x0_std):

@@ -12,6 +12,9 @@ _REGISTRY = {
     "bikebot": ("gpbal.robots.bikebot", "Bikebot"),
 }
 
+#: names of the registered robots (the config schema validates ``robot.name`` against this)
+ROBOTS: tuple[str, ...] = tuple(_REGISTRY)
+
 
 def make_robot(name: str, mismatch: str = "none", params: dict | None = None) -> Robot:
     """Build robot ``name`` with plant mismatch preset ``mismatch`` and nominal-parameter overrides ``params``."""
@@ -21,4 +24,4 @@ def make_robot(name: str, mismatch: str = "none", params: dict | None = None) ->
     return getattr(importlib.import_module(module), cls)(mismatch=mismatch, params=dict(params or {}))
 
 
-__all__ = ["DynamicsModel", "Robot", "StateSpec", "make_robot"]
+__all__ = ["ROBOTS", "DynamicsModel", "Robot", "StateSpec", "make_robot"]
