@@ -10,6 +10,7 @@ from gpbal.robots.base import DynamicsModel, Robot, StateSpec
 _REGISTRY = {
     "furuta": ("gpbal.robots.furuta", "Furuta"),
     "bikebot": ("gpbal.robots.bikebot", "Bikebot"),
+    "cartpole": ("gpbal.robots.cartpole", "CartPole"),
 }
 
 #: names of the registered robots (the config schema validates ``robot.name`` against this)

@@ -1,0 +1,203 @@
+"""Cart-pole: Quanser IP02 linear servo cart with the long (24-inch) single pendulum.
+
+State ``x = [x_c, x_c_dot, alpha, alpha_dot]`` (m = n = 1): cart position (m, the actuated ``theta``) and pole
+angle (rad, the unactuated ``alpha``, 0 upright, positive leaning towards +x_c); input ``u = u_d = V_m``
+(motor voltage). The internal plant state is ``x`` itself.
+
+Lagrangian of a rigid pole (mass ``M_p``, centre of mass ``l_p`` above the pivot, inertia ``J_p`` about it) on
+a cart of lumped mass ``M_eq``::
+
+    D = [[M_eq + M_p, M_p l_p cos a], [M_p l_p cos a, J_p + M_p l_p^2]]
+    H1 = -M_p l_p sin a a_dot^2,   H2 = B_p a_dot - M_p g l_p sin a,   D q_ddot + H = [F, 0]
+    F = eta k_g k_t (V_m - k_g k_m x_c_dot / r_mp) / (R_m r_mp) - B_eq x_c_dot - F_c tanh(x_c_dot / w_c)
+
+the same structure as the Furuta pendulum (:mod:`gpbal.robots.furuta`), so the balance manifold has the
+closed form ``tan alpha_e = z_f / g``.
+
+Parameters (:class:`CartPoleParams` defaults) are Quanser's: ``config_ip02.m`` (motor ``R_m = 2.6``,
+``k_t = k_m = 7.67e-3``, rotor ``J_m = 3.9e-7``, planetary gearbox ``k_g = 3.71``, pinion ``r_mp = 6.35 mm``,
+cart ``M_c = 0.57 kg`` and ``B_eq = 4.3 N s/m`` without its extra weight, ``eta_g = eta_m = 1``; encoders
+22.7485 um/count on the cart, 2 pi / 4096 on the pole) and ``config_sp.m`` for ``LONG_24IN`` (``M_p = 0.230``,
+``L_p = 0.6413``, ``l_p = 0.3302``, ``J_p = M_p L_p^2 / 12``, ``B_p = 0.0024``). As ``setup_ip02_sip.m`` does,
+the cart mass is lumped with the rotor inertia seen at the pinion, ``M_eq = M_c + k_g^2 J_m / r_mp^2``. The
+track's travel (0.814 m) is not modelled: the references stay well inside it.
+
+Mismatch presets (:data:`CARTPOLE_MISMATCH`) follow the Furuta's: the vendor model takes ``eta = 1`` and the
+unloaded cart; the ``vendor_gap`` plant has the motor/gearbox losses (the SRV02's ``eta_g eta_m = 0.9 x 0.69``
+stands in, the IP02 file sets both to 1) and carries the IP02's 0.37 kg cart weight with the ``B_eq = 5.4``
+the file gives for it; ``hardware`` adds Coulomb friction on the track and a one-sample actuation delay.
+
+EIC gains (:data:`EIC_GAINS`): the pole's non-minimum-phase zero sits at ``sqrt(M_p g l_p / (J_p + M_p l_p^2))``
+~ 4.8 rad/s; ``k0 = 1, k1 = 2`` put both outer poles at -1 rad/s, below it. The inner loop keeps the Furuta's
+``k_p = k_d = 5, eps = 0.1`` (poles -14 and -36 rad/s). On ``0.15 sin 2t`` (8 runs x 8 s from the evaluation's
+initial spread) these held nominal and ``vendor_gap`` without a fall (RMSE 0.022 / 0.036 m); ``k0 = 2, k1 = 3``
+or ``eps >= 0.15`` doubled the ``vendor_gap`` error, and ``k0 = k1 = 4`` fell in every run.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import torch
+from torch import Tensor
+
+from gpbal.robots.base import DynamicsModel, Robot, StateSpec, robot_parameters
+
+G = 9.81
+
+#: EIC gains (see the module docstring); conf/robot/cartpole.yaml carries the same values.
+EIC_GAINS = {"k0": 1.0, "k1": 2.0, "k_p": 5.0, "k_d": 5.0, "eps": 0.1}
+
+
+@dataclass(frozen=True)
+class CartPoleParams:
+    """Physical parameters (SI). Defaults: Quanser ``config_ip02.m`` (``NO_LOAD``) and ``config_sp.m``
+    (``LONG_24IN``)."""
+
+    M_c: float = 0.57  # cart with its three cable connectors
+    J_m: float = 3.9e-7  # motor rotor inertia
+    k_g: float = 3.71  # planetary gearbox ratio
+    r_mp: float = 6.35e-3  # motor pinion radius
+    k_t: float = 7.67e-3
+    k_m: float = 7.67e-3
+    R_m: float = 2.6
+    B_eq: float = 4.3  # viscous damping seen at the motor pinion (N s/m)
+    M_p: float = 0.230
+    L_p: float = 0.6413  # full pole length (with its T-fitting)
+    l_p: float = 0.3302  # pivot to centre of mass
+    J_p: float = 0.230 * 0.6413**2 / 12  # about the centre of mass
+    B_p: float = 0.0024  # viscous damping at the pivot (N m s/rad)
+    # Plant-only deviations (zero / one in the vendor model).
+    eta: float = 1.0  # gearbox x motor efficiency
+    M_w: float = 0.0  # extra mass on the cart (the IP02's 0.37 kg weight)
+    F_c: float = 0.0  # Coulomb friction force on the track (N)
+    u_max: float = 10.0  # the DAQ's output range (V)
+
+    def __post_init__(self) -> None:
+        for name, value in asdict(self).items():
+            if not math.isfinite(value) or value < 0:
+                raise ValueError(f"robot.params.{name} must be finite and >= 0, got {value}")
+        for name in ("M_c", "k_g", "r_mp", "k_t", "R_m", "M_p", "l_p", "eta", "u_max"):
+            if getattr(self, name) <= 0:
+                raise ValueError(f"robot.params.{name} must be > 0, got {getattr(self, name)}")
+
+    @property
+    def M_eq(self) -> float:
+        """Lumped cart mass: cart, extra weight and the rotor inertia seen at the pinion (kg)."""
+        return self.M_c + self.M_w + self.k_g**2 * self.J_m / self.r_mp**2
+
+
+#: Plant deviations from the vendor model (module docstring); ``delay_s`` (actuation delay, s) is engine-side.
+CARTPOLE_MISMATCH: dict[str, dict] = {
+    "none": {},
+    "vendor_gap": {"eta": 0.9 * 0.69, "M_w": 0.37, "B_eq": 5.4},
+    "hardware": {"eta": 0.9 * 0.69, "M_w": 0.37, "B_eq": 5.4, "F_c": 0.5, "delay_s": 0.02},
+}
+
+_W_C = 0.01  # m/s: speed over which the Coulomb friction's tanh switches sign
+
+
+class CartPoleModel(DynamicsModel):
+    """Cart-pole dynamics for one parameter set; batched over ``B``."""
+
+    m = 1
+    n = 1
+
+    def __init__(self, params: CartPoleParams) -> None:
+        self.p = params
+
+    def _terms(self, x: Tensor) -> tuple[Tensor, ...]:
+        """``D1, D2, D3, H1, H2`` of the module docstring, each ``B``."""
+        p = self.p
+        al, al_d = x[:, 2], x[:, 3]
+        s, c = torch.sin(al), torch.cos(al)
+        D1 = torch.full_like(al, p.M_eq + p.M_p)
+        D2 = torch.full_like(al, p.J_p + p.M_p * p.l_p**2)
+        D3 = p.M_p * p.l_p * c
+        H1 = -p.M_p * p.l_p * s * al_d**2
+        H2 = p.B_p * al_d - p.M_p * p.l_p * G * s
+        return D1, D2, D3, H1, H2
+
+    def force(self, x_dot: Tensor, V: Tensor) -> Tensor:
+        """Force on the cart from voltage ``V`` (``B``) at cart speed ``x_dot`` (``B``)."""
+        p = self.p
+        F = p.eta * p.k_g * p.k_t * (V - p.k_g * p.k_m * x_dot / p.r_mp) / (p.R_m * p.r_mp) - p.B_eq * x_dot
+        if p.F_c > 0:
+            F = F - p.F_c * torch.tanh(x_dot / _W_C)
+        return F
+
+    def voltage(self, x_dot: Tensor, F: Tensor) -> Tensor:
+        """Inverse of :meth:`force`: the voltage that produces ``F`` (``B``)."""
+        p = self.p
+        F_m = F + p.B_eq * x_dot
+        if p.F_c > 0:
+            F_m = F_m + p.F_c * torch.tanh(x_dot / _W_C)
+        return F_m * p.R_m * p.r_mp / (p.eta * p.k_g * p.k_t) + p.k_g * p.k_m * x_dot / p.r_mp
+
+    def accelerations(self, x: Tensor, u: Tensor) -> tuple[Tensor, Tensor]:
+        """``(x_c_ddot, alpha_ddot)``, each ``B``, by solving ``D q_ddot = [F - H1, -H2]``."""
+        D1, D2, D3, H1, H2 = self._terms(x)
+        F = self.force(x[:, 1], u[:, 0])
+        det = D1 * D2 - D3**2
+        return (D2 * (F - H1) + D3 * H2) / det, (-D3 * (F - H1) - D1 * H2) / det
+
+    def dynamics(self, s: Tensor, u: Tensor) -> Tensor:
+        x_dd, al_dd = self.accelerations(s, u)
+        return torch.stack([s[:, 1], x_dd, s[:, 3], al_dd], dim=1)
+
+    def f_theta(self, x: Tensor, u: Tensor) -> Tensor:
+        return self.accelerations(x, u)[0].unsqueeze(1)
+
+    def f_alpha(self, x: Tensor, u: Tensor) -> Tensor:
+        return self.accelerations(x, u)[1].unsqueeze(1)
+
+    def inverse_alpha(self, x: Tensor, v: Tensor, u_f: Tensor) -> Tensor:
+        # Second row: alpha_ddot = (-D3 (F - H1) - D1 H2) / det  =>  F = H1 - (det v + D1 H2) / D3 (D3 > 0 for
+        # |alpha| < pi / 2, inside the fall test).
+        D1, D2, D3, H1, H2 = self._terms(x)
+        F = H1 - ((D1 * D2 - D3**2) * v[:, 0] + D1 * H2) / D3
+        return self.voltage(x[:, 1], F).unsqueeze(1)
+
+    def bem(self, x: Tensor, z_f: Tensor) -> tuple[Tensor, Tensor]:
+        """``D3(alpha) z_f + H2(alpha, alpha_dot = 0) = 0``: ``tan alpha_e = z_f / g`` (exact, no iteration)."""
+        return torch.atan(z_f / G), z_f.new_zeros(z_f.shape[0], 0)
+
+    def energy(self, x: Tensor) -> Tensor:
+        """Total mechanical energy (``B``), potential zero at the pivot's height; conserved when damping,
+        back-EMF and input vanish (the conservation test)."""
+        p = self.p
+        x_d, al, al_d = x[:, 1], x[:, 2], x[:, 3]
+        D1, D2, D3, _, _ = self._terms(x)
+        kinetic = 0.5 * (D1 * x_d**2 + 2 * D3 * x_d * al_d + D2 * al_d**2)
+        return kinetic + p.M_p * G * p.l_p * torch.cos(al)
+
+
+class CartPole(Robot):
+    """The IP02 cart-pole robot: plant with mismatch, vendor model, encoders."""
+
+    name = "cartpole"
+    m = 1
+    n = 1
+    theta_metric = ("rmse_position_m", 1.0)
+    alpha_metric = ("rmse_alpha_deg", 180.0 / math.pi)
+
+    def __init__(self, mismatch: str = "none", params: dict | None = None) -> None:
+        nominal, plant, self.delay_s = robot_parameters(CartPoleParams, params, mismatch, CARTPOLE_MISMATCH,
+                                                        "cartpole")
+        self.mismatch = mismatch
+        self.params = nominal
+        self.nominal = CartPoleModel(nominal)
+        self.plant = CartPoleModel(plant)
+        self.spec = StateSpec(("x_c",), ("x_c_dot",), ("alpha",), ("alpha_dot",), ("V_m",), ())
+        self.u_low = torch.tensor([-nominal.u_max], dtype=torch.float64)
+        self.u_high = torch.tensor([nominal.u_max], dtype=torch.float64)
+        self.fall_angle = math.pi / 2
+        # config_ip02.m: rack pitch 1e-2 / 6.01 m per tooth, 56-tooth position pinion, 4 x 1024 counts per rev
+        self.angle_resolution = torch.tensor([1e-2 / 6.01 * 56 / 4096, 2 * math.pi / 4096], dtype=torch.float64)
+
+    def to_x(self, s: Tensor) -> Tensor:
+        return s
+
+    def from_x(self, x: Tensor) -> Tensor:
+        return x
