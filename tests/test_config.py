@@ -142,3 +142,14 @@ def test_theorem1_sweeps_compose_at_their_grid_corners(experiment, end):
         assert float(OmegaConf.select(cfg, key)) == float(value)
     assert {"fig10a": {"data.n_train", "data.split_seed"}, "fig10b": {"controller.mpc.nu"},
             "theorem1": {"data.n_train", "controller.mpc.nu", "data.split_seed"}}[experiment] == set(params)
+
+
+def test_hardware_sensor_preset_composes(cfg_of):
+    from gpbal.config.schema import validate
+
+    obj = validate(cfg_of("evaluate", ["sim=hardware", "logger=none"]))
+    assert obj.sim.sensor == "encoder" and obj.sim.encoder.rate == 1000.0 and obj.sim.encoder.quantize
+    with pytest.raises(ValueError, match="sim.encoder.rate"):
+        validate(cfg_of("evaluate", ["sim=hardware", "sim.encoder.rate=300", "logger=none"]))
+    with pytest.raises(ValueError, match="sim.encoder.rate"):
+        validate(cfg_of("evaluate", ["sim.encoder.rate=-1", "logger=none"]))

@@ -113,3 +113,49 @@ def test_actuation_delay_shifts_input():
     s0 = torch.zeros(1, 4)
     ro = simulate(robot, EICController(), CompositeSine(), s0, duration=0.2, progress=False)
     assert np.all(ro.u[0, 0] == 0.0)  # the first period still holds the initial (zero) input
+
+
+def test_fast_encoder_differentiates_at_its_own_rate():
+    # No quantisation or filtering: at 1 kHz the velocity is the 1 ms backward difference of the true position.
+    w = 4.0
+    sensor = EncoderSensor(1, 1, torch.zeros(2), dt=0.02, cutoff=1e9, rate=1000.0)
+    assert sensor.tracks_substeps
+
+    def x_at(t):
+        return torch.tensor([[math.sin(w * t), w * math.cos(w * t), 0.0, 0.0]])
+
+    sensor.reset(x_at(0.0))
+    sensor(x_at(0.0))
+    for i in range(1, 21):
+        sensor.track(x_at(i * 1e-3), 1e-3)
+    y = sensor(x_at(0.02))
+    expected = (math.sin(w * 0.02) - math.sin(w * 0.019)) / 1e-3
+    assert float(y[0, 1]) == pytest.approx(expected, rel=1e-9)
+    assert float(y[0, 0]) == pytest.approx(math.sin(w * 0.02), rel=1e-12)
+    with pytest.raises(ValueError, match="not a whole multiple"):
+        sensor.track(x_at(0.0), 3e-4)
+
+
+def test_encoder_rate_equal_to_the_control_rate_reproduces_the_default_pipeline():
+    robot = Furuta(mismatch="vendor_gap")
+    traj = CompositeSine()
+    s0, _ = initial_states(robot, traj, [0.05, 0.05, 0.03, 0.05], 3, [0])
+    res = robot.angle_resolution
+    slow = simulate(robot, EICController(), traj, s0, 1.0, sensor=EncoderSensor(1, 1, res, 0.02), progress=False)
+    fast = simulate(robot, EICController(), traj, s0, 1.0, sensor=EncoderSensor(1, 1, res, 0.02, rate=50.0),
+                    progress=False)
+    np.testing.assert_allclose(fast.measured, slow.measured, rtol=1e-12, atol=1e-12)
+
+
+def test_fast_velocity_lags_less_than_the_control_rate_difference():
+    # Without quantisation the error is the lag: filter 1/cutoff = 6.7 ms plus half the differencing period,
+    # 10 ms at 50 Hz against 0.5 ms at 1 kHz, so the 1 kHz error should be ~0.43 of the 50 Hz one.
+    robot = Furuta()
+    traj = CompositeSine()
+    s0, _ = initial_states(robot, traj, [0.0, 0.0, 0.0, 0.0], 1, [0])
+    errs = {}
+    for rate in (None, 1000.0):
+        sensor = EncoderSensor(1, 1, torch.zeros(2), 0.02, rate=rate)
+        ro = simulate(robot, EICController(), traj, s0, 2.0, sensor=sensor, progress=False)
+        errs[rate] = float(np.sqrt(((ro.measured[0, 10:, 1] - ro.state[0, 10:, 1]) ** 2).mean()))
+    assert 0.3 < errs[1000.0] / errs[None] < 0.6

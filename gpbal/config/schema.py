@@ -15,6 +15,8 @@ from typing import Any
 from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING, DictConfig, OmegaConf
 
+from gpbal.sim.sensors import EncoderSettings
+
 
 
 def _positive(prefix: str, **values: float) -> None:
@@ -133,6 +135,8 @@ class SimConfig:
     dt: float = 0.02  # control period (paper: 50 Hz)
     plant_dt: float = 0.001  # RK4 step (>= 1 kHz)
     sensor: str = "ideal"  # ideal | encoder
+    #: the encoder pipeline: quantisation, white noise (own seed), velocity filter and its rate
+    encoder: EncoderSettings = field(default_factory=EncoderSettings)
 
     def __post_init__(self) -> None:
         _positive("sim", dt=self.dt, plant_dt=self.plant_dt)
@@ -143,6 +147,11 @@ class SimConfig:
             raise ValueError(f"sim.dt={self.dt} is not a whole multiple of sim.plant_dt={self.plant_dt}")
         if self.sensor not in ("ideal", "encoder"):
             raise ValueError(f"sim.sensor={self.sensor!r} unknown; choose 'ideal' or 'encoder'")
+        if self.encoder.rate is not None:
+            ratio = 1.0 / (self.encoder.rate * self.plant_dt)
+            if ratio < 1 - 1e-9 or abs(ratio - round(ratio)) > 1e-9 * ratio:
+                raise ValueError(f"sim.encoder.rate={self.encoder.rate} Hz: its period is not a whole multiple "
+                                 f"of sim.plant_dt={self.plant_dt}")
 
 
 @dataclass

@@ -63,8 +63,8 @@ def run_evaluate(cfg: DictConfig, out_dir: str) -> dict:
     trajectory.check_robot(robot.name, robot.m)
     ev, sim = obj.eval, obj.sim
     s0, run_seeds = initial_states(robot, trajectory, obj.robot.x0_std, ev.n_runs, ev.seeds)
+    sensor = make_sensor(sim.sensor, robot.m, robot.n, robot.angle_resolution, sim.dt, sim.encoder)
     controller, controller_info = build_controller(cfg, robot)
-    sensor = make_sensor(sim.sensor, robot.m, robot.n, robot.angle_resolution, sim.dt)
     traj_name = type(trajectory).__name__
     mismatch = getattr(robot, "mismatch", "none")
     label = f"{controller_name(cfg)} / {traj_name} / mismatch={mismatch}"

@@ -156,6 +156,8 @@ def simulate(
         s_next = s
         for _ in range(n_sub):
             s_next = rk4_step(robot.plant.dynamics, s_next, u, h)
+            if sensor.tracks_substeps:  # a sensor sampling faster than the control loop
+                sensor.track(torch.where(frozen[:, None], x, robot.to_x(s_next)), h)
         s = torch.where(frozen[:, None], s, s_next)
         x = robot.to_x(s)
         new_fail = robot.failed(x, fall_angle) & ~frozen
