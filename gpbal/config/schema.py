@@ -68,6 +68,11 @@ class RobotConfig:
     #: GP input columns (names from the dataset); the paper feeds all of theta, the default drops what the
     #: physics ignores (DESIGN.md §4)
     gp_inputs: list[str] = field(default_factory=list)
+    #: scale of the mismatch preset's departure from the nominal model (1: the preset; 0: the nominal plant;
+    #: null: the preset, unlabelled)
+    gap: float | None = None
+    #: plant-only parameter overrides applied after the scaling (plus ``delay_s``), e.g. {tau_c: 0.01}
+    plant: dict[str, float] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         from gpbal.robots import ROBOTS  # the registry is the one list of robots

@@ -30,7 +30,8 @@ def build(node: DictConfig, where: str, **kwargs: Any) -> Any:
 
 def build_robot(cfg: DictConfig) -> Robot:
     """The robot of ``cfg.robot`` (name, mismatch preset, nominal-parameter overrides)."""
-    return make_robot(cfg.robot.name, cfg.robot.mismatch, OmegaConf.to_container(cfg.robot.params))
+    return make_robot(cfg.robot.name, cfg.robot.mismatch, OmegaConf.to_container(cfg.robot.params),
+                      gap=cfg.robot.get("gap"), plant=OmegaConf.to_container(cfg.robot.get("plant", {})))
 
 
 def build_tracker(cfg: DictConfig, out_dir: str, job_type: str) -> Tracker:

@@ -17,12 +17,18 @@ _REGISTRY = {
 ROBOTS: tuple[str, ...] = tuple(_REGISTRY)
 
 
-def make_robot(name: str, mismatch: str = "none", params: dict | None = None) -> Robot:
-    """Build robot ``name`` with plant mismatch preset ``mismatch`` and nominal-parameter overrides ``params``."""
+def make_robot(name: str, mismatch: str = "none", params: dict | None = None, gap: float | None = None,
+               plant: dict | None = None) -> Robot:
+    """Build robot ``name`` with plant mismatch preset ``mismatch`` and nominal-parameter overrides ``params``;
+    ``gap`` scales the preset's departure from the nominal model and ``plant`` overrides plant-only parameters
+    (see :meth:`Robot.scale_gap`; neither given: the preset as it is)."""
     if name not in _REGISTRY:
         raise ValueError(f"robot.name={name!r} unknown; choose from {sorted(_REGISTRY)}")
     module, cls = _REGISTRY[name]
-    return getattr(importlib.import_module(module), cls)(mismatch=mismatch, params=dict(params or {}))
+    robot = getattr(importlib.import_module(module), cls)(mismatch=mismatch, params=dict(params or {}))
+    if gap is not None or plant:
+        robot.scale_gap(1.0 if gap is None else gap, plant)
+    return robot
 
 
 __all__ = ["ROBOTS", "DynamicsModel", "Robot", "StateSpec", "make_robot"]

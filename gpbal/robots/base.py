@@ -210,6 +210,32 @@ class Robot(abc.ABC):
         alpha1 = x[:, 2 * self.m : 2 * self.m + self.n]
         return (alpha1.abs() > limit).any(dim=1) | ~torch.isfinite(x).all(dim=1)
 
+    def scale_gap(self, gap: float = 1.0, plant: dict | None = None) -> None:
+        """Rebuild the plant as ``nominal + gap * (preset plant - nominal)`` for every parameter the mismatch
+        preset changes, then apply the plant-only overrides ``plant`` (parameter names, plus ``delay_s``).
+
+        ``gap = 1`` gives the preset's plant, ``gap = 0`` the nominal model. The mismatch label becomes
+        ``"<preset> g=<gap>"`` plus the overrides, so results of a gap sweep group per plant. The preset's
+        actuation delay is kept (it is an axis of its own, set via ``plant``).
+        """
+        if not (math.isfinite(gap) and gap >= 0):
+            raise ValueError(f"robot.gap must be a finite number >= 0, got {gap}")
+        overrides = dict(plant or {})
+        nominal, full = self.nominal.p, self.plant.p
+        scaled = {f.name: getattr(nominal, f.name) + gap * (getattr(full, f.name) - getattr(nominal, f.name))
+                  for f in dataclasses.fields(full) if getattr(full, f.name) != getattr(nominal, f.name)}
+        self.delay_s = float(overrides.pop("delay_s", self.delay_s))
+        if self.delay_s < 0:
+            raise ValueError(f"robot.plant.delay_s must be >= 0, got {self.delay_s}")
+        known = {f.name for f in dataclasses.fields(full)}
+        unknown = sorted(set(overrides) - known)
+        if unknown:
+            raise ValueError(f"robot.plant has unknown key(s) {unknown} for {self.name}; known: {sorted(known)}")
+        self.plant = type(self.plant)(dataclasses.replace(full, **{**scaled, **overrides}))
+        extra = "".join(f",{k}={v:g}" for k, v in sorted(overrides.items()))
+        delay = f",delay_s={self.delay_s:g}" if "delay_s" in (plant or {}) else ""
+        self.mismatch = f"{getattr(self, 'mismatch', 'none')} g={gap:g}{extra}{delay}"
+
     def split(self, x: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor]:
         """``x`` (``... x (2m+2n)``) -> ``theta1, theta2, alpha1, alpha2``."""
         m, n = self.m, self.n
