@@ -34,6 +34,9 @@ def cache_key(cfg: DictConfig) -> str:
     c = checkpoint_config(cfg)
     for k in ("x0_std", "mpc"):
         c["robot"].pop(k, None)
+    for k, default in (("gap", None), ("plant", {})):  # at their defaults the plant is the preset's: same key
+        if c["robot"].get(k, default) == default:
+            c["robot"].pop(k, None)
     for k in ("progress_bar", "num_threads"):  # how the fit is shown / run, not what it produces
         c["gp"]["fit"].pop(k, None)
     c["sim"] = {"plant_dt": c["sim"]["plant_dt"]}
