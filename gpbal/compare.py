@@ -139,6 +139,10 @@ def compare(root: str, figures: bool = True, theorem1: bool | None = None, n_boo
     writer.writerows(rows)
     atomic_write(os.path.join(root, "table.md"), lambda fh: fh.write(md.encode()))
     atomic_write(os.path.join(root, "table.csv"), lambda fh: fh.write(buf.getvalue().encode()))
+    from gpbal.analysis.mismatch import is_gap_sweep, mismatch_report
+
+    if is_gap_sweep(results):
+        md += mismatch_report(root, results, figures=figures)
     if theorem1 is not False:
         from gpbal.analysis import analyse
 

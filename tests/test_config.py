@@ -153,3 +153,10 @@ def test_hardware_sensor_preset_composes(cfg_of):
         validate(cfg_of("evaluate", ["sim=hardware", "sim.encoder.rate=300", "logger=none"]))
     with pytest.raises(ValueError, match="sim.encoder.rate"):
         validate(cfg_of("evaluate", ["sim.encoder.rate=-1", "logger=none"]))
+
+
+def test_mismatch_experiment_composes_with_a_gap(cfg_of):
+    obj = validate(cfg_of("evaluate", ["experiment=mismatch", "robot.gap=0.5", "controller=gpmpc_gn",
+                                       "+robot.plant.tau_c=0.01", "logger=none"]))
+    assert obj.robot.mismatch == "vendor_gap" and obj.robot.gap == 0.5 and obj.robot.plant == {"tau_c": 0.01}
+    assert obj.eval.n_runs == 32 and obj.eval.seeds == [0, 1]

@@ -1,0 +1,147 @@
+"""The model-gap sweep (``experiment=mismatch``): RMSE against the gap ``g`` per controller, median and IQR band
+of the runs that did not fall, with falls counted; ``mismatch.md`` / ``mismatch.csv`` and one figure per
+(robot, trajectory, other plant axes). ``python -m gpbal.compare DIR`` calls :func:`mismatch_report` when the
+results carry plants labelled ``"<preset> g=<gap>"`` (:meth:`gpbal.robots.base.Robot.scale_gap`)."""
+
+from __future__ import annotations
+
+import csv
+import io
+import os
+import re
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from gpbal.analysis.stats import distribution  # noqa: E402
+from gpbal.io import atomic_write  # noqa: E402
+from gpbal.plots import _save  # noqa: E402
+
+_GAP = re.compile(r"^(?P<preset>\S+) g=(?P<g>[0-9.eE+-]+)(?P<rest>.*)$")
+ORDER = ("eic", "gpmpc", "gpmpc_robust", "oracle")
+
+
+def parse_gap(mismatch: str) -> tuple[str, float, str] | None:
+    """``"vendor_gap g=0.5,tau_c=0.01"`` -> ``("vendor_gap", 0.5, "tau_c=0.01")``; None without a gap."""
+    m = _GAP.match(mismatch or "")
+    if not m:
+        return None
+    return m["preset"], float(m["g"]), m["rest"].lstrip(",")
+
+
+def is_gap_sweep(results: list[dict]) -> bool:
+    """True when the results hold at least two gaps of one preset."""
+    return len({p[1] for p in (parse_gap(r.get("mismatch", "")) for r in results) if p}) >= 2
+
+
+def gap_rows(results: list[dict]) -> list[dict]:
+    """One row per (robot, trajectory, other axes, controller, g): falls and the RMSE distributions.
+
+    Replicates of a point (e.g. two seeds run as separate jobs) are pooled."""
+    pooled: dict[tuple, dict] = {}
+    for r in results:
+        parsed = parse_gap(r.get("mismatch", ""))
+        if parsed is None:
+            continue
+        preset, g, axes = parsed
+        key = (r["robot"], r["trajectory"], preset, axes, r["controller"], g)
+        th, al = list(r["metrics"])[:2]  # the robot's theta and alpha metrics come first (gpbal.metrics)
+        slot = pooled.setdefault(key, {"th": th, "al": al, "runs": 0, "falls": 0, "v_th": [], "v_al": []})
+        ok = ~np.asarray(r["per_run"]["failed"], dtype=bool)
+        slot["runs"] += int(r["n_runs"])
+        slot["falls"] += int(r["n_failed"])
+        slot["v_th"].append(np.asarray(r["per_run"][th], dtype=float)[ok])
+        slot["v_al"].append(np.asarray(r["per_run"][al], dtype=float)[ok])
+    rows = []
+    for (robot, traj, preset, axes, ctrl, g), s in pooled.items():
+        dt, da = distribution(np.concatenate(s["v_th"])), distribution(np.concatenate(s["v_al"]))
+        rows.append({"robot": robot, "trajectory": traj, "preset": preset, "axes": axes, "controller": ctrl,
+                     "g": g, "runs": s["runs"], "falls": s["falls"], "theta_metric": s["th"],
+                     "alpha_metric": s["al"], **{f"theta_{k}": v for k, v in dt.items()},
+                     **{f"alpha_{k}": v for k, v in da.items()}})
+    rank = {c: i for i, c in enumerate(ORDER)}
+    return sorted(rows, key=lambda r: (r["robot"], r["trajectory"], r["axes"], rank.get(r["controller"], 9), r["g"]))
+
+
+def overtake_gap(rows: list[dict], controller: str = "gpmpc", metric: str = "theta") -> float | None:
+    """Smallest g from which ``controller``'s median stays below the EIC's (rows of one group); None if never."""
+    med = {(r["controller"], r["g"]): r[f"{metric}_median"] for r in rows}
+    gs = sorted({r["g"] for r in rows})
+    below = [g for g in gs if med.get((controller, g)) is not None and med.get(("eic", g)) is not None
+             and med[(controller, g)] < med[("eic", g)]]
+    for g in below:
+        if all(h in below for h in gs if h >= g and med.get(("eic", h)) is not None
+               and med.get((controller, h)) is not None):
+            return g
+    return None
+
+
+def _groups(rows: list[dict]) -> dict[tuple, list[dict]]:
+    out: dict[tuple, list[dict]] = {}
+    for r in rows:
+        out.setdefault((r["robot"], r["trajectory"], r["preset"], r["axes"]), []).append(r)
+    return out
+
+
+def plot_gap(rows: list[dict], path: str, title: str = "") -> str:
+    """RMSE (theta and alpha metrics) against g: median line, IQR band, one colour per controller."""
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
+    ctrls = sorted({r["controller"] for r in rows}, key=lambda c: (ORDER.index(c) if c in ORDER else 9, c))
+    for ax, metric in zip(axes, ("theta", "alpha")):
+        for i, c in enumerate(ctrls):
+            pts = sorted((r for r in rows if r["controller"] == c and r[f"{metric}_median"] is not None),
+                         key=lambda r: r["g"])
+            if not pts:
+                continue
+            g = [r["g"] for r in pts]
+            ax.plot(g, [r[f"{metric}_median"] for r in pts], "o-", color=f"C{i}", label=c)
+            ax.fill_between(g, [r[f"{metric}_q25"] for r in pts], [r[f"{metric}_q75"] for r in pts],
+                            color=f"C{i}", alpha=0.2)
+            for r in pts:
+                if r["falls"]:
+                    ax.annotate(f"{r['falls']}/{r['runs']}", (r["g"], r[f"{metric}_median"]), fontsize=7,
+                                color=f"C{i}", textcoords="offset points", xytext=(3, 3))
+        ax.set_xlabel("model gap g (x the vendor gap)")
+        ax.set_ylabel(rows[0][f"{metric}_metric"])
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=8)
+    fig.suptitle(title + " (median, IQR band; falls annotated)", fontsize=9)
+    return _save(fig, path)
+
+
+def _cell(r: dict, metric: str) -> str:
+    if r[f"{metric}_median"] is None:
+        return "—"
+    return f"{r[f'{metric}_median']:.3g} [{r[f'{metric}_q25']:.3g}, {r[f'{metric}_q75']:.3g}]"
+
+
+def mismatch_report(root: str, results: list[dict], figures: bool = True) -> str:
+    """Write ``mismatch.md``, ``mismatch.csv`` (and ``fig_mismatch_*.png``) under ``root``; return the markdown."""
+    rows = gap_rows(results)
+    md = ["\n## Model-gap sweep\n"]
+    for (robot, traj, preset, axes), grp in sorted(_groups(rows).items()):
+        label = f"{robot} / {traj} / {preset}" + (f" + {axes}" if axes else "")
+        md += [f"\n### {label}\n", f"median [IQR] of {grp[0]['theta_metric']} and {grp[0]['alpha_metric']}; "
+               "falls / runs\n", "| controller | g | falls | " + grp[0]["theta_metric"] + " | "
+               + grp[0]["alpha_metric"] + " |", "|---|---|---|---|---|"]
+        md += [f"| {r['controller']} | {r['g']:g} | {r['falls']}/{r['runs']} | {_cell(r, 'theta')} | "
+               f"{_cell(r, 'alpha')} |" for r in grp]
+        for c in sorted({r["controller"] for r in grp} - {"eic"}):
+            g0 = overtake_gap(grp, c)
+            md.append(f"\n{c} below the EIC ({grp[0]['theta_metric']} median) from g = "
+                      f"{'never' if g0 is None else f'{g0:g}'} on.")
+        if figures:
+            name = re.sub(r"[^A-Za-z0-9_.=-]+", "_", f"fig_mismatch_{robot}_{traj}_{axes or preset}.png")
+            plot_gap(grp, os.path.join(root, name), title=label)
+    buf = io.StringIO()
+    if rows:
+        writer = csv.DictWriter(buf, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    text = "\n".join(md) + "\n"
+    atomic_write(os.path.join(root, "mismatch.md"), lambda fh: fh.write(text.encode()))
+    atomic_write(os.path.join(root, "mismatch.csv"), lambda fh: fh.write(buf.getvalue().encode()))
+    return text
