@@ -6,9 +6,9 @@ import torch
 
 gym = pytest.importorskip("gymnasium")
 
-import gpbal.envs  # noqa: E402  (registers the ids)
 from gymnasium.utils.env_checker import check_env  # noqa: E402
 
+import gpbal.envs  # noqa: E402  (registers the ids)
 from gpbal.control.base import Controller, ControlOutput  # noqa: E402
 from gpbal.envs import ENV_IDS, EnvSettings  # noqa: E402
 from gpbal.robots import make_robot  # noqa: E402

@@ -90,7 +90,7 @@ def plot_gap(rows: list[dict], path: str, title: str = "") -> str:
     """RMSE (theta and alpha metrics) against g: median line, IQR band, one colour per controller."""
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
     ctrls = sorted({r["controller"] for r in rows}, key=lambda c: (ORDER.index(c) if c in ORDER else 9, c))
-    for ax, metric in zip(axes, ("theta", "alpha")):
+    for ax, metric in zip(axes, ("theta", "alpha"), strict=True):
         for i, c in enumerate(ctrls):
             pts = sorted((r for r in rows if r["controller"] == c and r[f"{metric}_median"] is not None),
                          key=lambda r: r["g"])

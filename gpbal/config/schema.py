@@ -18,7 +18,6 @@ from omegaconf import MISSING, DictConfig, OmegaConf
 from gpbal.sim.sensors import EncoderSettings
 
 
-
 def _positive(prefix: str, **values: float) -> None:
     for name, value in values.items():
         if value is None or not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):

@@ -26,7 +26,7 @@ from torch import Tensor
 from gpbal.robots import Robot, make_robot
 from gpbal.sim.engine import substeps_for
 from gpbal.sim.integrators import integrate
-from gpbal.trajectories import CompositeSine, Circle, Trajectory
+from gpbal.trajectories import Circle, CompositeSine, Trajectory
 
 #: per-robot defaults: the evaluation's reference and initial spread (conf/trajectory, conf/robot)
 ROBOT_DEFAULTS: dict[str, dict] = {
@@ -100,7 +100,8 @@ class BatchedPlant:
         self.max_steps = int(round(settings.episode_length / settings.dt))
         self.delay_steps = int(round(self.robot.delay_s / settings.dt))
         if abs(self.delay_steps * settings.dt - self.robot.delay_s) > 1e-9:
-            raise ValueError(f"actuation delay {self.robot.delay_s} s is not a whole number of periods dt={settings.dt}")
+            raise ValueError(f"actuation delay {self.robot.delay_s} s is not a whole number of periods "
+                             f"dt={settings.dt}")
         m, x_dim = self.robot.m, self.robot.x_dim
         self.obs_dim = x_dim + 3 * m
         self.s = self.robot.from_x(torch.zeros(num_envs, x_dim, dtype=torch.float64))
