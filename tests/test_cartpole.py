@@ -75,7 +75,7 @@ def test_inverse_alpha_inverts_f_alpha(mismatch):
     v = torch.randn(x.shape[0], 1)
     u = model.inverse_alpha(x, v, x.new_zeros(x.shape[0], 0))
     assert torch.allclose(model.f_alpha(x, u), v, atol=1e-8)
-    assert torch.allclose(model.voltage(x[:, 1], model.force(x[:, 1], u[:, 0])), u[:, 0], atol=1e-10)
+    assert torch.allclose(model.inverse_actuation(x[:, 1], model.actuation(x[:, 1], u[:, 0])), u[:, 0], atol=1e-10)
 
 
 def test_bem_is_the_balance_of_gravity_and_acceleration():

@@ -11,8 +11,8 @@ a cart of lumped mass ``M_eq``::
     H1 = -M_p l_p sin a a_dot^2,   H2 = B_p a_dot - M_p g l_p sin a,   D q_ddot + H = [F, 0]
     F = eta k_g k_t (V_m - k_g k_m x_c_dot / r_mp) / (R_m r_mp) - B_eq x_c_dot - F_c tanh(x_c_dot / w_c)
 
-the same structure as the Furuta pendulum (:mod:`gpbal.robots.furuta`), so the balance manifold has the
-closed form ``tan alpha_e = z_f / g``.
+the Furuta pendulum's structure (:mod:`gpbal.robots.lagrangian`); the balance manifold has the closed form
+``tan alpha_e = z_f / g``.
 
 Parameters (:class:`CartPoleParams` defaults) are Quanser's: ``config_ip02.m`` (motor ``R_m = 2.6``,
 ``k_t = k_m = 7.67e-3``, rotor ``J_m = 3.9e-7``, planetary gearbox ``k_g = 3.71``, pinion ``r_mp = 6.35 mm``,
@@ -42,7 +42,8 @@ from dataclasses import asdict, dataclass
 import torch
 from torch import Tensor
 
-from gpbal.robots.base import DynamicsModel, Robot, StateSpec, robot_parameters
+from gpbal.robots.base import Robot, StateSpec, robot_parameters
+from gpbal.robots.lagrangian import OneInputLagrangian
 
 G = 9.81
 
@@ -98,11 +99,8 @@ CARTPOLE_MISMATCH: dict[str, dict] = {
 _W_C = 0.01  # m/s: speed over which the Coulomb friction's tanh switches sign
 
 
-class CartPoleModel(DynamicsModel):
+class CartPoleModel(OneInputLagrangian):
     """Cart-pole dynamics for one parameter set; batched over ``B``."""
-
-    m = 1
-    n = 1
 
     def __init__(self, params: CartPoleParams) -> None:
         self.p = params
@@ -119,7 +117,7 @@ class CartPoleModel(DynamicsModel):
         H2 = p.B_p * al_d - p.M_p * p.l_p * G * s
         return D1, D2, D3, H1, H2
 
-    def force(self, x_dot: Tensor, V: Tensor) -> Tensor:
+    def actuation(self, x_dot: Tensor, V: Tensor) -> Tensor:
         """Force on the cart from voltage ``V`` (``B``) at cart speed ``x_dot`` (``B``)."""
         p = self.p
         F = p.eta * p.k_g * p.k_t * (V - p.k_g * p.k_m * x_dot / p.r_mp) / (p.R_m * p.r_mp) - p.B_eq * x_dot
@@ -127,50 +125,21 @@ class CartPoleModel(DynamicsModel):
             F = F - p.F_c * torch.tanh(x_dot / _W_C)
         return F
 
-    def voltage(self, x_dot: Tensor, F: Tensor) -> Tensor:
-        """Inverse of :meth:`force`: the voltage that produces ``F`` (``B``)."""
+    def inverse_actuation(self, x_dot: Tensor, F: Tensor) -> Tensor:
+        """Inverse of :meth:`actuation`: the voltage that produces ``F`` (``B``)."""
         p = self.p
         F_m = F + p.B_eq * x_dot
         if p.F_c > 0:
             F_m = F_m + p.F_c * torch.tanh(x_dot / _W_C)
         return F_m * p.R_m * p.r_mp / (p.eta * p.k_g * p.k_t) + p.k_g * p.k_m * x_dot / p.r_mp
 
-    def accelerations(self, x: Tensor, u: Tensor) -> tuple[Tensor, Tensor]:
-        """``(x_c_ddot, alpha_ddot)``, each ``B``, by solving ``D q_ddot = [F - H1, -H2]``."""
-        D1, D2, D3, H1, H2 = self._terms(x)
-        F = self.force(x[:, 1], u[:, 0])
-        det = D1 * D2 - D3**2
-        return (D2 * (F - H1) + D3 * H2) / det, (-D3 * (F - H1) - D1 * H2) / det
-
-    def dynamics(self, s: Tensor, u: Tensor) -> Tensor:
-        x_dd, al_dd = self.accelerations(s, u)
-        return torch.stack([s[:, 1], x_dd, s[:, 3], al_dd], dim=1)
-
-    def f_theta(self, x: Tensor, u: Tensor) -> Tensor:
-        return self.accelerations(x, u)[0].unsqueeze(1)
-
-    def f_alpha(self, x: Tensor, u: Tensor) -> Tensor:
-        return self.accelerations(x, u)[1].unsqueeze(1)
-
-    def inverse_alpha(self, x: Tensor, v: Tensor, u_f: Tensor) -> Tensor:
-        # Second row: alpha_ddot = (-D3 (F - H1) - D1 H2) / det  =>  F = H1 - (det v + D1 H2) / D3 (D3 > 0 for
-        # |alpha| < pi / 2, inside the fall test).
-        D1, D2, D3, H1, H2 = self._terms(x)
-        F = H1 - ((D1 * D2 - D3**2) * v[:, 0] + D1 * H2) / D3
-        return self.voltage(x[:, 1], F).unsqueeze(1)
-
     def bem(self, x: Tensor, z_f: Tensor) -> tuple[Tensor, Tensor]:
         """``D3(alpha) z_f + H2(alpha, alpha_dot = 0) = 0``: ``tan alpha_e = z_f / g`` (exact, no iteration)."""
         return torch.atan(z_f / G), z_f.new_zeros(z_f.shape[0], 0)
 
-    def energy(self, x: Tensor) -> Tensor:
-        """Total mechanical energy (``B``), potential zero at the pivot's height; conserved when damping,
-        back-EMF and input vanish (the conservation test)."""
-        p = self.p
-        x_d, al, al_d = x[:, 1], x[:, 2], x[:, 3]
-        D1, D2, D3, _, _ = self._terms(x)
-        kinetic = 0.5 * (D1 * x_d**2 + 2 * D3 * x_d * al_d + D2 * al_d**2)
-        return kinetic + p.M_p * G * p.l_p * torch.cos(al)
+    def potential(self, x: Tensor) -> Tensor:
+        """Potential energy (``B``), zero at the pivot's height."""
+        return self.p.M_p * G * self.p.l_p * torch.cos(x[:, 2])
 
 
 class CartPole(Robot):

@@ -20,7 +20,8 @@ from dataclasses import asdict, dataclass
 import torch
 from torch import Tensor
 
-from gpbal.robots.base import DynamicsModel, Robot, StateSpec, robot_parameters
+from gpbal.robots.base import Robot, StateSpec, robot_parameters
+from gpbal.robots.lagrangian import OneInputLagrangian
 
 G = 9.81
 
@@ -69,11 +70,8 @@ FURUTA_MISMATCH: dict[str, dict] = {
 }
 
 
-class FurutaModel(DynamicsModel):
+class FurutaModel(OneInputLagrangian):
     """Furuta pendulum dynamics for one parameter set; batched over ``B``."""
-
-    m = 1
-    n = 1
 
     def __init__(self, params: FurutaParams) -> None:
         self.p = params
@@ -90,7 +88,7 @@ class FurutaModel(DynamicsModel):
         H2 = -0.25 * p.m_p * p.l_p**2 * c * s * th_d**2 + p.d_p * al_d - 0.5 * p.m_p * p.l_p * G * s
         return D1, D2, D3, H1, H2
 
-    def torque(self, theta_dot: Tensor, V: Tensor) -> Tensor:
+    def actuation(self, theta_dot: Tensor, V: Tensor) -> Tensor:
         """Base torque from voltage ``V`` (``B``) at base speed ``theta_dot`` (``B``)."""
         p = self.p
         tau = p.eta * p.k_g * p.k_t * (V - p.k_g * p.k_m * theta_dot) / p.R_m - p.B_eq * theta_dot
@@ -98,39 +96,13 @@ class FurutaModel(DynamicsModel):
             tau = tau - p.tau_c * torch.tanh(theta_dot / 0.05)
         return tau
 
-    def voltage(self, theta_dot: Tensor, tau: Tensor) -> Tensor:
-        """Inverse of :meth:`torque`: the voltage that produces ``tau`` (``B``)."""
+    def inverse_actuation(self, theta_dot: Tensor, tau: Tensor) -> Tensor:
+        """Inverse of :meth:`actuation`: the voltage that produces ``tau`` (``B``)."""
         p = self.p
         tau_m = tau + p.B_eq * theta_dot
         if p.tau_c > 0:
             tau_m = tau_m + p.tau_c * torch.tanh(theta_dot / 0.05)
         return tau_m * p.R_m / (p.eta * p.k_g * p.k_t) + p.k_g * p.k_m * theta_dot
-
-    def accelerations(self, x: Tensor, u: Tensor) -> tuple[Tensor, Tensor]:
-        """``(theta_ddot, alpha_ddot)``, each ``B``, by solving ``D q_ddot = [tau - H1, -H2]``."""
-        D1, D2, D3, H1, H2 = self._terms(x)
-        tau = self.torque(x[:, 1], u[:, 0])
-        det = D1 * D2 - D3**2
-        th_dd = (D2 * (tau - H1) + D3 * H2) / det
-        al_dd = (-D3 * (tau - H1) - D1 * H2) / det
-        return th_dd, al_dd
-
-    def dynamics(self, s: Tensor, u: Tensor) -> Tensor:
-        th_dd, al_dd = self.accelerations(s, u)
-        return torch.stack([s[:, 1], th_dd, s[:, 3], al_dd], dim=1)
-
-    def f_theta(self, x: Tensor, u: Tensor) -> Tensor:
-        return self.accelerations(x, u)[0].unsqueeze(1)
-
-    def f_alpha(self, x: Tensor, u: Tensor) -> Tensor:
-        return self.accelerations(x, u)[1].unsqueeze(1)
-
-    def inverse_alpha(self, x: Tensor, v: Tensor, u_f: Tensor) -> Tensor:
-        # From the second row: alpha_ddot = (-D3 (tau - H1) - D1 H2) / det  =>  tau = H1 - (det v + D1 H2) / D3.
-        D1, D2, D3, H1, H2 = self._terms(x)
-        det = D1 * D2 - D3**2
-        tau = H1 - (det * v[:, 0] + D1 * H2) / D3
-        return self.voltage(x[:, 1], tau).unsqueeze(1)
 
     def bem(self, x: Tensor, z_f: Tensor) -> tuple[Tensor, Tensor]:
         """Root of ``D3(alpha) z_f + H2(alpha, alpha_dot = 0, theta_dot) = 0`` near upright (Newton).
@@ -147,15 +119,9 @@ class FurutaModel(DynamicsModel):
             a = (a - g / dg).clamp(-1.2, 1.2)
         return a.unsqueeze(1), z_f.new_zeros(z_f.shape[0], 0)
 
-    def energy(self, x: Tensor) -> Tensor:
-        """Total mechanical energy (``B``); the potential is zero with the pendulum horizontal. Conserved when
-        damping, back-EMF and input vanish (the conservation test)."""
-        p = self.p
-        th_d, al, al_d = x[:, 1], x[:, 2], x[:, 3]
-        D1, D2, D3, _, _ = self._terms(x)
-        kinetic = 0.5 * (D1 * th_d**2 + 2 * D3 * th_d * al_d + D2 * al_d**2)
-        potential = 0.5 * p.m_p * p.l_p * G * torch.cos(al)
-        return kinetic + potential
+    def potential(self, x: Tensor) -> Tensor:
+        """Potential energy (``B``), zero with the pendulum horizontal."""
+        return 0.5 * self.p.m_p * self.p.l_p * G * torch.cos(x[:, 2])
 
 
 class Furuta(Robot):
