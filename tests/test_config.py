@@ -175,3 +175,21 @@ def test_solver_group_defaults_per_robot_and_overrides_on_any_robot(robot, defau
     assert solver("controller=gpmpc_gn") == ("gauss_newton", 1)
     assert solver("controller=gpmpc_gn", "controller/solver=lbfgs") == ("lbfgs", 15)
     assert solver("controller=oracle") == ("lbfgs", 15)
+
+
+def test_hardware_sensor_preset_composes(cfg_of):
+    from gpbal.config.schema import validate
+
+    obj = validate(cfg_of("evaluate", ["sim=hardware", "logger=none"]))
+    assert obj.sim.sensor == "encoder" and obj.sim.encoder.rate == 1000.0 and obj.sim.encoder.quantize
+    with pytest.raises(ValueError, match="sim.encoder.rate"):
+        validate(cfg_of("evaluate", ["sim=hardware", "sim.encoder.rate=300", "logger=none"]))
+    with pytest.raises(ValueError, match="sim.encoder.rate"):
+        validate(cfg_of("evaluate", ["sim.encoder.rate=-1", "logger=none"]))
+
+
+def test_mismatch_experiment_composes_with_a_gap(cfg_of):
+    obj = validate(cfg_of("evaluate", ["experiment=mismatch", "robot.gap=0.5", "controller=gpmpc_gn",
+                                       "+robot.plant.tau_c=0.01", "logger=none"]))
+    assert obj.robot.mismatch == "vendor_gap" and obj.robot.gap == 0.5 and obj.robot.plant == {"tau_c": 0.01}
+    assert obj.eval.n_runs == 32 and obj.eval.seeds == [0, 1]

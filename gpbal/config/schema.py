@@ -18,7 +18,8 @@ from typing import Any
 from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING, DictConfig, OmegaConf
 
-ROBOTS = ("furuta", "bikebot")
+from gpbal.sim.sensors import EncoderSettings
+
 #: sane ranges checked before any work (a value outside is almost surely a typo or a unit slip)
 MAX_CONTROL_PERIOD = 0.1  # s: the balance loops need >= 10 Hz (paper: 50 Hz)
 MAX_HORIZON = 500  # MPC steps (paper: 27); the solve time grows with H, 1e5 steps never finishes
@@ -77,8 +78,15 @@ class RobotConfig:
     #: GP input columns (names from the dataset); the paper feeds all of theta, the default drops what the
     #: physics ignores (DESIGN.md §4)
     gp_inputs: list[str] = field(default_factory=list)
+    #: scale of the mismatch preset's departure from the nominal model (1: the preset; 0: the nominal plant;
+    #: null: the preset, unlabelled)
+    gap: float | None = None
+    #: plant-only parameter overrides applied after the scaling (plus ``delay_s``), e.g. {tau_c: 0.01}
+    plant: dict[str, float] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
+        from gpbal.robots import ROBOTS  # the registry is the one list of robots
+
         if self.name not in ROBOTS:
             raise ValueError(f"robot.name={self.name!r} unknown; choose from {list(ROBOTS)}")
         if any((not math.isfinite(s)) or s < 0 for s in self.x0_std):
@@ -142,6 +150,8 @@ class SimConfig:
     dt: float = 0.02  # control period (paper: 50 Hz)
     plant_dt: float = 0.001  # RK4 step (>= 1 kHz)
     sensor: str = "ideal"  # ideal | encoder
+    #: the encoder pipeline: quantisation, white noise (own seed), velocity filter and its rate
+    encoder: EncoderSettings = field(default_factory=EncoderSettings)
 
     def __post_init__(self) -> None:
         _positive("sim", dt=self.dt, plant_dt=self.plant_dt)
@@ -152,6 +162,11 @@ class SimConfig:
             raise ValueError(f"sim.dt={self.dt} is not a whole multiple of sim.plant_dt={self.plant_dt}")
         if self.sensor not in ("ideal", "encoder"):
             raise ValueError(f"sim.sensor={self.sensor!r} unknown; choose 'ideal' or 'encoder'")
+        if self.encoder.rate is not None:
+            ratio = 1.0 / (self.encoder.rate * self.plant_dt)
+            if ratio < 1 - 1e-9 or abs(ratio - round(ratio)) > 1e-9 * ratio:
+                raise ValueError(f"sim.encoder.rate={self.encoder.rate} Hz: its period is not a whole multiple "
+                                 f"of sim.plant_dt={self.plant_dt}")
 
 
 @dataclass
