@@ -165,8 +165,8 @@ TRENDS = [("N", "steady_rmse_theta"), ("N", "steady_rmse_alpha"), ("N", "e_ss"),
           ("gp_bound_path_alpha", "steady_rmse_theta"), ("gp_bound_path_theta", "steady_rmse_theta"),
           ("gp_std_path_alpha", "steady_rmse_theta"), ("gp_std_path_theta", "steady_rmse_theta"),
           ("bound_gp_part", "steady_rmse_theta"), ("gp_error_path_theta", "steady_rmse_theta"),
-          ("gp_error_path_alpha", "steady_rmse_alpha"), ("gp_bound_path_alpha", "e_ss"), ("gp_bound_path_theta", "e_ss"),
-          ("bound_gp_part", "e_ss")]
+          ("gp_error_path_alpha", "steady_rmse_alpha"), ("gp_bound_path_alpha", "e_ss"),
+          ("gp_bound_path_theta", "e_ss"), ("bound_gp_part", "e_ss")]
 
 
 def learning_trends(c: Curves, n_boot: int = 2000, seed: int = 0, level: float = 0.95) -> list[dict]:
