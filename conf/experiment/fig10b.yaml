@@ -29,4 +29,4 @@ hydra:
   sweeper:
     params:
       controller.mpc.nu_horizon: step,sum
-      controller.mpc.nu: 0.0,1.0e3,1.0e4,3.0e4,1.0e5,3.0e5,1.0e6,3.0e6
+      controller.mpc.nu: 0.0,1.0e3,1.0e4,3.0e4,1.0e5,3.0e5,1.0e6,3.0e6,1.0e7,3.0e7,1.0e8
