@@ -206,3 +206,22 @@ def test_restarts_keep_the_best_start_and_name_the_mode() -> None:
     assert len({tuple(r["lengthscale_std"][0]) for r in gp.restarts}) == 3  # distinct starts
     with pytest.raises(ValueError, match="restart_lengthscale_range"):
         GPFitSettings(restart_lengthscale_range=(3.0, 1.0))
+
+
+def test_a_start_that_cannot_be_factorised_is_recorded_and_skipped(monkeypatch) -> None:
+    """A random restart whose kernel fails at every jitter does not end the fit: it is kept in ``restarts`` with
+    its error, and the best of the other starts is continued."""
+    import gpbal.gp.fit as fit_module
+
+    real = fit_module._fit_module
+
+    def failing_second_start(*args, **kwargs):
+        if str(args[6]).endswith("[start 1]"):
+            raise RuntimeError("Cholesky of K + sigma^2 I failed with every jitter tried")
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(fit_module, "_fit_module", failing_second_start)
+    x, y = known_function(80, seed=4)
+    gp = fit_gp(x, y, ["a", "b", "c"], ["f"], GPFitSettings(progress_bar=False, restarts=3, restart_epochs=2))
+    assert gp.restarts[1]["neg_mll"] is None and "Cholesky" in gp.restarts[1]["error"]
+    assert gp.restarts[0]["neg_mll"] is not None and gp.restarts[2]["neg_mll"] is not None

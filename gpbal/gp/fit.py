@@ -211,7 +211,7 @@ def fit_gp(
         torch.set_num_threads(settings.num_threads)
     try:
         starts = _screen_starts(xt, yt, x_t, y_t, settings, logger, name) if settings.restarts > 1 else []
-        best = min(starts, key=lambda s: s["neg_mll"]) if starts else None
+        best = min((s for s in starts if s["_state"] is not None), key=lambda s: s["neg_mll"]) if starts else None
         module = _fit_module(xt, yt, x_t, y_t, settings, logger, name, state=best and best.pop("_state"))
     finally:
         torch.set_num_threads(threads)
@@ -231,7 +231,10 @@ def fit_gp(
 def _screen_starts(xt: Tensor, yt: Tensor, x_t: Standardizer, y_t: Standardizer, settings: GPFitSettings,
                    logger: Any, name: str) -> list[dict]:
     """Run every start for ``restart_epochs`` L-BFGS epochs; per start its marginal likelihood, lengthscales and
-    final state (``_state``, for the continuation of the best)."""
+    final state (``_state``, for the continuation of the best).
+
+    A random start whose kernel cannot be factorised at any jitter (seen once in 96 fits at N = 1600) is recorded
+    with its error and ``neg_mll = None`` and skipped; start 0, the default initialisation, must succeed."""
     short = dataclasses.replace(settings, optimizer="lbfgs", lbfgs_max_iter=settings.restart_epochs)
     gen = torch.Generator().manual_seed(settings.seed)
     lo, hi = (math.log(v) for v in settings.restart_lengthscale_range)
@@ -239,7 +242,14 @@ def _screen_starts(xt: Tensor, yt: Tensor, x_t: Standardizer, y_t: Standardizer,
     out = []
     for r in range(settings.restarts):
         init = None if r == 0 else torch.exp(lo + (hi - lo) * torch.rand(p, 1, d, generator=gen, dtype=xt.dtype))
-        module = _fit_module(xt, yt, x_t, y_t, short, logger, f"{name}[start {r}]", lengthscale=init)
+        try:
+            module = _fit_module(xt, yt, x_t, y_t, short, logger, f"{name}[start {r}]", lengthscale=init)
+        except RuntimeError as err:
+            if r == 0:
+                raise
+            out.append({"start": r, "neg_mll": None, "error": str(err)[:200],
+                        "lengthscale_std": init.reshape(p, d).tolist(), "_state": None})
+            continue
         ls = module.model.lengthscale.detach()  # the last parameters the short run reached
         out.append({"start": r, "neg_mll": float(module.best_loss),
                     "lengthscale_std": ls.tolist(), "_state": module.best_state})
