@@ -10,12 +10,11 @@ import torch
 from torch import Tensor
 
 from gpbal.control.eic import EICController
-from gpbal.robots.bikebot import BIKEBOT_MISMATCH, EIC_GAINS, Bikebot, BikebotModel, BikebotParams, G
+from gpbal.robots.bikebot import BIKEBOT_MISMATCH, Bikebot, BikebotModel, BikebotParams, G
 from gpbal.sim.engine import Rollout, simulate
 from gpbal.sim.integrators import integrate, rk4_step
 from gpbal.trajectories import Circle, Sinusoid, StraightLine, Trajectory
 
-BIKE_GAINS = EIC_GAINS
 
 
 def random_x(B: int, gen: torch.Generator, speed: tuple[float, float] = (0.5, 4.0)) -> Tensor:
@@ -251,7 +250,7 @@ def test_eic_tracks_without_falling(name, mismatch):
     robot = Bikebot(mismatch)
     s0 = initial_states(robot, traj, 8, seed=0)
     ro = simulate(
-        robot, EICController(**BIKE_GAINS), traj, s0, duration, dt=0.02, plant_dt=0.001, progress=False
+        robot, EICController(), traj, s0, duration, dt=0.02, plant_dt=0.001, progress=False
     )
     assert not ro.failed.any()
     pos, roll = rmse(ro)
@@ -273,7 +272,7 @@ def test_eic_larger_perturbations_long_runs(name, mismatch):
     traj, _ = TRAJS[name]
     robot = Bikebot(mismatch)
     s0 = initial_states(robot, traj, 16, seed=1, pos=0.3, head_deg=5.0, roll_deg=3.0)
-    ro = simulate(robot, EICController(**BIKE_GAINS), traj, s0, 20.0, dt=0.02, plant_dt=0.001, progress=False)
+    ro = simulate(robot, EICController(), traj, s0, 20.0, dt=0.02, plant_dt=0.001, progress=False)
     assert not ro.failed.any()
     if name == "circle":
         steady = ro.state[:, ro.t >= 15.0, 4].mean()

@@ -1,9 +1,4 @@
-# EIC baseline (Getz) on the robot's nominal model; gains per robot in conf/robot/*.yaml.
+# EIC baseline (Getz) on the robot's nominal model; its gains are the robot's own (Robot.eic_gains), any of
+# k0, k1, k_p, k_d, eps set here replaces them, e.g. controller.eps=0.2.
 defaults:
   - eic_schema
-k0: ${robot.eic_gains.k0}
-k1: ${robot.eic_gains.k1}
-k_p: ${robot.eic_gains.k_p}
-k_d: ${robot.eic_gains.k_d}
-eps: ${robot.eic_gains.eps}
-feedforward: true

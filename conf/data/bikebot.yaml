@@ -27,7 +27,6 @@ collector:
   dither_frequencies: [[13.0, 23.0], [3.0, 7.0]]  # rad/s
   dither_scale: [0, 0, 0, 0, 0, 0, 0, 1, 1, 1, 1, 1, 1, 1]
   x0_std: [0.1, 0.1, 0.05, 0.05, 0.02, 0.02]
-  eic: ${robot.eic_gains}
   log_dt: 0.01
   quantize: true    # measured through the robot's sensor resolution (0.1 mm, 0.2 mrad)
 seed: 0

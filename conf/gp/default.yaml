@@ -1,4 +1,6 @@
 # Exact GPs with ARD SE kernels, hyper-parameters by maximising the marginal likelihood (gpbal/gp).
+# The values are GPFitSettings' own defaults, listed so they can be overridden (gp.fit.patience=20);
+# gp.frame (null: the robot's own, heading on the bikebot) is GPConfig's.
 defaults:
   - gp_schema
 fit:                      # GPFitSettings (gpbal/gp/settings.py); an unknown key fails naming it
@@ -7,5 +9,4 @@ fit:                      # GPFitSettings (gpbal/gp/settings.py); an unknown key
   patience: 10
   seed: 0
   progress_bar: true
-  num_threads: 1          # small ops are 10-25x slower with 2 threads on a loaded 2-core machine
-frame: none               # none | heading (the bikebot's rotation symmetry, DESIGN.md §4)
+  num_threads: 1          # the fit's ops are small: extra threads only wait on each other

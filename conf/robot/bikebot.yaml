@@ -5,9 +5,6 @@ name: bikebot
 mismatch: none          # none | vendor_gap
 params: {}
 x0_std: [0.1, 0.1, 0.05, 0.05, 0.02, 0.02]   # X, Y, X_dot, Y_dot, phi, phi_dot
-# Tuned in gpbal/robots/bikebot.py (EIC_GAINS): outer poles below the roll loop's non-minimum-phase zero
-# (~3.9 rad/s); eps = 0.25 keeps the steering out of saturation.
-eic_gains: {k0: 0.5, k1: 1.0, k_p: 4.0, k_d: 6.0, eps: 0.25}
 # Invariant to (X, Y) (DESIGN.md §4); the paper's full set adds X, Y.
 gp_inputs: [X_dot, Y_dot, phi, phi_dot, phi_ddot, v_dot]
 mpc:

@@ -25,18 +25,6 @@ def _positive(prefix: str, **values: float) -> None:
 
 
 @dataclass
-class EICGains:
-    k0: float = 4.0
-    k1: float = 4.0
-    k_p: float = 5.0
-    k_d: float = 5.0
-    eps: float = 0.1
-
-    def __post_init__(self) -> None:
-        _positive("robot.eic_gains", k0=self.k0, k1=self.k1, k_p=self.k_p, k_d=self.k_d, eps=self.eps)
-
-
-@dataclass
 class MPCWeights:
     """Per-robot MPC weights (diagonals), interpolated into the controller config."""
 
@@ -62,7 +50,6 @@ class RobotConfig:
     params: dict[str, float] = field(default_factory=dict)
     #: std of the initial-condition perturbation in paper coordinates (2m+2n), about the reference at t = 0
     x0_std: list[float] = MISSING
-    eic_gains: EICGains = field(default_factory=EICGains)
     mpc: MPCWeights = field(default_factory=MPCWeights)
     #: GP input columns (names from the dataset); the paper feeds all of theta, the default drops what the
     #: physics ignores (DESIGN.md §4)
@@ -77,19 +64,22 @@ class RobotConfig:
 
 @dataclass
 class EICConfig:
+    """:class:`~gpbal.control.eic.EICController`'s arguments; a gain left null is the robot's own
+    (``Robot.eic_gains``), so the gains have one source, the robot class."""
+
     _target_: str = "gpbal.control.eic.EICController"
     name: str = "eic"
-    k0: float = 4.0
-    k1: float = 4.0
-    k_p: float = 5.0
-    k_d: float = 5.0
-    eps: float = 0.1
+    k0: float | None = None
+    k1: float | None = None
+    k_p: float | None = None
+    k_d: float | None = None
+    eps: float | None = None
     feedforward: bool = True
     fd_step: float = 0.01
 
     def __post_init__(self) -> None:
-        _positive("controller", k0=self.k0, k1=self.k1, k_p=self.k_p, k_d=self.k_d, eps=self.eps,
-                  fd_step=self.fd_step)
+        gains = {k: getattr(self, k) for k in ("k0", "k1", "k_p", "k_d", "eps") if getattr(self, k) is not None}
+        _positive("controller", fd_step=self.fd_step, **gains)
 
 
 @dataclass
@@ -116,7 +106,7 @@ class LearningConfig:
     robust: RobustConfig = field(default_factory=RobustConfig)
     #: GP variance on the control path: exact (Cholesky solve, N^2 per query) or lowrank (top eigenpairs of K,
     #: rank chosen so the relative error stays below variance_tol on the data region)
-    variance: str = "exact"
+    variance: str = "lowrank"
     variance_tol: float = 1e-3
 
     def __post_init__(self) -> None:
@@ -216,12 +206,13 @@ class LoggerConfig:
 class GPConfig:
     #: GPFitSettings fields (validated by GPFitSettings.from_dict, which names an unknown key)
     fit: dict[str, Any] = field(default_factory=dict)
-    frame: str = "none"
+    #: symmetry frame of the GPs; null: the robot's own (``Robot.gp_frame``: heading on the bikebot)
+    frame: str | None = None
 
     def __post_init__(self) -> None:
         from gpbal.gp.settings import GPFitSettings
 
-        if self.frame not in ("none", "heading"):
+        if self.frame not in (None, "none", "heading"):
             raise ValueError(f"gp.frame={self.frame!r} unknown; choose 'none' or 'heading'")
         try:
             GPFitSettings.from_dict(dict(self.fit))

@@ -15,16 +15,21 @@ Nothing here is robot-specific; the robot supplies the nominal model.
 
 from __future__ import annotations
 
+import dataclasses
+
 import torch
 from torch import Tensor
 
 from gpbal.control.base import Controller, ControlOutput
-from gpbal.robots.base import DynamicsModel, Robot
+from gpbal.robots.base import DynamicsModel, EICGains, Robot
 from gpbal.trajectories import Trajectory
 
 
 class EICController(Controller):
     """Getz's external/internal convertible controller on a nominal model.
+
+    A gain left ``None`` takes the robot's own value (:attr:`Robot.eic_gains <gpbal.robots.base.Robot>`) at
+    :meth:`reset`, so ``EICController()`` is the tuned baseline on every robot.
 
     Args:
         k0, k1: external tracking gains (position, velocity), ``k0, k1 > 0``.
@@ -36,25 +41,32 @@ class EICController(Controller):
 
     def __init__(
         self,
-        k0: float = 4.0,
-        k1: float = 4.0,
-        k_p: float = 5.0,
-        k_d: float = 5.0,
-        eps: float = 0.1,
+        k0: float | None = None,
+        k1: float | None = None,
+        k_p: float | None = None,
+        k_d: float | None = None,
+        eps: float | None = None,
         feedforward: bool = True,
         fd_step: float = 0.01,
         model: DynamicsModel | None = None,
     ) -> None:
-        for name, val in (("k0", k0), ("k1", k1), ("k_p", k_p), ("k_d", k_d), ("eps", eps), ("fd_step", fd_step)):
-            if not val > 0:
-                raise ValueError(f"controller.{name} must be > 0, got {val}")
-        self.k0, self.k1, self.k_p, self.k_d, self.eps = k0, k1, k_p, k_d, eps
+        self.overrides = {k: v for k, v in (("k0", k0), ("k1", k1), ("k_p", k_p), ("k_d", k_d), ("eps", eps))
+                          if v is not None}
+        dataclasses.replace(EICGains(), **self.overrides)  # a bad gain fails here, before any simulation
+        if not fd_step > 0:
+            raise ValueError(f"controller.fd_step must be > 0, got {fd_step}")
         self.feedforward = feedforward
         self.fd_step = fd_step
         self._model_override = model
 
+    def gains_for(self, robot: Robot) -> EICGains:
+        """The gains this controller runs on ``robot``: the robot's, with the ones given here replacing them."""
+        return dataclasses.replace(robot.eic_gains, **self.overrides)
+
     def reset(self, robot: Robot, trajectory: Trajectory, y0: Tensor, dt: float) -> None:
         self.robot = robot
+        g = self.gains_for(robot)
+        self.k0, self.k1, self.k_p, self.k_d, self.eps = g.k0, g.k1, g.k_p, g.k_d, g.eps
         self.model = self._model_override or robot.nominal
         self.trajectory = trajectory
 

@@ -176,7 +176,7 @@ class TrackingTrialsCollector:
             starts at a random instant of it.
         dither_scale: the dither's scale per trial (one value or one per trial; 0 leaves a trial undithered).
         x0_std: perturbation of the initial state in paper coordinates (``2m+2n``).
-        eic: EIC gains (k0, k1, k_p, k_d, eps).
+        eic: EIC gains (any of k0, k1, k_p, k_d, eps) replacing the robot's own ``robot.eic_gains``.
         quantize: measure positions through the robot's sensor resolution.
         position_noise_std: white noise on the measured positions, as :class:`OpenLoopCollector`.
         diff_half_width: derivative stencil half width; the bikebot's slow roll (~4 rad/s) allows 10 samples

@@ -37,8 +37,8 @@ class GPFitSettings:
         jitter: escalating Cholesky jitters tried after GPyTorch's default fails.
         progress_bar: show Lightning's progress bar.
         num_threads: torch intra-op threads during the fit (restored afterwards); None leaves torch's
-            setting. On this shared 2-core machine under load, 1 thread fitted N = 50 in 0.3 s against
-            8 s with 2 (every small op waits for a descheduled OpenMP thread).
+            setting. The fit's ops are small: on 2 busy cores 1 thread fitted N = 50 in 0.3 s against 8 s
+            with 2 (every small op waits for a descheduled OpenMP thread).
     """
 
     optimizer: str = "lbfgs"
@@ -56,7 +56,7 @@ class GPFitSettings:
     noise_lower_bound: float = 1e-6
     jitter: tuple[float, ...] = (1e-6, 1e-4, 1e-2)
     progress_bar: bool = True
-    num_threads: int | None = None
+    num_threads: int | None = 1
 
     def __post_init__(self) -> None:
         if self.optimizer not in _OPTIMIZERS:

@@ -29,8 +29,15 @@ def build(node: DictConfig, where: str, **kwargs: Any) -> Any:
 
 
 def build_robot(cfg: DictConfig) -> Robot:
-    """The robot of ``cfg.robot`` (name, mismatch preset, nominal-parameter overrides)."""
-    return make_robot(cfg.robot.name, cfg.robot.mismatch, OmegaConf.to_container(cfg.robot.params))
+    """The robot of ``cfg.robot`` (name, mismatch preset, nominal-parameter overrides).
+
+    A null ``gp.frame`` is set to the robot's own frame here, so the checkpoint config and the GP cache key
+    record the frame the GPs are actually learned in.
+    """
+    robot = make_robot(cfg.robot.name, cfg.robot.mismatch, OmegaConf.to_container(cfg.robot.params))
+    if cfg.get("gp") is not None and cfg.gp.frame is None:
+        cfg.gp.frame = robot.gp_frame
+    return robot
 
 
 def build_tracker(cfg: DictConfig, out_dir: str, job_type: str) -> Tracker:

@@ -105,6 +105,28 @@ class InputFrame(abc.ABC):
         """World targets ``... x m`` -> frame targets (used to build the training set)."""
 
 
+@dataclass
+class EICGains:
+    """Gains of the EIC baseline (Getz, paper Section II-B); the defaults are the paper's Furuta gains.
+
+    Attributes:
+        k0, k1: external tracking gains on ``e_theta1``, ``e_theta2`` (``z_f = theta_1d_ddot - k1 e_2 - k0 e_1``).
+        k_p, k_d, eps: internal high-gain PD, ``v = w - (k_d/eps) e_alpha2 - (k_p/eps^2) e_alpha1``.
+    """
+
+    k0: float = 4.0
+    k1: float = 4.0
+    k_p: float = 5.0
+    k_d: float = 5.0
+    eps: float = 0.1
+
+    def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise ValueError(f"controller.{f.name} must be a finite number > 0, got {value!r}")
+
+
 @dataclass(frozen=True)
 class StateSpec:
     """Names of the paper-coordinate columns; used for datasets, plots and GP input selection."""
@@ -154,6 +176,8 @@ class Robot(abc.ABC):
         delay_s: actuation delay in seconds (part of the mismatch preset); the engine rounds it to control periods.
         theta_metric, alpha_metric: ``(name, scale)`` of the reported RMSE of ``||e_theta1||`` and ``||e_alpha1||``
             (the scale converts SI to the reported unit, e.g. degrees).
+        eic_gains: the EIC baseline's gains for this robot (an :class:`EICController` without gains uses them).
+        gp_frame: the symmetry frame its GPs are learned in by default (:meth:`input_frame`; ``"none"``: world).
     """
 
     name: str
@@ -169,6 +193,8 @@ class Robot(abc.ABC):
     delay_s: float = 0.0
     theta_metric: tuple[str, float] = ("rmse_theta", 1.0)
     alpha_metric: tuple[str, float] = ("rmse_alpha_deg", 180.0 / math.pi)
+    eic_gains: EICGains = EICGains()
+    gp_frame: str = "none"
 
     @property
     def x_dim(self) -> int:

@@ -49,7 +49,7 @@ from dataclasses import asdict, dataclass
 import torch
 from torch import Tensor
 
-from gpbal.robots.base import DynamicsModel, InputFrame, Robot, StateSpec, robot_parameters
+from gpbal.robots.base import DynamicsModel, EICGains, InputFrame, Robot, StateSpec, robot_parameters
 
 G = 9.81
 
@@ -126,7 +126,7 @@ BIKEBOT_MISMATCH: dict[str, dict] = {
 
 
 #: EIC baseline gains for this bikebot (module docstring: why these).
-EIC_GAINS: dict[str, float] = {"k0": 0.5, "k1": 1.0, "k_p": 4.0, "k_d": 6.0, "eps": 0.25}
+EIC_GAINS = EICGains(k0=0.5, k1=1.0, k_p=4.0, k_d=6.0, eps=0.25)
 
 
 class BikebotModel(DynamicsModel):
@@ -261,6 +261,9 @@ class Bikebot(Robot):
     alpha_metric = ("rmse_roll_deg", 180.0 / math.pi)
     m = 2
     n = 1
+    eic_gains = EIC_GAINS
+    #: learned in the heading frame, where the circle's headings are not an extrapolation (docs/design.md)
+    gp_frame = "heading"
 
     def __init__(self, mismatch: str = "none", params: dict | None = None) -> None:
         nominal, plant, self.delay_s = robot_parameters(BikebotParams, params, mismatch, BIKEBOT_MISMATCH, "bikebot")
