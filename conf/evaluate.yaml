@@ -8,6 +8,7 @@ defaults:
   - sim: default
   - gp: default
   - logger: wandb
+  - paths: default
   - _self_
   - experiment: null   # experiment=table1 | table2: a sweep preset, merged last (@package _global_)
 
@@ -17,11 +18,12 @@ seed: 0
 
 hydra:
   run:
-    dir: outputs/evaluate/${robot.name}/${now:%Y-%m-%d_%H-%M-%S}
+    dir: ${paths.log_dir}/evaluate/${robot.name}/${now:%Y-%m-%d_%H-%M-%S}
   sweep:
-    dir: multirun/${oc.select:experiment,evaluate}/${now:%Y-%m-%d_%H-%M-%S}
+    dir: ${paths.sweep_dir}/${oc.select:experiment,evaluate}/${now:%Y-%m-%d_%H-%M-%S}
     subdir: ${hydra.job.num}_${hydra.job.override_dirname}
   job:
+    name: evaluate
     chdir: false
     config:
       override_dirname:

@@ -6,6 +6,7 @@ defaults:
   - sim: default
   - gp: default
   - logger: wandb
+  - paths: default
   - _self_
 
 experiment: null
@@ -13,9 +14,10 @@ seed: 0
 
 hydra:
   run:
-    dir: outputs/train/${robot.name}/${now:%Y-%m-%d_%H-%M-%S}
+    dir: ${paths.log_dir}/train/${robot.name}/${now:%Y-%m-%d_%H-%M-%S}
   sweep:
-    dir: multirun/train/${now:%Y-%m-%d_%H-%M-%S}
+    dir: ${paths.sweep_dir}/train/${now:%Y-%m-%d_%H-%M-%S}
     subdir: ${hydra.job.num}_${hydra.job.override_dirname}
   job:
+    name: train
     chdir: false

@@ -61,7 +61,7 @@ def test_train_checkpoint_evaluate_roundtrip(cfg_of, tmp_path):
 
 def test_evaluate_without_checkpoint_trains_once_and_caches(cfg_of, tmp_path):
     small = ["data.n_train=100", "data.n_test=50", "data.collector.n_swings=20", "gp.fit.progress_bar=false",
-             f"cache_dir={tmp_path / 'cache'}"]
+             f"paths.cache_dir={tmp_path / 'cache'}"]
     run_evaluate(cfg_of("evaluate", ["controller=gpmpc", *small, *FAST]), str(tmp_path / "a"))
     (entry,) = os.listdir(tmp_path / "cache")
     stamp = os.path.getmtime(tmp_path / "cache" / entry / "gp.ckpt")
@@ -119,7 +119,7 @@ def test_gp_control_beats_eic_on_the_vendor_gap_plant(cfg_of, tmp_path):
     """The paper's claim in miniature (Table I): learned from the real plant's open-loop data, GP control
     tracks and balances better than the EIC on the vendor model."""
     common = ["robot.mismatch=vendor_gap", "eval.n_runs=2", "eval.duration=4.0", "eval.progress=false",
-              "logger=none", "eval.figures=false", f"cache_dir={tmp_path / 'cache'}", "gp.fit.progress_bar=false"]
+              "logger=none", "eval.figures=false", f"paths.cache_dir={tmp_path / 'cache'}", "gp.fit.progress_bar=false"]
     eic = run_evaluate(cfg_of("evaluate", ["controller=eic", *common]), str(tmp_path / "eic"))
     gp = run_evaluate(cfg_of("evaluate", ["controller=gpmpc", *common]), str(tmp_path / "gp"))
     assert gp["n_failed"] == 0

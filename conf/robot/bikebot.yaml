@@ -4,9 +4,6 @@ defaults:
 name: bikebot
 mismatch: none          # none | vendor_gap
 params: {}
-x0_std: [0.1, 0.1, 0.05, 0.05, 0.02, 0.02]   # X, Y, X_dot, Y_dot, phi, phi_dot
-# Invariant to (X, Y) (DESIGN.md §4); the paper's full set adds X, Y.
-gp_inputs: [X_dot, Y_dot, phi, phi_dot, phi_ddot, v_dot]
 mpc:
   q1: [100.0, 100.0, 10.0, 10.0]
   q2: [100.0, 100.0]

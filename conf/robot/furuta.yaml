@@ -4,11 +4,8 @@ defaults:
 name: furuta
 mismatch: none          # none | efficiency | vendor_gap | hardware
 params: {}              # nominal-parameter overrides, e.g. {m_p: 0.13}
-x0_std: [0.05, 0.05, 0.03, 0.05]   # theta, theta_dot, alpha, alpha_dot about the reference at t = 0
-# The Furuta's dynamics do not depend on theta1 (DESIGN.md §4); the paper's full set adds "theta".
-gp_inputs: [theta_dot, alpha, alpha_dot, alpha_ddot]
 # MPC weights. The paper's Q1 = Q3 = diag(1000, 100), R = 10 fought the non-minimum-phase transient in a
-# prototype (DESIGN.md §6); Q1 = diag(1000, 10), R = 1 with the extended-state Riccati terminal weight worked.
+# prototype (docs/design.md); Q1 = diag(1000, 10), R = 1 with the extended-state Riccati terminal weight worked.
 mpc:
   q1: [1000.0, 10.0]
   q2: [100.0, 100.0]

@@ -9,6 +9,7 @@ Groups whose options take different fields (controller, trajectory, data collect
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -16,6 +17,10 @@ from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING, DictConfig, OmegaConf
 
 ROBOTS = ("furuta", "bikebot")
+
+# The absolute working directory, for paths.root_dir: registered on import so that Hydra's launcher
+# processes, which unpickle the task and import this module, resolve it too.
+OmegaConf.register_new_resolver("gpbal.cwd", os.getcwd, replace=True)
 
 
 def _positive(prefix: str, **values: float) -> None:
@@ -48,17 +53,18 @@ class RobotConfig:
     name: str = MISSING
     mismatch: str = "none"
     params: dict[str, float] = field(default_factory=dict)
-    #: std of the initial-condition perturbation in paper coordinates (2m+2n), about the reference at t = 0
-    x0_std: list[float] = MISSING
+    #: std of the initial-condition perturbation in paper coordinates (2m+2n), about the reference at t = 0;
+    #: null: the robot's own (``Robot.x0_std``)
+    x0_std: list[float] | None = None
     mpc: MPCWeights = field(default_factory=MPCWeights)
-    #: GP input columns (names from the dataset); the paper feeds all of theta, the default drops what the
-    #: physics ignores (DESIGN.md §4)
-    gp_inputs: list[str] = field(default_factory=list)
+    #: GP input columns (names from the dataset); null: the robot's own (``Robot.gp_inputs``, which drop what
+    #: the physics ignores; the paper feeds all of theta)
+    gp_inputs: list[str] | None = None
 
     def __post_init__(self) -> None:
         if self.name not in ROBOTS:
             raise ValueError(f"robot.name={self.name!r} unknown; choose from {list(ROBOTS)}")
-        if any((not math.isfinite(s)) or s < 0 for s in self.x0_std):
+        if self.x0_std is not None and any((not math.isfinite(s)) or s < 0 for s in self.x0_std):
             raise ValueError(f"robot.x0_std entries must be >= 0, got {list(self.x0_std)}")
 
 
@@ -221,12 +227,27 @@ class GPConfig:
 
 
 @dataclass
+class PathsConfig:
+    """Where runs write (``conf/paths``), as lightning-hydra-template's ``paths`` group: every output path
+    resolves against ``root_dir``, by default the directory the command is started from."""
+
+    root_dir: str = "${gpbal.cwd:}"
+    #: single runs: ``<log_dir>/<train|evaluate>/<robot>/<time>``
+    log_dir: str = "${paths.root_dir}/outputs"
+    #: sweeps (``-m``): ``<sweep_dir>/<experiment>/<time>``
+    sweep_dir: str = "${paths.root_dir}/multirun"
+    #: GPs that gpbal-evaluate trains itself, keyed by a hash of the data + GP config
+    cache_dir: str = "${paths.log_dir}/cache"
+
+
+@dataclass
 class TrainConfig:
     robot: RobotConfig = MISSING
     data: DataConfig = MISSING
     sim: SimConfig = field(default_factory=SimConfig)
     logger: LoggerConfig = field(default_factory=LoggerConfig)
     gp: GPConfig = field(default_factory=GPConfig)
+    paths: PathsConfig = field(default_factory=PathsConfig)
     seed: int = 0
     experiment: str | None = None
 
@@ -237,8 +258,6 @@ class EvaluateConfig(TrainConfig):
     trajectory: Any = MISSING
     eval: EvalSettings = field(default_factory=EvalSettings)
     checkpoint: str | None = None
-    #: where evaluate.py caches GPs it trains itself (keyed by a hash of the data + GP config)
-    cache_dir: str = "outputs/cache"
 
 
 def register_configs() -> None:
@@ -253,6 +272,7 @@ def register_configs() -> None:
     cs.store(group="logger", name="logger_schema", node=LoggerConfig)
     cs.store(group="data", name="data_schema", node=DataConfig)
     cs.store(group="gp", name="gp_schema", node=GPConfig)
+    cs.store(group="paths", name="paths_schema", node=PathsConfig)
 
 
 def validate(cfg: DictConfig) -> Any:

@@ -3,7 +3,8 @@ paper's input tuple ``z = (theta, alpha, alpha2_dot, u_f)`` (``... x (3m + 2n)``
 dataset).
 
 - :class:`GPControlModel` wraps the two trained GPs (each may use a subset of the columns, chosen per robot
-  in config, and optionally a robot-supplied symmetry frame, see :class:`InputFrame`).
+  in config, and optionally a robot-supplied symmetry frame, see :class:`InputFrame`);
+  :meth:`GPControlModel.from_checkpoint` builds it from a ``gp.ckpt`` in one call.
 - :class:`OracleControlModel` puts the plant's analytic ``f_theta`` and ``kappa_alpha`` in their place (zero
   variance), to separate model error from formulation error.
 """
@@ -15,7 +16,7 @@ import abc
 import torch
 from torch import Tensor
 
-from gpbal.robots.base import DynamicsModel, InputFrame
+from gpbal.robots.base import DynamicsModel, InputFrame, Robot
 
 
 def _perturbed(z: Tensor, k: int, h: float) -> Tensor:
@@ -135,6 +136,55 @@ class GPControlModel(ControlModel):
         self.m, self.n, self.z_names = m, n, list(z_names)
         self.idx_theta = torch.tensor([z_names.index(c) for c in gp_theta.input_names])
         self.idx_alpha = torch.tensor([z_names.index(c) for c in gp_alpha.input_names])
+        #: the :class:`~gpbal.gp.trained.TrainedGP` pair behind the predictors (``from_gps``/``from_checkpoint``)
+        self.trained: dict | None = None
+        #: what the model was built from: checkpoint, data hash, frame, N, variance (and low-rank ranks)
+        self.source: dict = {}
+
+    @classmethod
+    def from_gps(cls, gps: dict, robot: Robot, frame: str | None = None, variance: str = "lowrank",
+                 variance_tol: float = 1e-3) -> GPControlModel:
+        """The control model of a trained ``{"gp_alpha", "gp_theta"}`` pair for ``robot``.
+
+        Args:
+            gps: :class:`~gpbal.gp.trained.TrainedGP` by name, as :func:`~gpbal.training.fit_control_gps`
+                returns them.
+            robot: the robot the GPs were learned on.
+            frame: the symmetry frame they were learned in; ``None``: the robot's own (``robot.gp_frame``).
+            variance: ``"lowrank"`` (top eigenpairs of K, rank chosen for ``variance_tol`` relative error on
+                the data region; measured as accurate in closed loop and 2.6x faster) or ``"exact"``.
+            variance_tol: relative error the low-rank variance must stay below.
+        """
+        if variance not in ("exact", "lowrank"):
+            raise ValueError(f"variance={variance!r} unknown; choose 'exact' or 'lowrank'")
+        missing = [k for k in ("gp_alpha", "gp_theta") if k not in gps]
+        if missing:
+            raise ValueError(f"gps lacks {missing} (has {sorted(gps)})")
+        frame = robot.gp_frame if frame is None else frame
+        z_names = robot.spec.x_names + [f"{a}_ddot" for a in robot.spec.alpha1] + list(robot.spec.u_f)
+        model = cls(gps["gp_theta"].predictor(), gps["gp_alpha"].predictor(), z_names, robot.m, robot.n,
+                    frame=robot.input_frame(frame))
+        model.trained = dict(gps)
+        model.source = {"frame": frame, "n_train": int(gps["gp_alpha"].train_x.shape[0]), "variance": variance}
+        if variance == "lowrank":
+            model.source["lowrank"] = {k: gps[k].predictor().use_lowrank_variance(variance_tol) for k in gps}
+        return model
+
+    @classmethod
+    def from_checkpoint(cls, path: str, robot: Robot, variance: str = "lowrank",
+                        variance_tol: float = 1e-3) -> GPControlModel:
+        """The control model of a checkpoint written by ``gpbal-train`` (or ``train.py``) for ``robot``.
+
+        The file is read once; the GPs' frame comes from the checkpoint's config. ``variance`` and
+        ``variance_tol`` as :meth:`from_gps`. ``model.source`` records the checkpoint and its data hash.
+        """
+        from gpbal.gp.checkpoint import read_checkpoint
+
+        ckpt = read_checkpoint(path, robot=robot.name)
+        frame = (ckpt.config.get("gp") or {}).get("frame") or "none"
+        model = cls.from_gps(ckpt.gps, robot, frame=frame, variance=variance, variance_tol=variance_tol)
+        model.source = {"checkpoint": ckpt.path, "data_hash": ckpt.data_hash, **model.source}
+        return model
 
     def _frame(self, z: Tensor) -> Tensor:
         return self.frame.to_frame(z) if self.frame is not None else z

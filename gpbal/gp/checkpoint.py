@@ -17,6 +17,8 @@ import hashlib
 import os
 import pickle
 import zipfile
+from dataclasses import dataclass
+from importlib import metadata
 from typing import Any
 
 import numpy as np
@@ -25,7 +27,8 @@ import torch
 from gpbal.gp.trained import TrainedGP
 from gpbal.io import atomic_write
 
-__all__ = ["FORMAT", "FORMAT_VERSION", "data_hash", "load_gp_checkpoint", "save_gp_checkpoint"]
+__all__ = ["FORMAT", "FORMAT_VERSION", "GPCheckpoint", "data_hash", "load_gp", "load_gp_checkpoint", "read_checkpoint",
+           "save_gp_checkpoint"]
 
 FORMAT = "gpbal.gp_checkpoint"
 FORMAT_VERSION = 1
@@ -91,6 +94,35 @@ def _check_plain(value: Any, where: str) -> None:
     )
 
 
+def _version() -> str:
+    """The installed gpbal's version; a source tree that was never installed has none."""
+    try:
+        return metadata.version("gpbal")
+    except metadata.PackageNotFoundError:
+        return "unknown"
+
+
+@dataclass
+class GPCheckpoint:
+    """A checkpoint read once: its GPs and what they were made from.
+
+    Attributes:
+        path: the file.
+        robot: robot the data came from.
+        gps: ``{key: TrainedGP}``.
+        config: the plain config the GPs were produced with (``gp.frame`` among it).
+        data_hash: :func:`data_hash` of the training data.
+        gpbal_version: the version that wrote the file.
+    """
+
+    path: str
+    robot: str
+    gps: dict[str, TrainedGP]
+    config: dict
+    data_hash: str
+    gpbal_version: str
+
+
 def save_gp_checkpoint(
     path: str | os.PathLike, gps: dict[str, TrainedGP], robot: str, config: dict, data_hash: str
 ) -> None:
@@ -103,8 +135,6 @@ def save_gp_checkpoint(
         config: plain (JSON-like) configuration used to produce the GPs.
         data_hash: :func:`data_hash` of the training data.
     """
-    import gpbal
-
     if not isinstance(robot, str) or not robot:
         raise ValueError(f"robot must be a non-empty string, got {robot!r}")
     if not isinstance(gps, dict) or not gps or not all(isinstance(g, TrainedGP) for g in gps.values()):
@@ -117,7 +147,7 @@ def save_gp_checkpoint(
     payload = {
         "format": FORMAT,
         "format_version": FORMAT_VERSION,
-        "gpbal_version": str(getattr(gpbal, "__version__", "unknown")),
+        "gpbal_version": _version(),
         "robot": robot,
         "config": config,
         "data_hash": str(data_hash),
@@ -170,36 +200,43 @@ def read_gp_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
     return payload
 
 
-def load_gp_checkpoint(path: str | os.PathLike, expected_robot: str | None = None) -> dict[str, TrainedGP]:
-    """Rebuild the GPs saved by :func:`save_gp_checkpoint`.
+def read_checkpoint(path: str | os.PathLike, robot: str | None = None) -> GPCheckpoint:
+    """Read and rebuild a checkpoint written by :func:`save_gp_checkpoint`, reading the file once.
 
     Args:
         path: checkpoint file.
-        expected_robot: if given, the checkpoint's robot must match.
-
-    Returns:
-        ``{key: TrainedGP}`` predicting identically to the saved GPs.
+        robot: if given, the checkpoint's robot must match.
 
     Raises:
         FileNotFoundError: the file does not exist.
         ValueError: truncated/corrupt/foreign file, unsupported version, robot mismatch or a bad GP entry.
     """
     payload = read_gp_checkpoint(path)
-    if expected_robot is not None and payload["robot"] != expected_robot:
-        raise ValueError(
-            f"{os.fspath(path)}: GP checkpoint is for robot {payload['robot']!r}, expected {expected_robot!r}"
-        )
+    if robot is not None and payload["robot"] != robot:
+        raise ValueError(f"{os.fspath(path)}: GP checkpoint is for robot {payload['robot']!r}, expected {robot!r}")
     gps = {}
     for key, state in payload["gps"].items():
         try:
             gps[key] = TrainedGP.from_state(state)
         except (KeyError, RuntimeError, TypeError, ValueError, AttributeError) as err:
             raise ValueError(f"{os.fspath(path)}: GP entry {key!r} cannot be rebuilt: {err!r}") from err
-    return gps
+    return GPCheckpoint(os.fspath(path), payload["robot"], gps, payload["config"], payload["data_hash"],
+                        payload["gpbal_version"])
+
+
+def load_gp_checkpoint(path: str | os.PathLike, expected_robot: str | None = None) -> dict[str, TrainedGP]:
+    """The GPs of a checkpoint, ``{key: TrainedGP}`` predicting identically to the saved ones
+    (:func:`read_checkpoint` for the rest of the file)."""
+    return read_checkpoint(path, expected_robot).gps
 
 
 def load_gp(path: str | os.PathLike, robot: str | None = None) -> dict[str, TrainedGP]:
-    """Load a pipeline checkpoint; it must hold ``"gp_alpha"`` and ``"gp_theta"`` (and be for ``robot``)."""
+    """The two GPs of a pipeline checkpoint, ``{"gp_alpha": TrainedGP, "gp_theta": TrainedGP}``.
+
+    Each has ``predict(x) -> (mean, var)`` in raw units and ``kernel_params()``. A missing, truncated or
+    foreign file, a checkpoint without both GPs, or one made for another robot than ``robot`` raises a
+    clear error.
+    """
     gps = load_gp_checkpoint(path, expected_robot=robot)
     missing = [k for k in ("gp_alpha", "gp_theta") if k not in gps]
     if missing:

@@ -31,12 +31,14 @@ def build(node: DictConfig, where: str, **kwargs: Any) -> Any:
 def build_robot(cfg: DictConfig) -> Robot:
     """The robot of ``cfg.robot`` (name, mismatch preset, nominal-parameter overrides).
 
-    A null ``gp.frame`` is set to the robot's own frame here, so the checkpoint config and the GP cache key
-    record the frame the GPs are actually learned in.
+    A null ``gp.frame`` or ``robot.gp_inputs`` is set to the robot's own here, so the checkpoint config and
+    the GP cache key record what the GPs are actually learned on.
     """
     robot = make_robot(cfg.robot.name, cfg.robot.mismatch, OmegaConf.to_container(cfg.robot.params))
     if cfg.get("gp") is not None and cfg.gp.frame is None:
         cfg.gp.frame = robot.gp_frame
+    if cfg.robot.get("gp_inputs") is None:
+        cfg.robot.gp_inputs = list(robot.gp_inputs)
     return robot
 
 

@@ -1,5 +1,5 @@
-"""Build the configured controller: EIC by ``instantiate``; the learning controller from a GP checkpoint
-(given, cached, or trained now) or from the plant's analytic model (oracle)."""
+"""Build the configured controller (Hydra glue): EIC by ``instantiate``; the learning controller from a GP
+checkpoint (given, cached, or trained now) or from the plant's analytic model (oracle)."""
 
 from __future__ import annotations
 
@@ -13,7 +13,6 @@ from omegaconf import DictConfig, OmegaConf
 from gpbal.control.base import Controller
 from gpbal.control.learning import LearningController
 from gpbal.control.models import ControlModel, GPControlModel, OracleControlModel
-from gpbal.gp import load_gp
 from gpbal.pipeline.common import build, collect_or_load
 from gpbal.pipeline.train import checkpoint_config, train_and_save
 from gpbal.robots.base import Robot
@@ -46,7 +45,7 @@ def resolve_checkpoint(cfg: DictConfig, robot: Robot) -> str:
         if not os.path.exists(cfg.checkpoint):
             raise ValueError(f"checkpoint={cfg.checkpoint} does not exist")
         return cfg.checkpoint
-    path = os.path.join(cfg.cache_dir, f"{robot.name}-{cache_key(cfg)}", "gp.ckpt")
+    path = os.path.join(cfg.paths.cache_dir, f"{robot.name}-{cache_key(cfg)}", "gp.ckpt")
     if os.path.exists(path):
         log.info("reusing cached GPs %s", path)
         return path
@@ -56,24 +55,11 @@ def resolve_checkpoint(cfg: DictConfig, robot: Robot) -> str:
     return path
 
 
-def load_control_model(path: str, robot: Robot, variance: str = "exact",
+def load_control_model(path: str, robot: Robot, variance: str = "lowrank",
                        variance_tol: float = 1e-3) -> tuple[ControlModel, dict]:
-    """GP control model from a checkpoint made for ``robot`` (input frame from the checkpoint's config);
-    ``variance="lowrank"`` switches both predictors to the low-rank variance (measured error reported)."""
-    from gpbal.gp.checkpoint import read_gp_checkpoint
-
-    gps = load_gp(path, robot=robot.name)
-    meta = read_gp_checkpoint(path)
-    frame_name = meta["config"].get("gp", {}).get("frame", "none")
-    z_names = robot.spec.x_names + [f"{a}_ddot" for a in robot.spec.alpha1] + list(robot.spec.u_f)
-    model = GPControlModel(gps["gp_theta"].predictor(), gps["gp_alpha"].predictor(), z_names, robot.m, robot.n,
-                           frame=robot.input_frame(frame_name))
-    info = {"checkpoint": path, "data_hash": meta.get("data_hash"), "frame": frame_name,
-            "n_train": int(gps["gp_alpha"].train_x.shape[0]), "variance": variance, "_gps": gps}
-    if variance == "lowrank":
-        info["lowrank"] = {name: gps[name].predictor().use_lowrank_variance(variance_tol) for name in gps}
-        log.info("low-rank GP variance: %s", info["lowrank"])
-    return model, info
+    """``(model, model.source)`` of :meth:`GPControlModel.from_checkpoint` (the benchmarks' entry point)."""
+    model = GPControlModel.from_checkpoint(path, robot, variance, variance_tol)
+    return model, dict(model.source)
 
 
 def build_controller(cfg: DictConfig, robot: Robot) -> tuple[Controller, dict]:
@@ -86,16 +72,18 @@ def build_controller(cfg: DictConfig, robot: Robot) -> tuple[Controller, dict]:
     if cfg.controller.model == "oracle":
         model, info = OracleControlModel(robot.plant), {"model": "oracle (plant's analytic model)"}
     else:
-        model, info = load_control_model(resolve_checkpoint(cfg, robot), robot, cfg.controller.variance,
-                                         cfg.controller.variance_tol)
-    gps = info.pop("_gps", None)
+        model = GPControlModel.from_checkpoint(resolve_checkpoint(cfg, robot), robot, cfg.controller.variance,
+                                               cfg.controller.variance_tol)
+        info = dict(model.source)
+        if "lowrank" in info:
+            log.info("low-rank GP variance: %s", info["lowrank"])
     robust = None
     if cfg.controller.robust.enabled:
         from gpbal.theory.robust import robust_term_for
 
-        if gps is None:
+        if cfg.controller.model == "oracle":
             raise ValueError("controller.robust.enabled needs controller.model=gp")
-        ga = gps["gp_alpha"]
+        ga = model.trained["gp_alpha"]
         robust = robust_term_for(model, settings, cfg.controller.robust, robot, ga.train_x, ga.train_y)
         info["robust"] = {"beta": robust.beta, "c2": robust.c[2], "lambda_min_a_kappa": robust.lam,
                           "xi": robust.xi}

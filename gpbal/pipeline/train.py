@@ -1,5 +1,5 @@
-"""``train.py``: collect (or load) the data pool, split it by swing/trial, fit gp_alpha and gp_theta by marginal
-likelihood, score them on held-out segments and write ``gp.ckpt`` + ``train_metrics.json``."""
+"""``gpbal-train``: collect (or load) the data pool, fit gp_alpha and gp_theta (:mod:`gpbal.training`) and
+write ``gp.ckpt`` + ``train_metrics.json``."""
 
 from __future__ import annotations
 
@@ -11,69 +11,20 @@ from omegaconf import DictConfig, OmegaConf
 
 from gpbal.config.schema import validate
 from gpbal.data.dataset import Dataset
-from gpbal.gp import GPFitSettings, TrainedGP, data_hash, fit_gp, save_gp_checkpoint
+from gpbal.gp import GPFitSettings, TrainedGP
 from gpbal.io import write_json
 from gpbal.pipeline.common import build_robot, build_tracker, collect_or_load, lightning_logger
 from gpbal.robots.base import Robot
+from gpbal.training import fit_control_gps, save_control_gps
 
 log = logging.getLogger(__name__)
 
 
-def gp_training_arrays(robot: Robot, ds: Dataset, inputs: list[str], frame_name: str,
-                       drop_constant: bool = True) -> dict[str, tuple]:
-    """``{"gp_alpha": (x, y, in_names, out_names), "gp_theta": ...}`` for a dataset, in the chosen frame."""
-    frame = robot.input_frame(frame_name)
-    z = torch.as_tensor(ds.x)
-    y_theta = torch.as_tensor(ds.y_theta)
-    if frame is not None:
-        y_theta = frame.theta_to_frame(z, y_theta)
-        z = frame.to_frame(z)
-    missing = [c for c in inputs if c not in ds.x_names]
-    if missing:
-        raise ValueError(f"robot.gp_inputs names unknown column(s) {missing}; the data has {ds.x_names}")
-    x = z[:, [ds.x_names.index(c) for c in inputs]]
-    # A symmetry frame can make a column constant (the heading frame's lateral velocity is 0): drop it,
-    # since a GP cannot learn a lengthscale for an input that never varies.
-    keep = [j for j in range(x.shape[1])
-            if not drop_constant or float(x[:, j].std()) > 1e-9 * (1.0 + float(x[:, j].abs().mean()))]
-    if len(keep) < len(inputs):
-        log.info("dropping constant GP input(s) %s in frame %r", [inputs[j] for j in range(len(inputs))
-                                                                  if j not in keep], frame_name)
-    inputs, x = [inputs[j] for j in keep], x[:, keep]
-    return {
-        "gp_alpha": (x, torch.as_tensor(ds.y_alpha), list(inputs), list(ds.y_alpha_names)),
-        "gp_theta": (x, y_theta, list(inputs), list(ds.y_theta_names)),
-    }
-
-
 def fit_models(cfg: DictConfig, robot: Robot, ds: Dataset, logger=None) -> tuple[dict[str, TrainedGP], dict]:
-    """Split ``ds`` (``data.n_train`` / ``data.n_test`` by segment), fit both GPs, score them held out.
-
-    Returns the GPs and a metrics dict ``{gp_name: {"heldout": {...}, "kernel": {...}, "fit_seconds": s}}``.
-    """
+    """:func:`~gpbal.training.fit_control_gps` with the values of ``cfg`` (data split, inputs, frame, fit)."""
     settings = GPFitSettings.from_dict(OmegaConf.to_container(cfg.gp.fit, resolve=True))
-    inputs = list(cfg.robot.gp_inputs) or ds.x_names
-    train, test = ds.split(int(cfg.data.n_train), int(cfg.data.n_test), seed=int(cfg.data.split_seed))
-    tr = gp_training_arrays(robot, train, inputs, cfg.gp.frame)
-    te = gp_training_arrays(robot, test, tr["gp_alpha"][2], cfg.gp.frame, drop_constant=False)
-    gps, metrics = {}, {}
-    for name, (x, y, in_names, out_names) in tr.items():
-        log.info("fitting %s on %d points, inputs %s", name, x.shape[0], in_names)
-        gp = fit_gp(x, y, in_names, out_names, settings=settings, logger=logger, name=name)
-        gps[name] = gp
-        metrics[name] = {
-            "heldout": gp.score(te[name][0], te[name][1]),
-            "kernel": gp.kernel_params(),
-            "fit_seconds": gp.fit_seconds,
-            "n_train": int(x.shape[0]),
-            "final_mll_per_datum": gp.mll_history[-1] if gp.mll_history else None,
-        }
-        for out, sc in metrics[name]["heldout"].items():
-            log.info("%s/%s held out: R2 %.4f, RMSE %.4g, NLL %.3f, 2-sigma coverage %.3f, fit %.1f s",
-                     name, out, sc["r2"], sc["rmse"], sc["nll"], sc["coverage_2sigma"], gp.fit_seconds)
-    metrics["split"] = {"n_train": len(train), "n_test": len(test), "train_segments": train.n_segments,
-                        "test_segments": test.n_segments, "inputs": tr["gp_alpha"][2], "frame": cfg.gp.frame}
-    return gps, metrics
+    return fit_control_gps(robot, ds, cfg.data.n_train, cfg.data.n_test, cfg.data.split_seed,
+                           list(cfg.robot.gp_inputs) or None, cfg.gp.frame, settings, logger)
 
 
 def checkpoint_config(cfg: DictConfig) -> dict:
@@ -84,8 +35,7 @@ def checkpoint_config(cfg: DictConfig) -> dict:
 def train_and_save(cfg: DictConfig, robot: Robot, ds: Dataset, path: str, logger=None) -> tuple[dict, dict]:
     """Fit the GPs on ``ds`` and write the checkpoint to ``path``; returns ``(gps, metrics)``."""
     gps, metrics = fit_models(cfg, robot, ds, logger=logger)
-    arrays = [gps["gp_alpha"].train_x.numpy(), gps["gp_alpha"].train_y.numpy(), gps["gp_theta"].train_y.numpy()]
-    save_gp_checkpoint(path, gps, robot.name, checkpoint_config(cfg), data_hash(*arrays))
+    save_control_gps(path, gps, robot, cfg.gp.frame, checkpoint_config(cfg))
     return gps, metrics
 
 

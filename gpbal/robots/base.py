@@ -178,6 +178,10 @@ class Robot(abc.ABC):
             (the scale converts SI to the reported unit, e.g. degrees).
         eic_gains: the EIC baseline's gains for this robot (an :class:`EICController` without gains uses them).
         gp_frame: the symmetry frame its GPs are learned in by default (:meth:`input_frame`; ``"none"``: world).
+        x0_std: ``2m+2n`` std of the initial-condition perturbation about the reference at t = 0
+            (:func:`~gpbal.sim.initial.initial_states`).
+        gp_inputs: the ``z`` columns its GPs use by default; the paper feeds all of theta, these drop what the
+            physics ignores (empty: every column).
     """
 
     name: str
@@ -195,6 +199,8 @@ class Robot(abc.ABC):
     alpha_metric: tuple[str, float] = ("rmse_alpha_deg", 180.0 / math.pi)
     eic_gains: EICGains = EICGains()
     gp_frame: str = "none"
+    x0_std: tuple[float, ...] = ()
+    gp_inputs: tuple[str, ...] = ()
 
     @property
     def x_dim(self) -> int:

@@ -264,6 +264,8 @@ class Bikebot(Robot):
     eic_gains = EIC_GAINS
     #: learned in the heading frame, where the circle's headings are not an extrapolation (docs/design.md)
     gp_frame = "heading"
+    x0_std = (0.1, 0.1, 0.05, 0.05, 0.02, 0.02)  # X, Y, X_dot, Y_dot, phi, phi_dot
+    gp_inputs = ("X_dot", "Y_dot", "phi", "phi_dot", "phi_ddot", "v_dot")  # invariant to (X, Y)
 
     def __init__(self, mismatch: str = "none", params: dict | None = None) -> None:
         nominal, plant, self.delay_s = robot_parameters(BikebotParams, params, mismatch, BIKEBOT_MISMATCH, "bikebot")

@@ -166,6 +166,8 @@ class Furuta(Robot):
     n = 1
     theta_metric = ("rmse_theta_deg", 180.0 / math.pi)
     alpha_metric = ("rmse_alpha_deg", 180.0 / math.pi)
+    x0_std = (0.05, 0.05, 0.03, 0.05)  # theta, theta_dot, alpha, alpha_dot
+    gp_inputs = ("theta_dot", "alpha", "alpha_dot", "alpha_ddot")  # the dynamics do not depend on theta
 
     def __init__(self, mismatch: str = "none", params: dict | None = None, encoder_counts: int = 4096) -> None:
         nominal, plant, self.delay_s = robot_parameters(FurutaParams, params, mismatch, FURUTA_MISMATCH, "furuta")

@@ -9,18 +9,18 @@ from gpbal.robots.base import Robot
 from gpbal.trajectories import Trajectory
 
 
-def initial_states(robot: Robot, trajectory: Trajectory, x0_std: list[float], n_runs: int,
-                   seeds: list[int]) -> tuple[Tensor, Tensor]:
+def initial_states(robot: Robot, trajectory: Trajectory, x0_std: list[float] | None = None, n_runs: int = 8,
+                   seeds: list[int] = (0,)) -> tuple[Tensor, Tensor]:
     """Perturbed initial internal states for ``n_runs`` runs per seed, all seeds in one batch.
 
     The nominal start is ``x = [theta_1d(0), theta_2d(0), 0, 0]``; each run adds ``N(0, diag(x0_std)^2)`` drawn
     from a generator seeded with its seed, so the same seed gives the same initial conditions whatever else
-    is in the batch.
+    is in the batch. ``x0_std`` (``2m+2n``, paper coordinates) defaults to the robot's own ``robot.x0_std``.
 
     Returns:
         ``s0`` (``B x S``, ``B = n_runs * len(seeds)``) and the seed of each run (``B``).
     """
-    std = torch.tensor(list(x0_std), dtype=torch.float64)
+    std = torch.tensor(list(robot.x0_std if x0_std is None else x0_std), dtype=torch.float64)
     if std.numel() != robot.x_dim:
         raise ValueError(f"robot.x0_std has {std.numel()} entries; {robot.name} needs 2m+2n = {robot.x_dim}")
     ref = trajectory(torch.zeros(1, 1, dtype=torch.float64))

@@ -1,0 +1,64 @@
+"""Command-line entry points: ``gpbal-train``, ``gpbal-evaluate``, ``gpbal-compare`` (and the repository's
+``train.py`` / ``evaluate.py``, which call the same functions).
+
+The Hydra configs are found beside the package, not in the working directory: an installed gpbal carries
+them as ``gpbal/conf``, a source checkout has them in its top-level ``conf/``. Runs write below
+``paths.log_dir`` (default ``./outputs`` of the directory the command is started from, conf/paths).
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import hydra
+from hydra.core.hydra_config import HydraConfig
+from omegaconf import DictConfig
+
+from gpbal.config.schema import register_configs
+
+
+def config_dir() -> str:
+    """Absolute path of the Hydra config directory: ``gpbal/conf`` when installed, else the checkout's ``conf/``."""
+    here = Path(__file__).resolve().parent
+    for candidate in (here / "conf", here.parent / "conf"):
+        if (candidate / "evaluate.yaml").is_file():
+            return str(candidate)
+    raise FileNotFoundError(f"gpbal's Hydra configs are neither in {here / 'conf'} nor in {here.parent / 'conf'}")
+
+
+def _main(config_name: str, run):
+    """A Hydra entry point over ``config_name`` that runs ``run(cfg, output_dir)``; a bad configuration or
+    input exits with one ``error: ...`` line instead of a traceback."""
+
+    @hydra.main(config_path=config_dir(), config_name=config_name, version_base="1.3")
+    def main(cfg: DictConfig) -> None:
+        try:
+            run(cfg, HydraConfig.get().runtime.output_dir)
+        except ValueError as err:
+            sys.exit(f"error: {err}")
+
+    return main
+
+
+def train() -> None:
+    """``gpbal-train``: collect data, fit both GPs, write ``gp.ckpt`` (``gpbal-train robot=furuta data.n_train=800``)."""
+    from gpbal.pipeline.train import run_train
+
+    register_configs()
+    _main("train", run_train)()
+
+
+def evaluate() -> None:
+    """``gpbal-evaluate``: a closed-loop batch and its ``results.json`` (``gpbal-evaluate controller=gpmpc``)."""
+    from gpbal.pipeline.evaluate import run_evaluate
+
+    register_configs()
+    _main("evaluate", run_evaluate)()
+
+
+def compare() -> None:
+    """``gpbal-compare DIR``: a sweep directory to the paper's tables (and the Theorem 1 analysis)."""
+    from gpbal.compare import main
+
+    sys.exit(main())

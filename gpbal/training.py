@@ -1,0 +1,108 @@
+"""Learn the controller's two GPs from a :class:`~gpbal.data.dataset.Dataset`: gp_alpha (15) on
+``y_alpha = u_d - alpha2_dot`` and gp_theta (24) on ``theta2_dot``, both on the inputs
+``z = (theta, alpha, alpha2_dot, u_f)`` (a per-robot subset of columns, optionally in a symmetry frame).
+
+:func:`fit_control_gps` splits the pool by segment (swing or trial), fits both GPs by marginal likelihood and
+scores them on the held-out segments; :func:`save_control_gps` writes the checkpoint that
+:meth:`GPControlModel.from_checkpoint <gpbal.control.models.GPControlModel.from_checkpoint>` reads back.
+"""
+
+from __future__ import annotations
+
+import logging
+from typing import Any
+
+import torch
+
+from gpbal.data.dataset import Dataset
+from gpbal.gp import GPFitSettings, TrainedGP, data_hash, fit_gp, save_gp_checkpoint
+from gpbal.robots.base import Robot
+
+log = logging.getLogger(__name__)
+
+__all__ = ["fit_control_gps", "gp_training_arrays", "save_control_gps"]
+
+
+def gp_training_arrays(robot: Robot, ds: Dataset, inputs: list[str], frame_name: str,
+                       drop_constant: bool = True) -> dict[str, tuple]:
+    """``{"gp_alpha": (x, y, in_names, out_names), "gp_theta": ...}`` for a dataset, in the chosen frame.
+
+    ``x`` is ``N x d`` (the ``inputs`` columns of ``z``, minus any the frame makes constant), ``y`` is
+    ``N x n`` (gp_alpha) or ``N x m`` (gp_theta, rotated into the frame).
+    """
+    frame = robot.input_frame(frame_name)
+    z = torch.as_tensor(ds.x)
+    y_theta = torch.as_tensor(ds.y_theta)
+    if frame is not None:
+        y_theta = frame.theta_to_frame(z, y_theta)
+        z = frame.to_frame(z)
+    missing = [c for c in inputs if c not in ds.x_names]
+    if missing:
+        raise ValueError(f"robot.gp_inputs names unknown column(s) {missing}; the data has {ds.x_names}")
+    x = z[:, [ds.x_names.index(c) for c in inputs]]
+    # A symmetry frame can make a column constant (the heading frame's lateral velocity is 0): drop it,
+    # since a GP cannot learn a lengthscale for an input that never varies.
+    keep = [j for j in range(x.shape[1])
+            if not drop_constant or float(x[:, j].std()) > 1e-9 * (1.0 + float(x[:, j].abs().mean()))]
+    if len(keep) < len(inputs):
+        log.info("dropping constant GP input(s) %s in frame %r", [inputs[j] for j in range(len(inputs))
+                                                                  if j not in keep], frame_name)
+    inputs, x = [inputs[j] for j in keep], x[:, keep]
+    return {
+        "gp_alpha": (x, torch.as_tensor(ds.y_alpha), list(inputs), list(ds.y_alpha_names)),
+        "gp_theta": (x, y_theta, list(inputs), list(ds.y_theta_names)),
+    }
+
+
+def fit_control_gps(robot: Robot, ds: Dataset, n_train: int = 800, n_test: int = 400, split_seed: int = 0,
+                    inputs: list[str] | None = None, frame: str | None = None,
+                    settings: GPFitSettings | None = None, logger: Any = None) -> tuple[dict[str, TrainedGP], dict]:
+    """Split ``ds`` by segment, fit gp_alpha and gp_theta, score them on the held-out segments.
+
+    Args:
+        robot: the robot the data came from.
+        ds: the sample pool.
+        n_train, n_test: samples for fitting and for scoring (whole segments, drawn with ``split_seed``).
+        inputs: GP input columns; ``None``: the robot's own (``robot.gp_inputs``, else every column of ``z``).
+        frame: symmetry frame; ``None``: the robot's own (``robot.gp_frame``).
+        settings: fit settings (default :class:`GPFitSettings`).
+        logger: optional Lightning logger for the fits.
+
+    Returns:
+        ``({"gp_alpha": TrainedGP, "gp_theta": TrainedGP}, metrics)``; ``metrics[name]`` holds the held-out
+        scores, kernel parameters and fit time, ``metrics["split"]`` the split and the inputs used.
+    """
+    frame = robot.gp_frame if frame is None else frame
+    settings = settings or GPFitSettings()
+    inputs = list(inputs or robot.gp_inputs or ds.x_names)
+    train, test = ds.split(int(n_train), int(n_test), seed=int(split_seed))
+    tr = gp_training_arrays(robot, train, inputs, frame)
+    te = gp_training_arrays(robot, test, tr["gp_alpha"][2], frame, drop_constant=False)
+    gps, metrics = {}, {}
+    for name, (x, y, in_names, out_names) in tr.items():
+        log.info("fitting %s on %d points, inputs %s", name, x.shape[0], in_names)
+        gp = fit_gp(x, y, in_names, out_names, settings=settings, logger=logger, name=name)
+        gps[name] = gp
+        metrics[name] = {
+            "heldout": gp.score(te[name][0], te[name][1]),
+            "kernel": gp.kernel_params(),
+            "fit_seconds": gp.fit_seconds,
+            "n_train": int(x.shape[0]),
+            "final_mll_per_datum": gp.mll_history[-1] if gp.mll_history else None,
+        }
+        for out, sc in metrics[name]["heldout"].items():
+            log.info("%s/%s held out: R2 %.4f, RMSE %.4g, NLL %.3f, 2-sigma coverage %.3f, fit %.1f s",
+                     name, out, sc["r2"], sc["rmse"], sc["nll"], sc["coverage_2sigma"], gp.fit_seconds)
+    metrics["split"] = {"n_train": len(train), "n_test": len(test), "train_segments": train.n_segments,
+                        "test_segments": test.n_segments, "inputs": tr["gp_alpha"][2], "frame": frame}
+    return gps, metrics
+
+
+def save_control_gps(path: str, gps: dict[str, TrainedGP], robot: Robot, frame: str | None = None,
+                     config: dict | None = None) -> None:
+    """Write the pair as a checkpoint for ``robot``; ``config`` (plain) is stored with it, and its ``gp.frame``
+    is set to the frame the GPs were learned in (``None``: the robot's own) so the checkpoint reloads as fitted."""
+    config = dict(config or {})
+    config["gp"] = {**(config.get("gp") or {}), "frame": robot.gp_frame if frame is None else frame}
+    arrays = [gps["gp_alpha"].train_x.numpy(), gps["gp_alpha"].train_y.numpy(), gps["gp_theta"].train_y.numpy()]
+    save_gp_checkpoint(path, gps, robot.name, config, data_hash(*arrays))
