@@ -12,8 +12,8 @@ os.environ.setdefault("WANDB_SILENT", "true")
 
 @pytest.fixture(autouse=True, scope="session")
 def one_thread():
-    # The tests use small matrices: intra-op threads only add overhead, and stall badly when the other core
-    # of this 2-core machine is busy (GP fits measured 10-25x slower with 2 threads under load).
+    # The tests use small matrices: intra-op threads only add overhead, and stall badly on busy cores
+    # (GP fits measured 10-25x slower with 2 threads under load).
     n = torch.get_num_threads()
     torch.set_num_threads(1)
     yield

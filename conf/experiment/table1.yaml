@@ -1,13 +1,12 @@
 # @package _global_
-# Table I in simulation: python evaluate.py -m experiment=table1
-# then: python -m gpbal.compare multirun/table1/<time>
+# Table I in simulation (Furuta): 2 plants x 2 trajectories x 3 controllers, 96 runs x 10 s per point.
 defaults:
   - override /robot: furuta
 experiment: table1
 eval:
   n_runs: 32
   seeds: [0, 1, 2]
-  duration: 10.0    # 96 runs x 10 s per point; 20 s GP points take ~2x longer (see README)
+  duration: 10.0
   figures: true
 hydra:
   sweeper:

@@ -1,14 +1,12 @@
 # @package _global_
-# Table II in simulation: python evaluate.py -m experiment=table2
+# Table II in simulation (bikebot, heading-frame GPs): 2 plants x 3 trajectories x 3 controllers, 96 runs x 10 s.
 defaults:
   - override /robot: bikebot
 experiment: table2
-gp:
-  frame: heading
 eval:
   n_runs: 32
   seeds: [0, 1, 2]
-  duration: 10.0    # 96 runs x 10 s per point; 20 s GP points take ~2x longer (see README)
+  duration: 10.0
 hydra:
   sweeper:
     params:

@@ -106,7 +106,7 @@ def load_point(root: str, res: dict, scales: tuple[float, float] | None = None) 
     info = res.get("controller_info") or {}
     notes = []
     n_train = info.get("n_train")  # present exactly when the controller's model is a trained GP
-    nu = (info.get("mpc") or {}).get("nu")  # written by the pipeline since session 2
+    nu = (info.get("mpc") or {}).get("nu")  # the pipeline records it in controller_info
     if nu is None and cfg is not None:
         nu = _select(cfg, "controller.mpc.nu")
     if n_train is not None and cfg is not None:

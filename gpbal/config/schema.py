@@ -151,8 +151,8 @@ class EvalSettings:
     steady_fraction: float = 0.25
     progress: bool = True
     figures: bool = True
-    #: torch intra-op threads for the closed loop; 1 by default: on this 2-core machine small ops were
-    #: 10-25x slower with 2 threads whenever the other core was busy
+    #: torch intra-op threads for the closed loop; 1 by default: the closed loop's ops are small, and on 2 busy
+    #: cores they ran 10-25x slower with 2 threads
     threads: int = 1
     #: a finished point (its results.json exists in the run directory) is not run again: re-running a sweep
     #: with the same hydra.sweep.dir resumes it

@@ -1,0 +1,115 @@
+"""The default CLI configuration and the default Python objects agree field by field: a controller, robot,
+trajectory, data collector or GP fit built by ``gpbal-evaluate`` on its defaults equals the one built from
+Python with no arguments."""
+
+import dataclasses
+import inspect
+
+import pytest
+from hydra import compose, initialize_config_dir
+from hydra.core.global_hydra import GlobalHydra
+from omegaconf import OmegaConf
+
+from gpbal.cli import config_dir
+from gpbal.config.schema import EvalSettings, LearningConfig, SimConfig, register_configs
+from gpbal.control.eic import EICController
+from gpbal.control.models import GPControlModel
+from gpbal.control.mpc import MPCSettings
+from gpbal.data.collect import OpenLoopCollector
+from gpbal.gp.settings import GPFitSettings
+from gpbal.pipeline.common import build, build_robot
+from gpbal.robots import make_robot
+from gpbal.sim.engine import simulate
+from gpbal.sim.initial import initial_states
+
+TRAJECTORIES = {"furuta": ["composite_sine", "square_wave"], "bikebot": ["straight", "sinusoid", "circle"]}
+
+
+@pytest.fixture(autouse=True)
+def hydra_ctx():
+    register_configs()
+    GlobalHydra.instance().clear()
+    with initialize_config_dir(config_dir=config_dir(), version_base="1.3"):
+        yield
+    GlobalHydra.instance().clear()
+
+
+def plain(value):
+    """Tuples, lists and OmegaConf containers compared as nested lists."""
+    if isinstance(value, (list, tuple)) or OmegaConf.is_list(value):
+        return [plain(v) for v in value]
+    return value
+
+
+def defaults_of(fn) -> dict:
+    return {k: p.default for k, p in inspect.signature(fn).parameters.items() if p.default is not p.empty}
+
+
+@pytest.mark.parametrize("robot", ["furuta", "bikebot"])
+def test_eic_from_the_cli_is_eic_from_python(robot):
+    cfg = compose("evaluate", overrides=[f"robot={robot}", "controller=eic"])
+    node = OmegaConf.to_container(cfg.controller, resolve=True)
+    node.pop("name")
+    cli = build(OmegaConf.create(node), "controller")
+    py = EICController()
+    r = make_robot(robot)
+    assert cli.overrides == py.overrides == {}
+    assert (cli.feedforward, cli.fd_step) == (py.feedforward, py.fd_step)
+    assert cli.gains_for(r) == py.gains_for(r) == r.eic_gains
+    expected = (4.0, 4.0, 5.0, 5.0, 0.1) if robot == "furuta" else (0.5, 1.0, 4.0, 6.0, 0.25)
+    assert dataclasses.astuple(r.eic_gains) == expected
+
+
+def test_a_gain_set_on_the_cli_replaces_only_that_gain():
+    cfg = compose("evaluate", overrides=["robot=bikebot", "controller=eic", "controller.eps=0.3"])
+    node = OmegaConf.to_container(cfg.controller, resolve=True)
+    node.pop("name")
+    gains = build(OmegaConf.create(node), "controller").gains_for(make_robot("bikebot"))
+    assert dataclasses.astuple(gains) == (0.5, 1.0, 4.0, 6.0, 0.3)
+
+
+@pytest.mark.parametrize("robot,frame", [("furuta", "none"), ("bikebot", "heading")])
+def test_robot_defaults_come_from_the_robot_class(robot, frame):
+    cfg = compose("train", overrides=[f"robot={robot}"])
+    r = build_robot(cfg)
+    assert cfg.gp.frame == r.gp_frame == frame
+    assert list(cfg.robot.gp_inputs) == list(r.gp_inputs)
+    assert cfg.robot.x0_std is None  # initial_states then uses r.x0_std
+    assert len(r.x0_std) == r.x_dim
+
+
+@pytest.mark.parametrize("robot,trajectory", [(r, t) for r, ts in TRAJECTORIES.items() for t in ts])
+def test_trajectory_presets_are_the_class_defaults(robot, trajectory):
+    cfg = compose("evaluate", overrides=[f"robot={robot}", f"trajectory={trajectory}"])
+    cli = build(cfg.trajectory, "trajectory")
+    assert {k: plain(v) for k, v in vars(cli).items()} == {k: plain(v) for k, v in vars(type(cli)()).items()}
+
+
+def test_furuta_data_and_gp_fit_are_the_class_defaults():
+    cfg = compose("train", overrides=["robot=furuta"])
+    cli = build(cfg.data.collector, "data.collector")
+    for f in dataclasses.fields(OpenLoopCollector):
+        assert plain(getattr(cli, f.name)) == plain(getattr(OpenLoopCollector(), f.name)), f.name
+    assert GPFitSettings.from_dict(OmegaConf.to_container(cfg.gp.fit)) == GPFitSettings()
+
+
+def test_sim_eval_and_variance_defaults_match_the_functions():
+    sim, ev, learning = SimConfig(), EvalSettings(), LearningConfig()
+    assert (sim.dt, sim.plant_dt) == (defaults_of(simulate)["dt"], defaults_of(simulate)["plant_dt"])
+    assert (ev.n_runs, list(ev.seeds)) == (defaults_of(initial_states)["n_runs"],
+                                           list(defaults_of(initial_states)["seeds"]))
+    for fn in (GPControlModel.from_checkpoint, GPControlModel.from_gps):
+        assert (learning.variance, learning.variance_tol) == (defaults_of(fn)["variance"],
+                                                              defaults_of(fn)["variance_tol"])
+    cfg = compose("evaluate", overrides=["controller=gpmpc"])
+    assert (cfg.controller.variance, cfg.controller.variance_tol) == (learning.variance, learning.variance_tol)
+
+
+@pytest.mark.xfail(strict=True, reason="conf/controller/gpmpc.yaml still sets solver values (max_iter) that "
+                   "differ from MPCSettings; they become one with the solver defaults")
+def test_furuta_mpc_from_the_cli_is_mpc_settings_from_python():
+    cli = build(compose("evaluate", overrides=["robot=furuta", "controller=gpmpc"]).controller.mpc, "controller.mpc")
+    py = MPCSettings()
+    diff = {f.name: (getattr(cli, f.name), getattr(py, f.name)) for f in dataclasses.fields(MPCSettings)
+            if plain(getattr(cli, f.name)) != plain(getattr(py, f.name))}
+    assert diff == {}
