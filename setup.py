@@ -5,7 +5,8 @@ import os
 
 from setuptools import find_packages, setup
 
-conf_groups = sorted(root.replace(os.sep, ".") for root, _, files in os.walk("conf") if any(f.endswith(".yaml") for f in files))
+conf_groups = sorted(root.replace(os.sep, ".") for root, _, files in os.walk("conf")
+                     if any(f.endswith(".yaml") for f in files))
 setup(
     packages=find_packages(include=["gpbal", "gpbal.*"]) + ["gpbal." + g for g in conf_groups],
     package_dir={"gpbal.conf": "conf"},

@@ -42,7 +42,7 @@ def _main(config_name: str, run):
 
 
 def train() -> None:
-    """``gpbal-train``: collect data, fit both GPs, write ``gp.ckpt`` (``gpbal-train robot=furuta data.n_train=800``)."""
+    """``gpbal-train``: collect data, fit both GPs, write ``gp.ckpt`` (``gpbal-train robot=furuta``)."""
     from gpbal.pipeline.train import run_train
 
     register_configs()

@@ -16,7 +16,6 @@ from gpbal.sim.integrators import integrate, rk4_step
 from gpbal.trajectories import Circle, Sinusoid, StraightLine, Trajectory
 
 
-
 def random_x(B: int, gen: torch.Generator, speed: tuple[float, float] = (0.5, 4.0)) -> Tensor:
     """``B x 6`` paper-coordinate states: any position/heading, forward speed, roll within +-30 deg."""
     u = lambda lo, hi: lo + (hi - lo) * torch.rand(B, generator=gen)  # noqa: E731

@@ -4,12 +4,15 @@ import itertools
 import os
 
 import pytest
+import torch
 from hydra import compose, initialize_config_dir
 from hydra.core.global_hydra import GlobalHydra
 from hydra.errors import ConfigCompositionException
+from omegaconf import OmegaConf
 from omegaconf.errors import ConfigKeyError
 
 from gpbal.config.schema import register_configs, validate
+from gpbal.control.eic import EICController
 from gpbal.pipeline.common import build, build_robot
 
 CONF = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "conf")
@@ -43,9 +46,17 @@ def test_train_composes(robot, logger):
 def test_evaluate_composes_and_builds(robot, controller, trajectory):
     cfg = compose("evaluate", overrides=[f"robot={robot}", f"controller={controller}", f"trajectory={trajectory}"])
     validate(cfg)
+    r = build_robot(cfg)
     traj = build(cfg.trajectory, "trajectory")
-    if robot == "furuta":  # the bikebot module may be built separately; its own tests cover it
-        traj.check_robot(robot, build_robot(cfg).m)
+    traj.check_robot(robot, r.m)  # raises if the trajectory is for another robot
+    ref = traj(torch.zeros(1, 1, dtype=torch.float64))
+    assert ref.pos.shape == (1, 1, r.m) and torch.isfinite(ref.pos).all()
+    if "mpc" in cfg.controller:
+        assert build(cfg.controller.mpc, "controller.mpc").horizon >= 1
+    else:
+        node = OmegaConf.to_container(cfg.controller, resolve=True)
+        node.pop("name")
+        assert isinstance(build(OmegaConf.create(node), "controller"), EICController)
 
 
 @pytest.mark.parametrize("robot,gains", [("furuta", (5.0, 5.0, 0.1)), ("bikebot", (4.0, 6.0, 0.25))])

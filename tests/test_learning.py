@@ -23,7 +23,7 @@ SHORT = ["eval.duration=0.3", "eval.n_runs=2", "eval.progress=false", "logger=no
 FAST = ["controller.mpc.horizon=8", "controller.mpc.max_iter=4", *SHORT]
 
 
-@pytest.mark.parametrize("solver", ["lbfgs", "gauss_newton"])
+@pytest.mark.parametrize("solver", [pytest.param("lbfgs", marks=pytest.mark.slow), "gauss_newton"])
 def test_oracle_balances_from_perturbed_starts(solver):
     robot = Furuta()
     traj = CompositeSine()

@@ -62,6 +62,7 @@ def test_existing_results_are_skipped(cfg_of, tmp_path):
     assert os.path.getmtime(tmp_path / "results.json") == stamp and first["n_runs"] == 1
 
 
+@pytest.mark.slow  # two subprocess sweeps: launcher start-up dominates
 @pytest.mark.parametrize("launcher", ["joblib", "submitit_local"])
 def test_sweep_through_launcher_and_compare(launcher, tmp_path):
     """A two-point sweep through a Hydra launcher plugin, then the compare command on its directory."""
