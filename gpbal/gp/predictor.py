@@ -50,6 +50,15 @@ def _sq_dist(a: Tensor, b: Tensor, b_sq: Tensor) -> Tensor:
     return torch.baddbmm(a_sq + b_sq.unsqueeze(-2), a, b.mT, alpha=-2.0).clamp_min(0.0)
 
 
+def se_train_kernel(scaled: Tensor, scaled_sq: Tensor, outputscale: Tensor) -> Tensor:
+    """``p x N x N`` SE kernel ``K`` of the lengthscale-scaled training inputs ``scaled`` (``p x N x d``, squared
+    norms ``scaled_sq``, ``p x N``) with outputscales ``p``; the diagonal is exactly the outputscale (the
+    rounding of the expanded squared distance is removed there)."""
+    sq = _sq_dist(scaled, scaled, scaled_sq)
+    sq.diagonal(dim1=-2, dim2=-1).zero_()
+    return outputscale.reshape(-1, 1, 1) * torch.exp(-0.5 * sq)
+
+
 class GPPredictor(nn.Module):
     """Exact posterior of ``p`` independent SE-kernel GPs, queried in raw units.
 
@@ -129,9 +138,7 @@ class GPPredictor(nn.Module):
         """
         with torch.no_grad():
             scaled = train_z.unsqueeze(0) / lengthscale.unsqueeze(1)
-            sq = _sq_dist(scaled, scaled, scaled.pow(2).sum(-1))
-            sq.diagonal(dim1=-2, dim2=-1).zero_()
-            k = outputscale.reshape(-1, 1, 1) * torch.exp(-0.5 * sq)
+            k = se_train_kernel(scaled, scaled.pow(2).sum(-1), outputscale)
             k.diagonal(dim1=-2, dim2=-1).add_(noise.reshape(-1, 1))
             chol, jitter = cholesky_with_jitter(k, jitters, name)
             alpha = torch.cholesky_solve(train_y.mT.unsqueeze(-1), chol).squeeze(-1)
@@ -222,8 +229,7 @@ class GPPredictor(nn.Module):
         """
         with torch.no_grad():
             self.var_basis = None
-            s_train = self.train_scaled
-            K = self.outputscale.reshape(-1, 1, 1) * torch.exp(-0.5 * _sq_dist(s_train, s_train, self.train_sq))
+            K = self.train_kernel()
             lam, U = torch.linalg.eigh(K)  # ascending
             lam, U = lam.flip(-1), U.flip(-1)
             x_train = self.train_inputs_raw()
@@ -243,6 +249,10 @@ class GPPredictor(nn.Module):
                 rank = min(N, rank * 2)
             self.var_basis = W.contiguous()
         return {"rank": int(rank), "max_rel_error": err}
+
+    def train_kernel(self) -> Tensor:
+        """``p x N x N`` kernel ``K`` of the training inputs (standardised units, without the noise)."""
+        return se_train_kernel(self.train_scaled, self.train_sq, self.outputscale)
 
     def train_inputs_raw(self) -> Tensor:
         """``N x d`` training inputs in raw units (query order)."""

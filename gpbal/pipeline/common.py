@@ -44,12 +44,12 @@ def build_robot(cfg: DictConfig) -> Robot:
 
 def build_tracker(cfg: DictConfig, out_dir: str, job_type: str) -> Tracker:
     """Tracker for this run, grouped by experiment (or robot) so sweeps compare side by side."""
-    lg = cfg.logger
-    group = lg.group or cfg.get("experiment") or cfg.robot.name
+    logger = cfg.logger
+    group = logger.group or cfg.get("experiment") or cfg.robot.name
     config = OmegaConf.to_container(cfg, resolve=True)
     name = os.path.basename(os.path.normpath(out_dir))
-    return make_tracker(lg.kind, out_dir, config, project=lg.project, mode=lg.mode, group=group, name=name,
-                        tags=list(lg.tags), job_type=job_type)
+    return make_tracker(logger.kind, out_dir, config, project=logger.project, mode=logger.mode, group=group,
+                        name=name, tags=list(logger.tags), job_type=job_type)
 
 
 def lightning_logger(cfg: DictConfig, tracker: Tracker, out_dir: str):

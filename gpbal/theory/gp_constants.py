@@ -26,9 +26,7 @@ from gpbal.gp.predictor import GPPredictor
 
 def _train_kernel(gp: GPPredictor) -> tuple[Tensor, Tensor]:
     """Per output ``p x N x N`` kernel ``K`` (standardised) and ``p`` noise variances."""
-    s = gp.train_scaled
-    sq = (gp.train_sq.unsqueeze(-1) + gp.train_sq.unsqueeze(-2) - 2 * s @ s.mT).clamp_min(0.0)
-    return gp.outputscale.reshape(-1, 1, 1) * torch.exp(-0.5 * sq), gp.noise
+    return gp.train_kernel(), gp.noise
 
 
 def information_gain(gp: GPPredictor) -> Tensor:
