@@ -1,0 +1,1 @@
+"""Structured-config schemas behind conf/ and their validation (schema.py)."""
