@@ -6,6 +6,7 @@ defaults:
   - sim: default
   - gp: default
   - logger: wandb
+  - paths: default
   - _self_
 
 experiment: null
@@ -16,9 +17,10 @@ hydra:
     output_dir:  # an unwritable hydra.run.dir / hydra.sweep.dir: one line, no traceback
       _target_: gpbal.pipeline.output_dir.OutputDirCheck
   run:
-    dir: outputs/train/${robot.name}/${now:%Y-%m-%d_%H-%M-%S}
+    dir: ${paths.log_dir}/train/${robot.name}/${now:%Y-%m-%d_%H-%M-%S}
   sweep:
-    dir: multirun/train/${now:%Y-%m-%d_%H-%M-%S}
+    dir: ${paths.sweep_dir}/train/${now:%Y-%m-%d_%H-%M-%S}
     subdir: ${hydra.job.num}_${hydra.job.override_dirname}
   job:
+    name: train
     chdir: false

@@ -25,23 +25,15 @@ MAX_CONTROL_PERIOD = 0.1  # s: the balance loops need >= 10 Hz (paper: 50 Hz)
 MAX_HORIZON = 500  # MPC steps (paper: 27); the solve time grows with H, 1e5 steps never finishes
 MIN_TRAIN_POINTS = 10  # a GP over 5-9 inputs with fewer points is not a model of anything
 
+# The absolute working directory, for paths.root_dir: registered on import so that Hydra's launcher
+# processes, which unpickle the task and import this module, resolve it too.
+OmegaConf.register_new_resolver("gpbal.cwd", os.getcwd, replace=True)
+
 
 def _positive(prefix: str, **values: float) -> None:
     for name, value in values.items():
         if value is None or not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
             raise ValueError(f"{prefix}.{name} must be a finite number > 0, got {value!r}")
-
-
-@dataclass
-class EICGains:
-    k0: float = 4.0
-    k1: float = 4.0
-    k_p: float = 5.0
-    k_d: float = 5.0
-    eps: float = 0.1
-
-    def __post_init__(self) -> None:
-        _positive("robot.eic_gains", k0=self.k0, k1=self.k1, k_p=self.k_p, k_d=self.k_d, eps=self.eps)
 
 
 @dataclass
@@ -71,13 +63,13 @@ class RobotConfig:
     name: str = MISSING
     mismatch: str = "none"
     params: dict[str, float] = field(default_factory=dict)
-    #: std of the initial-condition perturbation in paper coordinates (2m+2n), about the reference at t = 0
-    x0_std: list[float] = MISSING
-    eic_gains: EICGains = field(default_factory=EICGains)
+    #: std of the initial-condition perturbation in paper coordinates (2m+2n), about the reference at t = 0;
+    #: null: the robot's own (``Robot.x0_std``)
+    x0_std: list[float] | None = None
     mpc: MPCWeights = field(default_factory=MPCWeights)
-    #: GP input columns (names from the dataset); the paper feeds all of theta, the default drops what the
-    #: physics ignores (DESIGN.md §4)
-    gp_inputs: list[str] = field(default_factory=list)
+    #: GP input columns (names from the dataset); null: the robot's own (``Robot.gp_inputs``, which drop what
+    #: the physics ignores; the paper feeds all of theta)
+    gp_inputs: list[str] | None = None
     #: scale of the mismatch preset's departure from the nominal model (1: the preset; 0: the nominal plant;
     #: null: the preset, unlabelled)
     gap: float | None = None
@@ -89,25 +81,28 @@ class RobotConfig:
 
         if self.name not in ROBOTS:
             raise ValueError(f"robot.name={self.name!r} unknown; choose from {list(ROBOTS)}")
-        if any((not math.isfinite(s)) or s < 0 for s in self.x0_std):
+        if self.x0_std is not None and any((not math.isfinite(s)) or s < 0 for s in self.x0_std):
             raise ValueError(f"robot.x0_std entries must be >= 0, got {list(self.x0_std)}")
 
 
 @dataclass
 class EICConfig:
+    """:class:`~gpbal.control.eic.EICController`'s arguments; a gain left null is the robot's own
+    (``Robot.eic_gains``), so the gains have one source, the robot class."""
+
     _target_: str = "gpbal.control.eic.EICController"
     name: str = "eic"
-    k0: float = 4.0
-    k1: float = 4.0
-    k_p: float = 5.0
-    k_d: float = 5.0
-    eps: float = 0.1
+    k0: float | None = None
+    k1: float | None = None
+    k_p: float | None = None
+    k_d: float | None = None
+    eps: float | None = None
     feedforward: bool = True
     fd_step: float = 0.01
 
     def __post_init__(self) -> None:
-        _positive("controller", k0=self.k0, k1=self.k1, k_p=self.k_p, k_d=self.k_d, eps=self.eps,
-                  fd_step=self.fd_step)
+        gains = {k: getattr(self, k) for k in ("k0", "k1", "k_p", "k_d", "eps") if getattr(self, k) is not None}
+        _positive("controller", fd_step=self.fd_step, **gains)
 
 
 @dataclass
@@ -134,7 +129,7 @@ class LearningConfig:
     robust: RobustConfig = field(default_factory=RobustConfig)
     #: GP variance on the control path: exact (Cholesky solve, N^2 per query) or lowrank (top eigenpairs of K,
     #: rank chosen so the relative error stays below variance_tol on the data region)
-    variance: str = "exact"
+    variance: str = "lowrank"
     variance_tol: float = 1e-3
 
     def __post_init__(self) -> None:
@@ -182,8 +177,8 @@ class EvalSettings:
     steady_fraction: float = 0.25
     progress: bool = True
     figures: bool = True
-    #: torch intra-op threads for the closed loop; 1 by default: on this 2-core machine small ops were
-    #: 10-25x slower with 2 threads whenever the other core was busy
+    #: torch intra-op threads for the closed loop; 1 by default: the closed loop's ops are small, and on 2 busy
+    #: cores they ran 10-25x slower with 2 threads
     threads: int = 1
     #: a finished point (its results.json exists in the run directory) is not run again: re-running a sweep
     #: with the same hydra.sweep.dir resumes it
@@ -262,7 +257,8 @@ def _fit_settings_class() -> type:
 class GPConfig:
     #: GPFitSettings fields (validated by GPFitSettings.from_dict, which names an unknown key)
     fit: dict[str, Any] = field(default_factory=dict)
-    frame: str = "none"
+    #: symmetry frame of the GPs; null: the robot's own (``Robot.gp_frame``: heading on the bikebot)
+    frame: str | None = None
     #: ``fit``: hyper-parameters by marginal likelihood on the point's own training set; ``fixed``: those of the
     #: reference GP (same pool and GP settings, ``reference_n_train`` points of draw ``reference_split_seed``,
     #: fitted and cached once) conditioned on the point's data, so an N sweep measures data, not fit luck
@@ -272,7 +268,7 @@ class GPConfig:
 
     def __post_init__(self) -> None:
         GPFitSettings = _fit_settings_class()
-        if self.frame not in ("none", "heading"):
+        if self.frame not in (None, "none", "heading"):
             raise ValueError(f"gp.frame={self.frame!r} unknown; choose 'none' or 'heading'")
         if self.hypers not in ("fit", "fixed"):
             raise ValueError(f"gp.hypers={self.hypers!r} unknown; choose 'fit' or 'fixed'")
@@ -286,12 +282,27 @@ class GPConfig:
 
 
 @dataclass
+class PathsConfig:
+    """Where runs write (``conf/paths``), as lightning-hydra-template's ``paths`` group: every output path
+    resolves against ``root_dir``, by default the directory the command is started from."""
+
+    root_dir: str = "${gpbal.cwd:}"
+    #: single runs: ``<log_dir>/<train|evaluate>/<robot>/<time>``
+    log_dir: str = "${paths.root_dir}/outputs"
+    #: sweeps (``-m``): ``<sweep_dir>/<experiment>/<time>``
+    sweep_dir: str = "${paths.root_dir}/multirun"
+    #: GPs that gpbal-evaluate trains itself, keyed by a hash of the data + GP config
+    cache_dir: str = "${paths.log_dir}/cache"
+
+
+@dataclass
 class TrainConfig:
     robot: RobotConfig = MISSING
     data: DataConfig = MISSING
     sim: SimConfig = field(default_factory=SimConfig)
     logger: LoggerConfig = field(default_factory=LoggerConfig)
     gp: GPConfig = field(default_factory=GPConfig)
+    paths: PathsConfig = field(default_factory=PathsConfig)
     #: root of every random draw of the run; sub-seeds left None derive from it (gpbal.config.seeds)
     seed: int = 0
     experiment: str | None = None
@@ -303,8 +314,6 @@ class EvaluateConfig(TrainConfig):
     trajectory: Any = MISSING
     eval: EvalSettings = field(default_factory=EvalSettings)
     checkpoint: str | None = None
-    #: where evaluate.py caches GPs it trains itself (keyed by a hash of the data + GP config)
-    cache_dir: str = "outputs/cache"
 
 
 def register_configs() -> None:
@@ -319,6 +328,7 @@ def register_configs() -> None:
     cs.store(group="logger", name="logger_schema", node=LoggerConfig)
     cs.store(group="data", name="data_schema", node=DataConfig)
     cs.store(group="gp", name="gp_schema", node=GPConfig)
+    cs.store(group="paths", name="paths_schema", node=PathsConfig)
 
 
 def check_finite(node: Any, prefix: str = "") -> None:

@@ -44,8 +44,8 @@ class GPFitSettings:
         restart_epochs: L-BFGS epochs of each start before the best is chosen.
         restart_lengthscale_range: ``(low, high)`` of the random starts' lengthscales (standardised).
         num_threads: torch intra-op threads during the fit (restored afterwards); None leaves torch's
-            setting. On this shared 2-core machine under load, 1 thread fitted N = 50 in 0.3 s against
-            8 s with 2 (every small op waits for a descheduled OpenMP thread).
+            setting. The fit's ops are small: on 2 busy cores 1 thread fitted N = 50 in 0.3 s against 8 s
+            with 2 (every small op waits for a descheduled OpenMP thread).
     """
 
     optimizer: str = "lbfgs"
@@ -66,7 +66,7 @@ class GPFitSettings:
     restarts: int = 1
     restart_epochs: int = 3
     restart_lengthscale_range: tuple[float, float] = (0.3, 30.0)
-    num_threads: int | None = None
+    num_threads: int | None = 1
 
     def __post_init__(self) -> None:
         if self.optimizer not in _OPTIMIZERS:

@@ -45,19 +45,28 @@ def build(node: DictConfig, where: str, **kwargs: Any) -> Any:
 
 
 def build_robot(cfg: DictConfig) -> Robot:
-    """The robot of ``cfg.robot`` (name, mismatch preset, nominal-parameter overrides)."""
-    return make_robot(cfg.robot.name, cfg.robot.mismatch, OmegaConf.to_container(cfg.robot.params),
-                      gap=cfg.robot.get("gap"), plant=OmegaConf.to_container(cfg.robot.get("plant", {})))
+    """The robot of ``cfg.robot`` (name, mismatch preset and gap, nominal-parameter and plant overrides).
+
+    A null ``gp.frame`` or ``robot.gp_inputs`` is set to the robot's own here, so the checkpoint config and
+    the GP cache key record what the GPs are actually learned on.
+    """
+    robot = make_robot(cfg.robot.name, cfg.robot.mismatch, OmegaConf.to_container(cfg.robot.params),
+                       gap=cfg.robot.get("gap"), plant=OmegaConf.to_container(cfg.robot.get("plant", {})))
+    if cfg.get("gp") is not None and cfg.gp.frame is None:
+        cfg.gp.frame = robot.gp_frame
+    if cfg.robot.get("gp_inputs") is None:
+        cfg.robot.gp_inputs = list(robot.gp_inputs)
+    return robot
 
 
 def build_tracker(cfg: DictConfig, out_dir: str, job_type: str) -> Tracker:
     """Tracker for this run, grouped by experiment (or robot) so sweeps compare side by side."""
-    lg = cfg.logger
-    group = lg.group or cfg.get("experiment") or cfg.robot.name
+    logger = cfg.logger
+    group = logger.group or cfg.get("experiment") or cfg.robot.name
     config = OmegaConf.to_container(cfg, resolve=True)
     name = os.path.basename(os.path.normpath(out_dir))
-    return make_tracker(lg.kind, out_dir, config, project=lg.project, mode=lg.mode, group=group, name=name,
-                        tags=list(lg.tags), job_type=job_type)
+    return make_tracker(logger.kind, out_dir, config, project=logger.project, mode=logger.mode, group=group,
+                        name=name, tags=list(logger.tags), job_type=job_type)
 
 
 def lightning_logger(cfg: DictConfig, tracker: Tracker, out_dir: str):
