@@ -11,7 +11,8 @@ from hydra.core.global_hydra import GlobalHydra
 from omegaconf import OmegaConf
 
 from gpbal.cli import config_dir
-from gpbal.config.schema import EvalSettings, LearningConfig, SimConfig, register_configs
+from gpbal.config.schema import EvalSettings, EvaluateConfig, LearningConfig, SimConfig, register_configs
+from gpbal.config.seeds import resolve_seeds
 from gpbal.control.eic import EICController
 from gpbal.control.models import GPControlModel
 from gpbal.control.mpc import MPCSettings
@@ -87,6 +88,7 @@ def test_trajectory_presets_are_the_class_defaults(robot, trajectory):
 
 def test_furuta_data_and_gp_fit_are_the_class_defaults():
     cfg = compose("train", overrides=["robot=furuta"])
+    resolve_seeds(cfg)  # a null sub-seed is the root seed, 0 by default: the dataclass default
     cli = build(cfg.data.collector, "data.collector")
     for f in dataclasses.fields(OpenLoopCollector):
         assert plain(getattr(cli, f.name)) == plain(getattr(OpenLoopCollector(), f.name)), f.name
@@ -96,8 +98,9 @@ def test_furuta_data_and_gp_fit_are_the_class_defaults():
 def test_sim_eval_and_variance_defaults_match_the_functions():
     sim, ev, learning = SimConfig(), EvalSettings(), LearningConfig()
     assert (sim.dt, sim.plant_dt) == (defaults_of(simulate)["dt"], defaults_of(simulate)["plant_dt"])
-    assert (ev.n_runs, list(ev.seeds)) == (defaults_of(initial_states)["n_runs"],
-                                           list(defaults_of(initial_states)["seeds"]))
+    root = EvaluateConfig().seed  # eval.seeds null: one initial-condition draw, the root seed's
+    assert (ev.n_runs, list(ev.seeds or [root])) == (defaults_of(initial_states)["n_runs"],
+                                                     list(defaults_of(initial_states)["seeds"]))
     for fn in (GPControlModel.from_checkpoint, GPControlModel.from_gps):
         assert (learning.variance, learning.variance_tol) == (defaults_of(fn)["variance"],
                                                               defaults_of(fn)["variance_tol"])

@@ -29,7 +29,7 @@ mpc:
   k_d: ${robot.mpc.k_d}
   eps: ${robot.mpc.eps}
   compile: false
-  compile_cache_dir: ${cache_dir}/inductor  # compiled artefacts reused by later processes
+  compile_cache_dir: ${paths.cache_dir}/inductor  # compiled artefacts reused by later processes
 robust:
   enabled: false
 variance: lowrank    # exact | lowrank (rank chosen for < variance_tol relative error on the data region);

@@ -18,7 +18,7 @@ from typing import Any
 from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING, DictConfig, OmegaConf
 
-from gpbal.sim.sensors import EncoderSettings
+from gpbal.sim.sensor_settings import EncoderSettings
 
 #: sane ranges checked before any work (a value outside is almost surely a typo or a unit slip)
 MAX_CONTROL_PERIOD = 0.1  # s: the balance loops need >= 10 Hz (paper: 50 Hz)

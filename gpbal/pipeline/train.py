@@ -23,7 +23,8 @@ def fit_models(cfg: DictConfig, robot: Robot, ds: Dataset, logger=None,
     ``reference`` (``gp.hypers=fixed``): reuse those GPs' hyper-parameters instead of fitting."""
     settings = GPFitSettings.from_dict(OmegaConf.to_container(cfg.gp.fit, resolve=True))
     return fit_control_gps(robot, ds, cfg.data.n_train, cfg.data.n_test, cfg.data.split_seed,
-                           list(cfg.robot.gp_inputs) or None, cfg.gp.frame, settings, logger, reference=reference)
+                           list(cfg.robot.gp_inputs or []) or None, cfg.gp.frame, settings, logger,
+                           reference=reference)
 
 
 def checkpoint_config(cfg: DictConfig) -> dict:

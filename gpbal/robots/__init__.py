@@ -1,11 +1,14 @@
-"""Robot registry. Adding a robot = a module here + ``conf/robot/NAME.yaml`` (+ a data config); no controller or
-engine code changes."""
+"""Robot registry. Adding a robot = a module here, an entry in :data:`_REGISTRY` and ``conf/robot/NAME.yaml``
+(+ a data config); no controller or engine code changes.
+
+The registry itself imports nothing heavy: the config schema validates ``robot.name`` against :data:`ROBOTS`
+before torch is imported, and the robot classes (and ``Robot``, ``StateSpec``, ``DynamicsModel``) load on use.
+"""
 
 from __future__ import annotations
 
 import importlib
-
-from gpbal.robots.base import DynamicsModel, Robot, StateSpec
+from typing import Any
 
 _REGISTRY = {
     "furuta": ("gpbal.robots.furuta", "Furuta"),
@@ -18,10 +21,10 @@ ROBOTS: tuple[str, ...] = tuple(_REGISTRY)
 
 
 def make_robot(name: str, mismatch: str = "none", params: dict | None = None, gap: float | None = None,
-               plant: dict | None = None) -> Robot:
+               plant: dict | None = None) -> Any:
     """Build robot ``name`` with plant mismatch preset ``mismatch`` and nominal-parameter overrides ``params``;
     ``gap`` scales the preset's departure from the nominal model and ``plant`` overrides plant-only parameters
-    (see :meth:`Robot.scale_gap`; neither given: the preset as it is)."""
+    (see :meth:`Robot.scale_gap`; neither given: the preset as it is). Returns a :class:`Robot`."""
     if name not in _REGISTRY:
         raise ValueError(f"robot.name={name!r} unknown; choose from {sorted(_REGISTRY)}")
     module, cls = _REGISTRY[name]
@@ -29,6 +32,12 @@ def make_robot(name: str, mismatch: str = "none", params: dict | None = None, ga
     if gap is not None or plant:
         robot.scale_gap(1.0 if gap is None else gap, plant)
     return robot
+
+
+def __getattr__(name: str) -> Any:
+    if name in ("DynamicsModel", "Robot", "StateSpec"):
+        return getattr(importlib.import_module("gpbal.robots.base"), name)
+    raise AttributeError(f"module 'gpbal.robots' has no attribute {name!r}")
 
 
 __all__ = ["ROBOTS", "DynamicsModel", "Robot", "StateSpec", "make_robot"]

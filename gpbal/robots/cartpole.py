@@ -42,13 +42,13 @@ from dataclasses import asdict, dataclass
 import torch
 from torch import Tensor
 
-from gpbal.robots.base import Robot, StateSpec, robot_parameters
+from gpbal.robots.base import EICGains, Robot, StateSpec, robot_parameters
 from gpbal.robots.lagrangian import OneInputLagrangian
 
 G = 9.81
 
 #: EIC gains (see the module docstring); conf/robot/cartpole.yaml carries the same values.
-EIC_GAINS = {"k0": 1.0, "k1": 2.0, "k_p": 5.0, "k_d": 5.0, "eps": 0.1}
+EIC_GAINS = EICGains(k0=1.0, k1=2.0, k_p=5.0, k_d=5.0, eps=0.1)
 
 
 @dataclass(frozen=True)
@@ -150,6 +150,9 @@ class CartPole(Robot):
     n = 1
     theta_metric = ("rmse_position_m", 1.0)
     alpha_metric = ("rmse_alpha_deg", 180.0 / math.pi)
+    eic_gains = EIC_GAINS
+    x0_std = (0.02, 0.02, 0.03, 0.05)  # x_c (m), x_c_dot (m/s), alpha, alpha_dot about the reference at t = 0
+    gp_inputs = ("x_c_dot", "alpha", "alpha_dot", "alpha_ddot")  # the dynamics do not depend on x_c
 
     def __init__(self, mismatch: str = "none", params: dict | None = None) -> None:
         nominal, plant, self.delay_s = robot_parameters(CartPoleParams, params, mismatch, CARTPOLE_MISMATCH,

@@ -11,37 +11,11 @@ the controller reads the latest estimate. :class:`EncoderSettings` configures it
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import torch
 from torch import Tensor
 
-
-@dataclass
-class EncoderSettings:
-    """The ``encoder`` sensor pipeline (``sim.encoder``).
-
-    Attributes:
-        quantize: round the positions to the robot's encoder resolution.
-        noise_std: ``m + n`` standard deviations of white position noise (rad or m) added before quantisation;
-            None: no noise.
-        noise_seed: seed of the noise generator, restarted at every batch; None: the run's evaluation seed.
-        rate: velocity (and position sampling) rate in Hz; None: once per control step. Its period must be a
-            whole multiple of the plant step.
-        cutoff: first-order velocity filter cut-off (rad/s).
-    """
-
-    quantize: bool = True
-    noise_std: list[float] | None = None
-    noise_seed: int | None = None
-    rate: float | None = None
-    cutoff: float = 150.0
-
-    def __post_init__(self) -> None:
-        if self.rate is not None and not (math.isfinite(self.rate) and self.rate > 0):
-            raise ValueError(f"sim.encoder.rate must be a finite number > 0 (Hz) or null, got {self.rate}")
-        if not (math.isfinite(self.cutoff) and self.cutoff > 0):
-            raise ValueError(f"sim.encoder.cutoff must be a finite number > 0 (rad/s), got {self.cutoff}")
+from gpbal.sim.sensor_settings import EncoderSettings
 
 
 class Sensor:
