@@ -58,6 +58,9 @@ def test_non_finite_mpc_cost_plan_or_state_is_a_recorded_failure():
     assert reasons == ["non-finite MPC cost at t=0.20 s", "non-finite MPC plan at t=0.30 s", "fall"]
     assert ro.failed.all() and np.allclose(ro.fail_time, [0.2, 0.3, 0.1])
     assert mark_numerical_failures(_rollout()) == [None, None, None]
+    from gpbal.pipeline.evaluate import failure_counts
+
+    assert failure_counts(reasons + [None]) == {"fall": 1, "non-finite MPC cost": 1, "non-finite MPC plan": 1}
 
 
 def test_checkpoint_given_to_the_eic_warns_or_fails(cfg_of, tmp_path, caplog):

@@ -4,25 +4,29 @@ any simulation starts.
 
 Groups whose options take different fields (controller, trajectory, data collector, gp) are typed per option
 (``*Config`` classes registered under the group); the top level only fixes their presence.
+
+Seeds: the top-level ``seed`` is the root of every random draw of a run. ``data.seed`` (pool collection,
+the collector's sensor noise included), ``data.split_seed`` (training subset), ``gp.fit.seed`` (fit
+initialisation and restarts) and ``eval.seeds`` (initial conditions, evaluation sensor noise) default to
+None, meaning derived: each takes the root seed's value (``eval.seeds`` becomes ``[seed]``); each can be set
+on its own. ``results.json`` records the effective values under ``seeds`` (:mod:`gpbal.config.seeds`).
+``eval.seed`` is an error pointing to ``seed``.
 """
 
 from __future__ import annotations
 
-import importlib.util
 import math
-import os
-import sys
 from dataclasses import dataclass, field
 from typing import Any
 
 from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING, DictConfig, OmegaConf
 
+from gpbal.config.checks import check_finite, check_ranges, fit_settings_class
+
 ROBOTS = ("furuta", "bikebot")
-#: sane ranges checked before any work (a value outside is almost surely a typo or a unit slip)
-MAX_CONTROL_PERIOD = 0.1  # s: the balance loops need >= 10 Hz (paper: 50 Hz)
-MAX_HORIZON = 500  # MPC steps (paper: 27); the solve time grows with H, 1e5 steps never finishes
-MIN_TRAIN_POINTS = 10  # a GP over 5-9 inputs with fewer points is not a model of anything
+#: fewer GP training points than this are not a model of anything (5-9 inputs per GP)
+MIN_TRAIN_POINTS = 10
 
 
 def _positive(prefix: str, **values: float) -> None:
@@ -226,20 +230,6 @@ class LoggerConfig:
             raise ValueError(f"logger.mode={self.mode!r} unknown; choose offline, online or disabled")
 
 
-def _fit_settings_class() -> type:
-    """``gpbal.gp.settings.GPFitSettings`` without running ``gpbal/gp/__init__`` (which imports torch and
-    GPyTorch): the module is plain Python, and registering it under its own name lets the package reuse it,
-    so a config error is reported before the heavy imports."""
-    name = "gpbal.gp.settings"
-    if name not in sys.modules:
-        path = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "gp", "settings.py")
-        spec = importlib.util.spec_from_file_location(name, path)
-        module = importlib.util.module_from_spec(spec)
-        sys.modules[name] = module
-        spec.loader.exec_module(module)
-    return sys.modules[name].GPFitSettings
-
-
 @dataclass
 class GPConfig:
     #: GPFitSettings fields (validated by GPFitSettings.from_dict, which names an unknown key)
@@ -247,7 +237,7 @@ class GPConfig:
     frame: str = "none"
 
     def __post_init__(self) -> None:
-        GPFitSettings = _fit_settings_class()
+        GPFitSettings = fit_settings_class()
         if self.frame not in ("none", "heading"):
             raise ValueError(f"gp.frame={self.frame!r} unknown; choose 'none' or 'heading'")
         fit = {k: v for k, v in self.fit.items() if not (k == "seed" and v is None)}  # None: derived
@@ -293,27 +283,6 @@ def register_configs() -> None:
     cs.store(group="gp", name="gp_schema", node=GPConfig)
 
 
-def check_finite(node: Any, prefix: str = "") -> None:
-    """Raise ``ValueError`` naming the first NaN or infinite float anywhere in a (resolved) config tree."""
-    items = node.items() if isinstance(node, dict) else enumerate(node) if isinstance(node, list) else ()
-    for key, value in items:
-        name = f"{prefix}[{key}]" if isinstance(key, int) else f"{prefix}.{key}" if prefix else str(key)
-        if isinstance(value, float) and not math.isfinite(value):
-            raise ValueError(f"{name}={value} is not a finite number")
-        check_finite(value, name)
-
-
-def _has_wandb_key() -> bool:
-    if os.environ.get("WANDB_API_KEY"):
-        return True
-    netrc = os.environ.get("NETRC", os.path.join(os.path.expanduser("~"), ".netrc"))
-    try:
-        with open(netrc) as fh:
-            return "api.wandb.ai" in fh.read()
-    except OSError:
-        return False
-
-
 def validate(cfg: DictConfig) -> Any:
     """Check every value of a composed config; raises ``ValueError`` naming the first bad one.
 
@@ -327,18 +296,5 @@ def validate(cfg: DictConfig) -> Any:
     except Exception as err:  # omegaconf wraps errors raised in __post_init__
         cause = err.__cause__ or err
         raise ValueError(str(cause).split("\n")[0]) from err
-    if obj.sim.dt > MAX_CONTROL_PERIOD:
-        raise ValueError(f"sim.dt={obj.sim.dt} is a {1 / obj.sim.dt:.3g} Hz control loop; balance control needs "
-                         f"sim.dt <= {MAX_CONTROL_PERIOD} (the paper: 0.02)")
-    lg = obj.logger
-    if lg.kind == "wandb" and lg.mode == "online" and not _has_wandb_key():
-        raise ValueError("logger.mode=online needs a wandb API key: run `wandb login` or set WANDB_API_KEY, "
-                         "or keep logger.mode=offline (upload later with `wandb sync`)")
-    if isinstance(cfg.get("eval"), DictConfig):
-        if obj.eval.duration < 2 * obj.sim.dt:
-            raise ValueError(f"eval.duration={obj.eval.duration} is shorter than two control periods")
-        horizon = OmegaConf.select(cfg, "controller.mpc.horizon", default=None)
-        if isinstance(horizon, int) and horizon > MAX_HORIZON:
-            raise ValueError(f"controller.mpc.horizon={horizon} is a {horizon * obj.sim.dt:.3g} s preview at "
-                             f"sim.dt={obj.sim.dt}; use <= {MAX_HORIZON} steps (the paper: 27)")
+    check_ranges(cfg, obj)
     return obj

@@ -49,6 +49,12 @@ def controller_diagnostics(ro) -> dict:
     return {"mpc": out}
 
 
+def failure_counts(reasons: list[str | None]) -> dict[str, int]:
+    """``{"fall": 2, "non-finite MPC cost": 1}``: failed runs per kind (the time of each is in ``per_run``)."""
+    kinds = [r.split(" at t=")[0] for r in reasons if r is not None]
+    return {k: kinds.count(k) for k in sorted(set(kinds))}
+
+
 def run_evaluate(cfg: DictConfig, out_dir: str) -> dict:
     """Evaluate ``cfg.controller`` on ``cfg.trajectory``; write results into ``out_dir``; return results."""
     obj, seeds = prepare(cfg, out_dir)
@@ -91,7 +97,7 @@ def run_evaluate(cfg: DictConfig, out_dir: str) -> dict:
         "metrics": aggregate(runs, ro.failed),
         "per_run": {**{k: v.tolist() for k, v in runs.items()}, "seed": run_seeds.tolist(),
                     "failed": ro.failed.tolist(), "failure": reasons},
-        "failures": {why: reasons.count(why) for why in sorted({r for r in reasons if r is not None})},
+        "failures": failure_counts(reasons),
         "seeds": seeds,
         "timing": {"wall_s": wall, "robot_steps_per_s": s0.shape[0] * ro.t.size / wall,
                    "control_step_ms": 1e3 * wall / ro.t.size},
