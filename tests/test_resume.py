@@ -32,9 +32,13 @@ def test_same_config_skips_and_restores_the_hydra_files(cfg_of, tmp_path):
 
 
 def test_different_config_is_an_error_naming_the_keys_unless_forced(cfg_of, tmp_path):
+    (tmp_path / ".hydra").mkdir()
+    (tmp_path / ".hydra" / "config.yaml").write_text("what: produced the results\n")
     run_evaluate(cfg_of("evaluate", SMALL), str(tmp_path))
+    (tmp_path / ".hydra" / "config.yaml").write_text("what: a later invocation\n")
     with pytest.raises(ValueError, match=r"different config \(eval.duration: 0.2 -> 0.4, eval.n_runs: 1 -> 2\)"):
         run_evaluate(cfg_of("evaluate", [*SMALL, "eval.duration=0.4", "eval.n_runs=2"]), str(tmp_path))
+    assert (tmp_path / ".hydra" / "config.yaml").read_text() == "what: produced the results\n"
     with pytest.raises(ValueError, match=r"data.seed: 0 -> 1, data.split_seed: 0 -> 1, .* \(\+2 more\)"):
         run_evaluate(cfg_of("evaluate", [*SMALL, "seed=1"]), str(tmp_path))
     forced = run_evaluate(cfg_of("evaluate", [*SMALL, "eval.duration=0.4", "eval.skip_existing=false"]),

@@ -6,7 +6,8 @@ and the experiment-log record included). On a rerun into the directory:
 
 - complete, stored config equal to the new one (keys in :data:`RUN_INDEPENDENT` aside): skipped, and the
   ``.hydra`` files Hydra has just overwritten are put back, so the directory still says what produced it;
-- stored config different: an error naming the first differing keys, unless forced;
+- stored config different: an error naming the first differing keys (the ``.hydra`` files put back as
+  well), unless forced;
 - anything else (interrupted, or written before configs were stored): run again from the start.
 """
 
@@ -79,6 +80,8 @@ def should_skip(out_dir: str, config: dict, force: bool) -> bool:
             shown = ", ".join(f"{k}: {_flat(stored).get(k, '<absent>')!r} -> {_flat(config).get(k, '<absent>')!r}"
                               for k in diff[:3])
             more = f" (+{len(diff) - 3} more)" if len(diff) > 3 else ""
+            if os.path.exists(marker):  # the directory keeps saying what produced its results
+                _restore_hydra_files(out_dir, marker)
             raise ValueError(f"{out_dir} holds a run of a different config ({shown}{more}); use another "
                              f"hydra.sweep.dir / hydra.run.dir, or eval.skip_existing=false to replace it")
         if os.path.exists(marker):
