@@ -162,11 +162,13 @@ class FurutaModel(DynamicsModel):
         tol = BEM_TOL * (1 + p.l_r * z.abs())
         for _ in range(BEM_MAX_ITER):
             r = h(a)
-            if bool(((r.abs() <= tol) | ~torch.isfinite(r)).all()):
+            done = (r.abs() <= tol) | ~torch.isfinite(r)
+            if bool(done.all()):
                 break
             lo, hi = torch.where(r < 0, a, lo), torch.where(r > 0, a, hi)
             step = a - r / (0.5 * p.l_p * w2 * torch.cos(a) + G / torch.cos(a) ** 2)
-            a = torch.where((step > lo) & (step < hi), step, 0.5 * (lo + hi))
+            # a converged entry is frozen, so each result is independent of the rest of the batch
+            a = torch.where(done, a, torch.where((step > lo) & (step < hi), step, 0.5 * (lo + hi)))
         else:
             r = h(a)
             bad = torch.isfinite(z) & torch.isfinite(w2) & ~(r.abs() <= tol)
