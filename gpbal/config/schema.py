@@ -16,6 +16,7 @@ on its own. ``results.json`` records the effective values under ``seeds`` (:mod:
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass, field
 from typing import Any
 
