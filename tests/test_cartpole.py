@@ -8,7 +8,7 @@ import torch
 
 from gpbal.control.eic import EICController
 from gpbal.robots import make_robot
-from gpbal.robots.cartpole import EIC_GAINS, CartPole, CartPoleModel, CartPoleParams, G
+from gpbal.robots.cartpole import CartPole, CartPoleModel, CartPoleParams, G
 from gpbal.sim.engine import simulate
 from gpbal.sim.integrators import integrate
 from gpbal.trajectories import CompositeSine, Stationary
@@ -96,10 +96,10 @@ def test_bem_is_the_balance_of_gravity_and_acceleration():
 def test_eic_holds_the_balance_equilibrium():
     # Started upright at rest on a stationary reference, the EIC keeps the nominal plant exactly there.
     robot = CartPole()
-    ro = simulate(robot, EICController(**EIC_GAINS), Stationary(1), torch.zeros(3, 4), 1.0, progress=False)
+    ro = simulate(robot, EICController(), Stationary(1), torch.zeros(3, 4), 1.0, progress=False)
     assert abs(ro.state).max() < 1e-12 and abs(ro.u).max() < 1e-12
     # and from a small offset it returns to it
-    ro = simulate(robot, EICController(**EIC_GAINS), Stationary(1), torch.tensor([[0.05, 0.0, 0.03, 0.0]]), 10.0,
+    ro = simulate(robot, EICController(), Stationary(1), torch.tensor([[0.05, 0.0, 0.03, 0.0]]), 10.0,
                   progress=False)
     assert not ro.failed.any()
     assert abs(ro.state[0, -1]).max() < 2e-3
@@ -113,7 +113,7 @@ def test_eic_tracks_the_sine_without_falling(mismatch):
     g = torch.Generator().manual_seed(0)
     x0 = torch.tensor([0.02, 0.02, 0.03, 0.05]) * torch.randn(8, 4, generator=g)
     x0[:, 1] += 0.3  # on the reference's initial velocity
-    ro = simulate(robot, EICController(**EIC_GAINS), traj, x0, 8.0, progress=False)
+    ro = simulate(robot, EICController(), traj, x0, 8.0, progress=False)
     assert not ro.failed.any()
     e = ro.state[..., 0] - ro.reference[..., 0]
     assert float((e**2).mean() ** 0.5) < 0.05
