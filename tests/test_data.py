@@ -74,7 +74,7 @@ def test_split_is_nested_in_n_with_a_fixed_test_set(furuta_pool):
         return {tuple(r) for r in np.round(ds.x, 12)}
 
     sets = [furuta_pool.split(n, 100, seed=3) for n in (50, 100, 400)]
-    for (small, test_a), (big, test_b) in zip(sets, sets[1:]):
+    for (small, test_a), (big, test_b) in zip(sets, sets[1:], strict=False):
         assert rows(small) < rows(big)
         np.testing.assert_array_equal(test_a.x, test_b.x)
     other, _ = furuta_pool.split(100, 100, seed=4)
