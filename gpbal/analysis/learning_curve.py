@@ -20,13 +20,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from gpbal.analysis.stats import spearman
-from gpbal.analysis.sweep import Point
+from gpbal.analysis.sweep import Point, _floats
 
 
 def _median_over_runs(values, failed: np.ndarray) -> float | None:
     if values is None:
         return None
-    v = np.where(failed, np.inf, np.asarray([np.nan if x is None else x for x in values], dtype=float))
+    v = np.where(failed, np.inf, _floats(values))
     v = v[~np.isnan(v)]
     return float(np.median(v)) if v.size else None
 

@@ -132,8 +132,10 @@ def analyse(root: str, results: list[dict], figures: bool = True, force: bool = 
     points = [load_point(root, r, scales[r["robot"]]) for r in results]
     if not force and not is_theorem1_sweep(points):
         return None
-    for d, b in bound_with_fixed_structure([p for p in points if p.is_gp]).items():
-        next(p for p in points if p.dir == d).results["_bound_gp_part"] = b
+    gp_points = [p for p in points if p.is_gp]
+    bounds = bound_with_fixed_structure(gp_points)
+    for p in gp_points:
+        p.results["_bound_gp_part"] = bounds[p.dir]
     settings = {"n_boot": n_boot, "seed": seed, "level": level,
                 "e_ss": "largest ‖[e_θ, e_α]‖ (SI) over the final eval.steady_fraction of a run; table "
                         "columns over the runs that did not fall, trends with falls ranked worst",
