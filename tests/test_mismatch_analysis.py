@@ -6,7 +6,7 @@ import os
 import numpy as np
 import pytest
 
-from gpbal.analysis.mismatch import gap_rows, is_gap_sweep, overtake_gap, parse_gap
+from gpbal.analysis.mismatch import degradation, gap_rows, is_gap_sweep, overtake_gap, parse_gap
 from gpbal.compare import compare
 
 
@@ -51,6 +51,15 @@ def test_overtake_gap():
     assert overtake_gap([r for r in rows if r["g"] == 0.0], "gpmpc") is None
 
 
+def test_degradation():
+    rows = gap_rows(sweep())
+    # EIC median 2 at g = 0 and, with the fallen run left out, 7.5 at g = 1.5; GP control flat at 3.
+    assert degradation(rows, "eic") == pytest.approx((1.5, 7.5, 3.75))
+    assert degradation(rows, "gpmpc") == pytest.approx((1.5, 3.0, 1.0))
+    assert degradation([r for r in rows if r["g"] > 0], "eic") is None  # no g = 0 point
+    assert degradation(rows, "oracle") is None
+
+
 def test_compare_writes_the_mismatch_report(tmp_path):
     for i, r in enumerate(sweep()):
         d = tmp_path / f"{i}"
@@ -58,5 +67,6 @@ def test_compare_writes_the_mismatch_report(tmp_path):
         (d / "results.json").write_text(json.dumps(r))
     md = compare(str(tmp_path), figures=True, theorem1=False)
     assert "Model-gap sweep" in md and "gpmpc below the EIC (rmse_theta_deg median) from g = 0.5 on." in md
+    assert "eic: rmse_theta_deg 7.5 at g = 1.5 (3.75x g = 0)" in md
     assert (tmp_path / "mismatch.md").exists() and (tmp_path / "mismatch.csv").exists()
     assert any(f.startswith("fig_mismatch_furuta") for f in os.listdir(tmp_path))

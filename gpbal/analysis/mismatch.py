@@ -79,6 +79,20 @@ def overtake_gap(rows: list[dict], controller: str = "gpmpc", metric: str = "the
     return None
 
 
+def degradation(rows: list[dict], controller: str, metric: str = "theta") -> tuple[float, float, float] | None:
+    """``(g_max, median at g_max, that median / the median at g = 0)`` of one controller (rows of one group).
+
+    None when the controller has no finite median at g = 0 or at the largest g it was run at (all runs fell)."""
+    pts = {r["g"]: r[f"{metric}_median"] for r in rows if r["controller"] == controller}
+    if 0.0 not in pts or len(pts) < 2:
+        return None
+    g_max = max(pts)
+    first, last = pts[0.0], pts[g_max]
+    if first is None or last is None or not first > 0:
+        return None
+    return g_max, last, last / first
+
+
 def _groups(rows: list[dict]) -> dict[tuple, list[dict]]:
     out: dict[tuple, list[dict]] = {}
     for r in rows:
@@ -133,6 +147,14 @@ def mismatch_report(root: str, results: list[dict], figures: bool = True) -> str
             g0 = overtake_gap(grp, c)
             md.append(f"\n{c} below the EIC ({grp[0]['theta_metric']} median) from g = "
                       f"{'never' if g0 is None else f'{g0:g}'} on.")
+        for c in sorted({r["controller"] for r in grp}, key=lambda c: (ORDER.index(c) if c in ORDER else 9, c)):
+            parts = []
+            for metric in ("theta", "alpha"):
+                d = degradation(grp, c, metric)
+                if d is not None:
+                    parts.append(f"{grp[0][metric + '_metric']} {d[1]:.3g} at g = {d[0]:g} ({d[2]:.2f}x g = 0)")
+            if parts:
+                md.append(f"\n{c}: " + "; ".join(parts) + ".")
         if figures:
             name = re.sub(r"[^A-Za-z0-9_.=-]+", "_", f"fig_mismatch_{robot}_{traj}_{axes or preset}.png")
             plot_gap(grp, os.path.join(root, name), title=label)
