@@ -6,7 +6,7 @@ import os
 import numpy as np
 import pytest
 
-from gpbal.analysis.mismatch import degradation, gap_rows, is_gap_sweep, overtake_gap, parse_gap
+from gpbal.analysis.mismatch import degradation, fall_summary, gap_rows, is_gap_sweep, overtake_gap, parse_gap
 from gpbal.compare import compare
 
 
@@ -15,7 +15,8 @@ def result(controller, g, theta, failed=None, axes=""):
     failed = np.zeros(theta.size, bool) if failed is None else np.asarray(failed)
     return {"robot": "furuta", "controller": controller, "trajectory": "CompositeSine",
             "mismatch": f"vendor_gap g={g:g}{axes}", "n_runs": int(theta.size), "n_failed": int(failed.sum()),
-            "metrics": {"rmse_theta_deg": {"mean": float(theta[~failed].mean()), "std": 0.0},
+            "metrics": {"rmse_theta_deg": {"mean": float(theta[~failed].mean()) if (~failed).any() else float("nan"),
+                                           "std": 0.0},
                         "rmse_alpha_deg": {"mean": 1.0, "std": 0.0}},
             "per_run": {"rmse_theta_deg": theta.tolist(), "rmse_alpha_deg": [1.0] * theta.size,
                         "failed": failed.tolist()}}
@@ -58,6 +59,10 @@ def test_degradation():
     assert degradation(rows, "gpmpc") == pytest.approx((1.5, 3.0, 1.0))
     assert degradation([r for r in rows if r["g"] > 0], "eic") is None  # no g = 0 point
     assert degradation(rows, "oracle") is None
+    # every run falling at the last gap: the degradation is read at the last gap with a median
+    allfell = gap_rows(sweep() + [result("eic", 2.0, [1.0, 1.0], failed=[True, True])])
+    assert degradation(allfell, "eic") == pytest.approx((1.5, 7.5, 3.75))
+    assert fall_summary(allfell, "eic") == "g = 1.5: 1/3, g = 2: 2/2" and fall_summary(allfell, "gpmpc") == ""
 
 
 def test_compare_writes_the_mismatch_report(tmp_path):
@@ -67,6 +72,6 @@ def test_compare_writes_the_mismatch_report(tmp_path):
         (d / "results.json").write_text(json.dumps(r))
     md = compare(str(tmp_path), figures=True, theorem1=False)
     assert "Model-gap sweep" in md and "gpmpc below the EIC (rmse_theta_deg median) from g = 0.5 on." in md
-    assert "eic: rmse_theta_deg 7.5 at g = 1.5 (3.75x g = 0)" in md
+    assert "eic: rmse_theta_deg 7.5 at g = 1.5 (3.75x g = 0)" in md and "falls at g = 1.5: 1/3." in md
     assert (tmp_path / "mismatch.md").exists() and (tmp_path / "mismatch.csv").exists()
     assert any(f.startswith("fig_mismatch_furuta") for f in os.listdir(tmp_path))

@@ -80,17 +80,23 @@ def overtake_gap(rows: list[dict], controller: str = "gpmpc", metric: str = "the
 
 
 def degradation(rows: list[dict], controller: str, metric: str = "theta") -> tuple[float, float, float] | None:
-    """``(g_max, median at g_max, that median / the median at g = 0)`` of one controller (rows of one group).
+    """``(g, median at g, that median / the median at g = 0)`` at the largest g where the controller still has
+    a median (rows of one group; a point where every run fell has none).
 
-    None when the controller has no finite median at g = 0 or at the largest g it was run at (all runs fell)."""
-    pts = {r["g"]: r[f"{metric}_median"] for r in rows if r["controller"] == controller}
-    if 0.0 not in pts or len(pts) < 2:
+    None when there is no g = 0 median or no later one."""
+    pts = {r["g"]: r[f"{metric}_median"] for r in rows if r["controller"] == controller
+           and r[f"{metric}_median"] is not None}
+    later = [g for g in pts if g > 0]
+    if 0.0 not in pts or not later or not pts[0.0] > 0:
         return None
-    g_max = max(pts)
-    first, last = pts[0.0], pts[g_max]
-    if first is None or last is None or not first > 0:
-        return None
-    return g_max, last, last / first
+    g = max(later)
+    return g, pts[g], pts[g] / pts[0.0]
+
+
+def fall_summary(rows: list[dict], controller: str) -> str:
+    """``"g = 1.5: 64/64"``-style list of the gaps at which the controller fell (rows of one group); "" if none."""
+    pts = sorted((r["g"], r["falls"], r["runs"]) for r in rows if r["controller"] == controller and r["falls"])
+    return ", ".join(f"g = {g:g}: {f}/{n}" for g, f, n in pts)
 
 
 def _groups(rows: list[dict]) -> dict[tuple, list[dict]]:
@@ -153,6 +159,9 @@ def mismatch_report(root: str, results: list[dict], figures: bool = True) -> str
                 d = degradation(grp, c, metric)
                 if d is not None:
                     parts.append(f"{grp[0][metric + '_metric']} {d[1]:.3g} at g = {d[0]:g} ({d[2]:.2f}x g = 0)")
+            falls = fall_summary(grp, c)
+            if falls:
+                parts.append(f"falls at {falls}")
             if parts:
                 md.append(f"\n{c}: " + "; ".join(parts) + ".")
         if figures:
