@@ -66,12 +66,12 @@ def test_degradation():
 
 
 def test_compare_writes_the_mismatch_report(tmp_path):
-    for i, r in enumerate(sweep()):
+    for i, r in enumerate(sweep() + [result("eic", 2.0, [1.0, 1.0], failed=[True, True])]):  # one all-fallen point
         d = tmp_path / f"{i}"
         d.mkdir()
         (d / "results.json").write_text(json.dumps(r))
     md = compare(str(tmp_path), figures=True, theorem1=False)
     assert "Model-gap sweep" in md and "gpmpc below the EIC (rmse_theta_deg median) from g = 0.5 on." in md
-    assert "eic: rmse_theta_deg 7.5 at g = 1.5 (3.75x g = 0)" in md and "falls at g = 1.5: 1/3." in md
+    assert "eic: rmse_theta_deg 7.5 at g = 1.5 (3.75x g = 0)" in md and "falls at g = 1.5: 1/3, g = 2: 2/2." in md
     assert (tmp_path / "mismatch.md").exists() and (tmp_path / "mismatch.csv").exists()
     assert any(f.startswith("fig_mismatch_furuta") for f in os.listdir(tmp_path))

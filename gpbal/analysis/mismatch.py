@@ -124,11 +124,19 @@ def plot_gap(rows: list[dict], path: str, title: str = "") -> str:
                 if r["falls"]:
                     ax.annotate(f"{r['falls']}/{r['runs']}", (r["g"], r[f"{metric}_median"]), fontsize=7,
                                 color=f"C{i}", textcoords="offset points", xytext=(3, 3))
+            # a point where every run fell has no median: an x on the top edge, so it is not silently absent
+            for r in rows:
+                if r["controller"] == c and r[f"{metric}_median"] is None and r["falls"]:
+                    ax.plot(r["g"], 0.97, "x", color=f"C{i}", ms=8, mew=2, transform=ax.get_xaxis_transform())
+                    ax.annotate(f"{r['falls']}/{r['runs']} fell", (r["g"], 0.97), xycoords=("data", "axes fraction"),
+                                fontsize=7, color=f"C{i}", textcoords="offset points", xytext=(-40, -12))
+        # the controllers' errors differ by orders of magnitude (EIC vs GP on alpha): a log axis shows both
+        ax.set_yscale("log")
         ax.set_xlabel("model gap g (x the vendor gap)")
         ax.set_ylabel(rows[0][f"{metric}_metric"])
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=8)
-    fig.suptitle(title + " (median, IQR band; falls annotated)", fontsize=9)
+    fig.suptitle(title + " (median, IQR band; falls annotated, x: every run fell)", fontsize=9)
     return _save(fig, path)
 
 
