@@ -75,3 +75,26 @@ def test_compare_writes_the_mismatch_report(tmp_path):
     assert "eic: rmse_theta_deg 7.5 at g = 1.5 (3.75x g = 0)" in md and "falls at g = 1.5: 1/3, g = 2: 2/2." in md
     assert (tmp_path / "mismatch.md").exists() and (tmp_path / "mismatch.csv").exists()
     assert any(f.startswith("fig_mismatch_furuta") for f in os.listdir(tmp_path))
+
+
+def test_robust_share_recovers_r_from_the_rollout(tmp_path):
+    from omegaconf import OmegaConf
+
+    from gpbal.analysis.mismatch import robust_share
+
+    k_p, k_d, eps = 5.0, 5.0, 0.1
+    OmegaConf.save(OmegaConf.create({"controller": {"mpc": {"k_p": k_p, "k_d": k_d, "eps": eps}}}),
+                   tmp_path / "run_config.yaml")
+    rng = np.random.default_rng(0)
+    B, T = 3, 7
+    measured = rng.normal(size=(B, T, 4))
+    alpha_d = rng.normal(size=(B, T, 2))
+    w = rng.normal(size=(B, T, 1))
+    e = measured[..., 2:] - alpha_d
+    v0 = w - (k_d / eps) * e[..., 1:] - (k_p / eps**2) * e[..., :1]
+    r = 0.01 * v0  # |r| / |v| = 0.01 / 1.01 at every step
+    r[2] = 10 * v0[2]  # a fallen run with a large r: left out
+    np.savez(tmp_path / "rollouts.npz", measured=measured, alpha_d=alpha_d, info_w=w, info_v=v0 + r,
+             failed=np.array([False, False, True]))
+    assert robust_share(str(tmp_path)) == pytest.approx(0.01 / 1.01)
+    assert robust_share(str(tmp_path / "missing")) is None

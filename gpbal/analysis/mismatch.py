@@ -37,6 +37,31 @@ def is_gap_sweep(results: list[dict]) -> bool:
     return len({p[1] for p in (parse_gap(r.get("mismatch", "")) for r in results) if p}) >= 2
 
 
+def robust_share(run_dir: str) -> float | None:
+    """Median over the runs that did not fall and their steps of ``|r| / |v|``: the robust input (22) against
+    the whole inverse-dynamics input ``v = w - (k_d/eps) e2 - (k_p/eps^2) e1 + r`` it is part of.
+
+    ``r`` is recovered from the recorded rollout (``info_v``, ``info_w``, the measured ``alpha`` and the
+    profile ``alpha_d``) with the gains of the point's stored config. None without a rollout or a config.
+    """
+    from gpbal.analysis.sweep import point_config
+
+    cfg, npz = point_config(run_dir), os.path.join(run_dir, "rollouts.npz")
+    if cfg is None or not os.path.exists(npz):
+        return None
+    k_p, k_d, eps = (float(cfg.controller.mpc[k]) for k in ("k_p", "k_d", "eps"))
+    with np.load(npz) as z:
+        if "info_v" not in z.files or "info_w" not in z.files:
+            return None
+        ok = ~z["failed"].astype(bool)
+        n = z["info_v"].shape[-1]
+        e = z["measured"][ok][..., -2 * n:] - z["alpha_d"][ok]
+        v = z["info_v"][ok]
+        r = v - (z["info_w"][ok] - (k_d / eps) * e[..., n:] - (k_p / eps**2) * e[..., :n])
+    nr, nv = np.linalg.norm(r, axis=-1), np.linalg.norm(v, axis=-1)
+    return float(np.median(nr / np.maximum(nv, 1e-12))) if nr.size else None
+
+
 def gap_rows(results: list[dict]) -> list[dict]:
     """One row per (robot, trajectory, other axes, controller, g): falls and the RMSE distributions.
 
@@ -49,7 +74,10 @@ def gap_rows(results: list[dict]) -> list[dict]:
         preset, g, axes = parsed
         key = (r["robot"], r["trajectory"], preset, axes, r["controller"], g)
         th, al = list(r["metrics"])[:2]  # the robot's theta and alpha metrics come first (gpbal.metrics)
-        slot = pooled.setdefault(key, {"th": th, "al": al, "runs": 0, "falls": 0, "v_th": [], "v_al": []})
+        slot = pooled.setdefault(key, {"th": th, "al": al, "runs": 0, "falls": 0, "v_th": [], "v_al": [],
+                                       "r_share": []})
+        if r.get("_robust_share") is not None:
+            slot["r_share"].append(r["_robust_share"])
         ok = ~np.asarray(r["per_run"]["failed"], dtype=bool)
         slot["runs"] += int(r["n_runs"])
         slot["falls"] += int(r["n_failed"])
@@ -60,7 +88,8 @@ def gap_rows(results: list[dict]) -> list[dict]:
         dt, da = distribution(np.concatenate(s["v_th"])), distribution(np.concatenate(s["v_al"]))
         rows.append({"robot": robot, "trajectory": traj, "preset": preset, "axes": axes, "controller": ctrl,
                      "g": g, "runs": s["runs"], "falls": s["falls"], "theta_metric": s["th"],
-                     "alpha_metric": s["al"], **{f"theta_{k}": v for k, v in dt.items()},
+                     "alpha_metric": s["al"], "robust_share": float(np.median(s["r_share"])) if s["r_share"] else None,
+                     **{f"theta_{k}": v for k, v in dt.items()},
                      **{f"alpha_{k}": v for k, v in da.items()}})
     rank = {c: i for i, c in enumerate(ORDER)}
     return sorted(rows, key=lambda r: (r["robot"], r["trajectory"], r["axes"], rank.get(r["controller"], 9), r["g"]))
@@ -148,6 +177,9 @@ def _cell(r: dict, metric: str) -> str:
 
 def mismatch_report(root: str, results: list[dict], figures: bool = True) -> str:
     """Write ``mismatch.md``, ``mismatch.csv`` (and ``fig_mismatch_*.png``) under ``root``; return the markdown."""
+    for r in results:  # the robust term's share of v, where r (22) was on
+        if (r.get("controller_info") or {}).get("robust") and "_dir" in r:
+            r["_robust_share"] = robust_share(os.path.join(root, r["_dir"]))
     rows = gap_rows(results)
     md = ["\n## Model-gap sweep\n"]
     for (robot, traj, preset, axes), grp in sorted(_groups(rows).items()):
@@ -167,6 +199,10 @@ def mismatch_report(root: str, results: list[dict], figures: bool = True) -> str
                 d = degradation(grp, c, metric)
                 if d is not None:
                     parts.append(f"{grp[0][metric + '_metric']} {d[1]:.3g} at g = {d[0]:g} ({d[2]:.2f}x g = 0)")
+            shares = [(r["g"], r["robust_share"]) for r in grp
+                      if r["controller"] == c and r["robust_share"] is not None]
+            if shares:
+                parts.append("median |r| / |v| " + ", ".join(f"{v:.2g} at g = {g:g}" for g, v in shares))
             falls = fall_summary(grp, c)
             if falls:
                 parts.append(f"falls at {falls}")
