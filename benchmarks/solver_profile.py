@@ -31,6 +31,7 @@ from control_latency import RecordingController  # noqa: E402
 from flops import load_average  # noqa: E402
 from mpc_solve import emit, git_state  # noqa: E402
 
+from gpbal.control.gn_curvature import excess  # noqa: E402
 from gpbal.control.mpc import GPMPC  # noqa: E402
 
 
@@ -63,13 +64,28 @@ def problem_profile(controller: RecordingController, problem: tuple) -> dict:
         (g,) = torch.autograd.grad(mpc.cost(xr, *args).sum(), xr)
     g = g.reshape(-1, mpc.m)
     H = mpc.gauss_newton_matrix(x, *args)[0]
-    diag = H.diagonal()
+    diag = H.diagonal().reshape(-1, mpc.m)
     ev = torch.linalg.eigvalsh(0.5 * (H + H.T))
+    every = max(1, diag.shape[0] // 7)  # a few horizon steps: how the scaling changes along the plan
+    with torch.no_grad():
+        dec = x.reshape(1, -1, mpc.m)
+        theta, _, ad = mpc.rollout(dec, theta0, alpha_dk, with_cov=False)
+        active_ad = int((ad[..., : mpc.n].abs() > s.alpha_d_max).sum())
+        active_u = 0
+        if mpc.u_bounds is not None:
+            z = mpc._plan_inputs(dec, theta[:, :-1], ad[:, :-1], *args[:3])
+            active_u = int((excess(mpc._implied_inputs(z, mpc.model.kappa_mean(z), dec), *mpc.u_bounds) > 0).sum())
     return {"cost": total, "share_alpha_d_bound": (total - no_ad) / total,
             "share_input_data_bounds": (no_ad - no_bounds) / total,
+            "active_alpha_d_bound_terms": active_ad, "active_input_bound_terms": active_u,
             "grad_norm_w": float(g[:, : mpc.n].norm()), "grad_norm_uf": float(g[:, mpc.n :].norm()),
-            "gn_diag_w_median": float(diag.reshape(-1, mpc.m)[:, : mpc.n].median()),
-            "gn_diag_uf_median": float(diag.reshape(-1, mpc.m)[:, mpc.n :].median()),
+            "gn_diag_w_median": float(diag[:, : mpc.n].median()),
+            "gn_diag_uf_median": float(diag[:, mpc.n :].median()),
+            "horizon_steps_sampled": list(range(0, diag.shape[0], every)),
+            "gn_diag_w_by_step": diag[::every, : mpc.n].flatten().tolist(),
+            "gn_diag_uf_by_step": diag[::every, mpc.n :].flatten().tolist(),
+            "grad_w_by_step": g[::every, : mpc.n].abs().flatten().tolist(),
+            "grad_uf_by_step": g[::every, mpc.n :].abs().flatten().tolist(),
             "gn_diag_max_over_min": float(diag.max() / diag.min().clamp_min(1e-300)),
             "gn_condition": float(ev.max() / ev.min().clamp_min(1e-300))}
 
@@ -86,6 +102,7 @@ def main() -> None:
     from hydra import compose, initialize_config_dir
 
     from gpbal.config.schema import register_configs
+    from gpbal.config.seeds import resolve_seeds
     from gpbal.pipeline.common import build, build_robot
     from gpbal.pipeline.controllers import build_controller
     from gpbal.sim.engine import simulate
@@ -96,9 +113,10 @@ def main() -> None:
     register_configs()
     with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
         cfg = compose("evaluate", overrides=[*args.overrides, "controller.mpc.compile=false", "logger=none"])
+    resolve_seeds(cfg)  # the derived seeds evaluate.py fixes: the same data, GP cache entry and initial states
     robot = build_robot(cfg)
     traj = build(cfg.trajectory, "trajectory")
-    s0, _ = initial_states(robot, traj, list(cfg.robot.x0_std), args.runs, [0])
+    s0, _ = initial_states(robot, traj, cfg.robot.x0_std, args.runs, [0])
     built, _ = build_controller(cfg, robot)
     controller = RecordingController(built.model, built.settings, robust=built.robust)
     s = built.settings
