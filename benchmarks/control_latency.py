@@ -3,6 +3,12 @@
     python benchmarks/control_latency.py                                  # B = 1 and 1024, N = 800
     python benchmarks/control_latency.py --batches 1 --solver gauss_newton lbfgs --variance exact lowrank
     python benchmarks/control_latency.py --batches 1 --steps 200 --out benchmarks/results/latency.json
+    python benchmarks/control_latency.py --config robot=bikebot gp.frame=heading controller=gpmpc \
+        trajectory=circle -- --batches 1 --compile --no-final-gradient      # any robot, as evaluate.py builds it
+
+With ``--config``, the words up to ``--`` are Hydra overrides of ``conf/evaluate.yaml``: robot, reference, GPs
+(the cached checkpoint evaluate.py trains or loads), MPC weights and initial-condition spread come from that
+config, and ``--solver`` / ``--max-iter`` / ``--compile`` / ``--trust-radius`` replace its solver settings.
 
 Unlike ``mpc_solve.py`` (cold-started solves), this runs the controller in closed loop on the Furuta (composite
 sine, N = 800 GPs on the open-loop pool, H = 27), so every solve is warm-started from the shifted previous plan,
@@ -36,6 +42,7 @@ import torch
 sys.path[:0] = [str(Path(__file__).resolve().parents[1]), str(Path(__file__).resolve().parent)]
 from flops import count_flops, load_average, machine_peaks  # noqa: E402
 from mpc_solve import build_model, emit, git_state  # noqa: E402
+from vector_env import cpu_model  # noqa: E402
 
 from gpbal.control.learning import LearningController  # noqa: E402
 from gpbal.control.mpc import MPCSettings  # noqa: E402
@@ -97,22 +104,50 @@ def solve_flops(controller: RecordingController, peak_gflops: float, repeats: in
             "fraction_of_peak": flops / t / 1e9 / peak_gflops}
 
 
+def composed_setup(overrides: list[str]):
+    """``(cfg, robot, trajectory, controller, controller_info)`` as ``evaluate.py`` composes and builds them from
+    the Hydra ``overrides`` of ``conf/evaluate.yaml`` (seeds derived as evaluate.py derives them, so a GP
+    controller loads evaluate.py's cached checkpoint; no logger)."""
+    from hydra import compose, initialize_config_dir
+
+    from gpbal.config.schema import register_configs
+    from gpbal.config.seeds import resolve_seeds
+    from gpbal.pipeline.common import build, build_robot
+    from gpbal.pipeline.controllers import build_controller
+
+    torch.set_default_dtype(torch.float64)
+    register_configs()
+    with initialize_config_dir(config_dir=str(Path(__file__).resolve().parents[1] / "conf"), version_base="1.3"):
+        cfg = compose("evaluate", overrides=[*overrides, "logger=none"])
+    resolve_seeds(cfg)
+    robot = build_robot(cfg)
+    controller, info = build_controller(cfg, robot)
+    return cfg, robot, build(cfg.trajectory, "trajectory"), controller, info
+
+
 def run_config(robot, model, B: int, settings: MPCSettings, steps: int, warmup: int, check_every: int,
-               check_rows: int | None = None, flops_peak: float | None = None) -> dict:
-    traj = CompositeSine()
-    s0, _ = initial_states(robot, traj, [0.05, 0.05, 0.03, 0.05], B, [0])
+               check_rows: int | None = None, flops_peak: float | None = None, traj=None,
+               x0_std: list[float] | None = (0.05, 0.05, 0.03, 0.05), dt: float = 0.02) -> dict:
+    """One closed loop of ``B`` robots for ``steps`` control steps on ``traj`` (default: the Furuta's composite
+    sine), initial states spread by ``x0_std`` (default: the Furuta benchmark's; None: the robot's own)."""
+    traj = CompositeSine() if traj is None else traj
+    s0, _ = initial_states(robot, traj, x0_std, B, [0])
     controller = RecordingController(model, settings)
     t0 = time.perf_counter()
-    res = simulate(robot, controller, traj, s0, duration=steps * 0.02, progress=False)
+    res = simulate(robot, controller, traj, s0, duration=steps * dt, dt=dt, progress=False)
     wall = time.perf_counter() - t0
     solve_s = sorted(res.info["solve_time_s"][0, warmup:].tolist())
     evals = res.info["mpc_evaluations"][0, warmup:]
+    rejected = res.info["mpc_rejected"][0, warmup:]
     row = {"B": B, "solver": settings.solver, "max_iter": settings.max_iter, "compile": settings.compile,
-           "final_gradient": settings.final_gradient,
+           "final_gradient": settings.final_gradient, "trust_radius": settings.trust_radius,
            "steps": steps, "warmup_steps_excluded": warmup,
+           "first_step_s": float(res.info["solve_time_s"][0, 0]),
            "solve_ms_median": 1e3 * statistics.median(solve_s),
            "solve_ms_p95": 1e3 * solve_s[int(0.95 * (len(solve_s) - 1))],
            "evaluations_per_problem_mean": float(evals.mean()),
+           "rejected_per_problem_mean": float(rejected.mean()),
+           "closed_loop_wall_s": wall,
            "closed_loop_robot_steps_per_s": B * steps / wall,
            "failed": int(res.failed.sum())}
     if flops_peak is not None:
@@ -124,6 +159,12 @@ def run_config(robot, model, B: int, settings: MPCSettings, steps: int, warmup: 
 
 
 def main() -> None:
+    argv = sys.argv[1:]
+    overrides: list[str] | None = None
+    if "--config" in argv:  # Hydra overrides up to "--", then this script's own options
+        i = argv.index("--config")
+        j = argv.index("--", i) if "--" in argv[i:] else len(argv)
+        overrides, argv = argv[i + 1 : j], argv[:i] + argv[j + 1 :]
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--batches", type=int, nargs="+", default=[1, 1024])
     parser.add_argument("--n-train", type=int, default=800)
@@ -138,18 +179,23 @@ def main() -> None:
     parser.add_argument("--compile", action="store_true", help="torch.compile the cost (fixed shapes)")
     parser.add_argument("--no-final-gradient", action="store_true",
                         help="Gauss-Newton: skip the diagnostic gradient after the last iteration")
+    parser.add_argument("--trust-radius", type=float, default=None,
+                        help="Gauss-Newton trust radius (0: off; default: the configured one)")
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--checkpoint", type=Path, default=None,
                         help="a Furuta gp.ckpt (train.py / evaluate.py's cache): benchmark the GPs evaluate.py runs, "
                              "with their fitted hyper-parameters, instead of the fixed-hyper-parameter pool GPs")
     parser.add_argument("--out", type=Path, default=None, help="also write the JSON here")
-    args = parser.parse_args()
+    args = parser.parse_args(argv)
     torch.set_default_dtype(torch.float64)
     torch.set_num_threads(args.threads)
+    out = {"benchmark": "control_latency", "cpu_model": cpu_model(), "cpu_count": os.cpu_count(),
+           "torch_threads": torch.get_num_threads(), "torch": torch.__version__, "n_train": args.n_train,
+           "load_average_start": load_average(), **git_state(), "results": []}
+    if overrides is not None:
+        run_composed(args, overrides, out)
+        return
     robot = Furuta()
-    out = {"benchmark": "control_latency", "cpu_count": os.cpu_count(), "torch_threads": torch.get_num_threads(),
-           "torch": torch.__version__, "n_train": args.n_train, "load_average_start": load_average(), **git_state(),
-           "results": []}
     if args.checkpoint is not None and not args.checkpoint.is_file():
         parser.error(f"--checkpoint {args.checkpoint} is not a file")
     out["gps"] = str(args.checkpoint) if args.checkpoint else f"fixed hyper-parameters, N = {args.n_train} pool points"
@@ -178,6 +224,31 @@ def main() -> None:
                                                               every, rows, peak if B >= 256 else None)}
                     out["results"].append(row)
                     print(json.dumps(row), flush=True, file=sys.stderr)
+    out["load_average_end"] = load_average()
+    emit(out, args.out)
+
+
+def run_composed(args: argparse.Namespace, overrides: list[str], out: dict) -> None:
+    """The benchmark on the robot, reference, model and MPC settings of the Hydra ``overrides``."""
+    cfg, robot, traj, built, info = composed_setup(overrides)
+    out.update({"overrides": overrides, "robot": robot.name, "trajectory": type(traj).__name__,
+                "controller_info": info, "n_train": info.get("n_train")})
+    if max(args.batches) >= 256:  # the same-run fp64 GEMM peak the B >= 256 rows are read against
+        out["peak"] = machine_peaks((args.threads,))
+    peak = out.get("peak", {}).get(f"float64_t{args.threads}", {}).get("gflops_median")
+    for solver in args.solver:
+        for max_iter in args.max_iter:
+            settings = replace(built.settings, solver=solver, max_iter=max_iter, compile=args.compile,
+                               final_gradient=not args.no_final_gradient,
+                               trust_radius=(built.settings.trust_radius if args.trust_radius is None
+                                             else args.trust_radius))
+            for B in args.batches:
+                rows = None if B <= 64 else args.check_rows
+                every = args.check_every if B <= 64 or rows else 0
+                row = run_config(robot, built.model, B, settings, args.steps, args.warmup, every, rows,
+                                 peak if B >= 256 else None, traj=traj, x0_std=cfg.robot.x0_std, dt=cfg.sim.dt)
+                out["results"].append(row)
+                print(json.dumps(row), flush=True, file=sys.stderr)
     out["load_average_end"] = load_average()
     emit(out, args.out)
 

@@ -23,6 +23,8 @@ mpc:
   input_bound: ${robot.mpc.input_bound}  # fraction of the actuator limits the plan's u_d, u_f should stay in
   solver: ${robot.mpc.solver}      # lbfgs | gauss_newton, per robot (conf/robot/*.yaml)
   final_gradient: true  # gauss_newton: false skips the diagnostic gradient after the last iteration (real time)
+  trust_radius: 0.0  # gauss_newton: cap on any decision's change per iteration (rad/s^2, m/s^2; 0: off)
+  warm_damping: true  # gauss_newton: start each step's Levenberg-Marquardt damping where the last one ended
   data_bound: 0.0    # >0: soft bound of w, u_f to this multiple of the GP training box (0: off)
   max_iter: ${robot.mpc.max_iter}
   k_p: ${robot.mpc.k_p}   # inverse dynamics (17); Furuta: the paper's k_p = k_d = 5, eps = 0.1

@@ -22,7 +22,8 @@ mpc:
   k_p: 4.0
   k_d: 6.0
   eps: 0.25
-  # controller=gpmpc's solver here: L-BFGS, 15 iterations (Gauss-Newton's converged plan exploits the GP's
-  # extrapolation on the bikebot circle, see controller.mpc.data_bound)
-  solver: lbfgs
-  max_iter: 15
+  # controller=gpmpc's solver here: three warm-started Gauss-Newton iterations with the damping carried from
+  # step to step (docs/solver_profile.md): 2-7 cost evaluations per solve against L-BFGS's 19-33, and one
+  # iteration leaves the circle's plans 20-40 % above the three-iteration cost
+  solver: gauss_newton
+  max_iter: 3

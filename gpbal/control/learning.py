@@ -5,7 +5,7 @@ Each control step:
 
 1. ``alpha_dk`` = the previous plan's ``alpha_d(k|k-1)`` (at the first step, the measured ``alpha``);
 2. the MPC is warm-started with the previous plan shifted by one step (and, for L-BFGS, the previous solve's
-   curvature scale) and solved for all runs at once;
+   curvature scale; for Gauss-Newton, optionally its damping) and solved for all runs at once;
 3. ``v = w(k) - (k_d/eps) e_alpha2 - (k_p/eps^2) e_alpha1 + r`` (17) with ``e_alpha = alpha - alpha_dk``;
 4. ``u_d = v + mu_alpha(theta, alpha, v, u_f)`` (16); ``u = [u_d, u_f(k)]``.
 """
@@ -52,6 +52,7 @@ class LearningController(Controller):
         self.dec = y0.new_zeros(B, H + 1, m)
         self.alpha_dk = y0[:, 2 * m :].clone()
         self.gamma = None  # L-BFGS scale carried from step to step (the first step has unit length)
+        self.damping = None  # Gauss-Newton damping carried from step to step (settings.warm_damping)
         self.offsets = torch.arange(H + 2, dtype=y0.dtype) * dt
 
     def step(self, t: float, y: Tensor) -> ControlOutput:
@@ -61,7 +62,8 @@ class LearningController(Controller):
         ref = self.trajectory((t + self.offsets).expand(B, -1))
         ref_theta = torch.cat([ref.pos, ref.vel], dim=-1)
         t0 = time.perf_counter()
-        plan = self.mpc.solve(theta, alpha, self.alpha_dk, ref_theta, self.dec, gamma0=self.gamma)
+        plan = self.mpc.solve(theta, alpha, self.alpha_dk, ref_theta, self.dec, gamma0=self.gamma,
+                              damping0=self.damping)
         solve_time = time.perf_counter() - t0
         w0, uf0 = plan.w[:, 0], plan.u_f[:, 0]
         e = alpha - self.alpha_dk
@@ -79,7 +81,7 @@ class LearningController(Controller):
         self.dec = torch.cat([plan.w, plan.u_f], dim=-1).detach()
         self.dec = torch.cat([self.dec[:, 1:], self.dec[:, -1:]], dim=1)
         r = plan.result
-        self.gamma = r.gamma
+        self.gamma, self.damping = r.gamma, r.damping
         info = {
             "w": w0.detach(),
             "v": v.detach(),  # alpha2_dot asked of the inverse dynamics: with theta, alpha, u_f, gp_alpha's input

@@ -108,6 +108,13 @@ class MPCSettings:
     gtol: float = 1e-6
     #: relative decrease below which a problem counts as converged (Gauss-Newton: also the Newton decrement)
     ftol: float = 1e-10
+    #: Gauss-Newton: largest change of any decision (rad/s^2, m/s^2) in one iteration, a trust region about the
+    #: warm start (0: off); see :func:`gpbal.control.newton.batched_gauss_newton`
+    trust_radius: float = 0.0
+    #: Gauss-Newton: start each control step's Levenberg-Marquardt damping where the previous step ended, so a
+    #: problem whose quadratic model needed damping (a soft bound about to become active) does not pay the
+    #: same rejected trials again at every step
+    warm_damping: bool = True
     #: Gauss-Newton: evaluate the gradient at the last accepted point (diagnostics only; ``False`` saves one of
     #: three cost passes of a one-iteration real-time step and reports grad_norm NaN for those problems)
     final_gradient: bool = True
@@ -116,7 +123,7 @@ class MPCSettings:
     compile: bool = False
     #: directory for Inductor's compiled artefacts (FX graph and autotune caches) when ``compile``, so later
     #: processes load instead of recompiling; None: torch's default (a per-user directory under /tmp).
-    #: TORCHINDUCTOR_CACHE_DIR, when set, wins
+    #: TORCHINDUCTOR_CACHE_DIR, when set by the user, wins
     compile_cache_dir: str | None = None
     k_p: float = 5.0
     k_d: float = 5.0
@@ -140,6 +147,8 @@ class MPCSettings:
         for name in ("q1", "q2", "q_alpha", "q3"):
             if any(v < 0 for v in getattr(self, name)):
                 raise ValueError(f"controller.{name} must be >= 0, got {list(getattr(self, name))}")
+        if not (self.trust_radius >= 0 and math.isfinite(self.trust_radius)):
+            raise ValueError(f"controller.trust_radius must be a finite number >= 0 (0: off), got {self.trust_radius}")
         if not (self.data_bound >= 0 and math.isfinite(self.data_bound)):
             raise ValueError(f"controller.data_bound must be a finite number >= 0, got {self.data_bound}")
         if not 0.0 <= self.input_bound <= 1.0:
@@ -153,6 +162,21 @@ class MPCSettings:
                 raise ValueError(f"controller.{name} must be > 0, got {getattr(self, name)}")
         if not isinstance(self.max_iter, int) or self.max_iter < 1:
             raise ValueError(f"controller.max_iter must be an integer >= 1, got {self.max_iter!r}")
+
+
+def _use_inductor_cache(path: str) -> None:
+    """Point Inductor's caches (FX graphs, compiled kernels, autotuning) at ``path`` unless the user chose a
+    directory with ``TORCHINDUCTOR_CACHE_DIR``.
+
+    Inductor writes its per-user default (``/tmp/torchinductor_<user>``) into that variable the first time it
+    asks for its cache directory, and anything in the process may have asked before this MPC is built (a
+    ``setdefault`` then silently kept the default), so the default value counts as unset.
+    """
+    from torch._inductor.runtime.cache_dir_utils import default_cache_dir
+
+    current = os.environ.get("TORCHINDUCTOR_CACHE_DIR")
+    if current is None or os.path.abspath(current) == os.path.abspath(default_cache_dir()):
+        os.environ["TORCHINDUCTOR_CACHE_DIR"] = os.path.abspath(path)
 
 
 def _scaled_box(lo: Tensor, hi: Tensor, scale: float) -> tuple[Tensor, Tensor]:
@@ -215,7 +239,7 @@ class GPMPC(GaussNewtonCurvature):
         self.P_terminal: Tensor | None = None  # (2m+2n) square, set by set_terminal
         self.with_cov = settings.covariance and not model.deterministic
         if settings.compile and settings.compile_cache_dir:
-            os.environ.setdefault("TORCHINDUCTOR_CACHE_DIR", os.path.abspath(settings.compile_cache_dir))
+            _use_inductor_cache(settings.compile_cache_dir)
         self._cost = torch.compile(self.cost, dynamic=False) if settings.compile else self.cost
         self._gn_matrix = (torch.compile(self.gauss_newton_matrix, dynamic=False) if settings.compile
                            else self.gauss_newton_matrix)
@@ -361,7 +385,7 @@ class GPMPC(GaussNewtonCurvature):
         return torch.cat([z[..., 2 * m + 2 * n : 2 * m + 3 * n] + kappa, dec[..., n:]], dim=-1)
 
     def solve(self, theta0: Tensor, alpha0: Tensor, alpha_dk: Tensor, ref: Tensor, dec0: Tensor,
-              gamma0: Tensor | None = None) -> Plan:
+              gamma0: Tensor | None = None, damping0: Tensor | None = None) -> Plan:
         """One batched solve.
 
         Args:
@@ -371,6 +395,8 @@ class GPMPC(GaussNewtonCurvature):
             dec0: ``B x (H+1) x m`` warm start ``[w, u_f]``.
             gamma0: ``B`` L-BFGS initial scale, e.g. the previous step's ``plan.result.gamma`` (ignored by
                 Gauss-Newton); ``None``: unit-length first step.
+            damping0: ``B`` Gauss-Newton starting dampings, e.g. the previous step's ``plan.result.damping``
+                (used when ``settings.warm_damping``; ignored by L-BFGS).
 
         Returns:
             :class:`Plan`.
@@ -385,7 +411,9 @@ class GPMPC(GaussNewtonCurvature):
             res = batched_gauss_newton(
                 objective, lambda x, rows: self._gn_matrix(x, theta0[rows], alpha0[rows], alpha_dk[rows], ref[rows]),
                 dec0.reshape(B, -1), max_iter=self.s.max_iter, gtol=self.s.gtol, ftol=self.s.ftol,
-                compact=not self.s.compile, final_gradient=self.s.final_gradient)
+                compact=not self.s.compile, final_gradient=self.s.final_gradient,
+                trust_radius=self.s.trust_radius if self.s.trust_radius > 0 else math.inf,
+                damping0=damping0 if self.s.warm_damping else None)
         else:
             res = batched_lbfgs(objective, dec0.reshape(B, -1), max_iter=self.s.max_iter, history=self.s.history,
                                 gtol=self.s.gtol, ftol=self.s.ftol, gamma0=gamma0,

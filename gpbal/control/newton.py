@@ -17,6 +17,7 @@ a trial.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 
 import torch
@@ -56,6 +57,8 @@ def batched_gauss_newton(
     damping: float = 1e-9,
     compact: bool = True,
     final_gradient: bool = True,
+    trust_radius: float = math.inf,
+    damping0: Tensor | None = None,
 ) -> SolveResult:
     """Minimise ``B`` independent objectives with Gauss-Newton steps, damped per problem (Levenberg-Marquardt)
     until they pass the Armijo test.
@@ -80,13 +83,23 @@ def batched_gauss_newton(
         final_gradient: evaluate the gradient at the point the last budgeted iteration accepted. ``False`` saves
             that cost + gradient pass (a third of a one-iteration warm-started MPC step) for a real-time loop:
             the point and its cost are the same, but those problems report ``grad_norm`` NaN.
+        trust_radius: largest change of any one decision in one iteration (infinity norm, in the decisions'
+            own units); a longer step is shortened along its direction. It keeps a few warm-started
+            iterations near the warm start, i.e. near where the model was right at the previous control
+            step, where a converged step may move into the model's extrapolation. ``inf``: off.
+        damping0: ``B`` starting dampings (at least ``damping``), e.g. :attr:`SolveResult.damping` of the
+            previous, similar solve (a warm-started MPC step): a problem whose quadratic model needed a large
+            ``lam`` at the last control step starts there instead of paying the rejected trials again.
+            ``None``: every problem starts at ``damping``.
 
     Returns:
         :class:`~gpbal.control.optim.SolveResult`; ``evaluations`` counts the rows of cost + gradient calls
-        and of cost-only line-search calls.
+        and of cost-only line-search calls; ``damping`` is each problem's damping for a next solve.
     """
     if x0.dim() != 2:
         raise ValueError(f"x0 must be B x D, got shape {tuple(x0.shape)}")
+    if not trust_radius > 0:
+        raise ValueError(f"trust_radius must be > 0 (inf: off), got {trust_radius}")
     B, D = x0.shape
     x = x0.detach().clone()
     f, g = _value_and_grad(fun, x, torch.arange(B))
@@ -94,7 +107,13 @@ def batched_gauss_newton(
     active = g.norm(dim=1) > gtol
     converged = ~active
     iterations = torch.zeros(B, dtype=torch.long)
-    lam = torch.full((B,), damping, dtype=x.dtype)
+    if damping0 is None:
+        lam = torch.full((B,), damping, dtype=x.dtype)
+    else:
+        lam = torch.as_tensor(damping0, dtype=x.dtype).reshape(-1)
+        if lam.shape != (B,) or not bool(torch.isfinite(lam).all()):
+            raise ValueError(f"damping0 must be {B} finite dampings, got {damping0}")
+        lam = lam.clamp_min(damping)
     stale = torch.zeros(B, dtype=torch.bool)
     for it in range(max_iter):
         rows = active.nonzero().squeeze(1)
@@ -115,6 +134,8 @@ def batched_gauss_newton(
                 break
             lam_rows = lam[rows][sel]
             d_sel = _direction(Hm[sel], diag[sel], lam_rows, g_rows[sel])
+            if math.isfinite(trust_radius):
+                d_sel = d_sel * (trust_radius / d_sel.abs().amax(1, keepdim=True).clamp_min(1e-300)).clamp_max(1.0)
             slope = (g_rows[sel] * d_sel).sum(1)
             idx = rows[sel]
             if first:
@@ -163,4 +184,4 @@ def batched_gauss_newton(
         active = active & ~done & ~stalled
     grad_norm = torch.where(stale, torch.full_like(f, float("nan")), g.norm(dim=1))
     return SolveResult(x=x, cost=f, grad_norm=grad_norm, iterations=iterations, converged=converged,
-                       evaluations=evaluations, rejected=rejected)
+                       evaluations=evaluations, rejected=rejected, damping=lam)

@@ -47,6 +47,8 @@ class SolveResult:
         gamma: ``B`` initial inverse-Hessian scale ``s^T y / y^T y`` of the last stored pair (``1 / ||g0||`` if
             none was stored): pass it as ``gamma0`` to the next, similar solve (a warm-started MPC step).
         rejected: total rejected line-search trials (all problems).
+        damping: ``B`` Levenberg-Marquardt dampings at the end (Gauss-Newton only): pass them as ``damping0`` to
+            the next, similar solve.
     """
 
     x: Tensor
@@ -57,6 +59,7 @@ class SolveResult:
     evaluations: int = 0
     gamma: Tensor | None = None
     rejected: int = 0
+    damping: Tensor | None = None
 
 
 def _value_and_grad(fun: Objective, x: Tensor, rows: Tensor) -> tuple[Tensor, Tensor]:
