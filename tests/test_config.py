@@ -173,7 +173,7 @@ def test_theorem1_sweeps_compose_at_their_grid_corners(experiment, end):
             "theorem1": {"data.n_train", "controller.mpc.nu", "data.split_seed"}}[experiment] == set(params)
 
 
-@pytest.mark.parametrize("robot,default", [("furuta", ("gauss_newton", 1)), ("bikebot", ("lbfgs", 15))])
+@pytest.mark.parametrize("robot,default", [("furuta", ("gauss_newton", 1)), ("bikebot", ("gauss_newton", 3))])
 def test_solver_group_defaults_per_robot_and_overrides_on_any_robot(robot, default):
     def solver(*overrides):
         mpc = compose("evaluate", overrides=[f"robot={robot}", *overrides]).controller.mpc
