@@ -101,3 +101,26 @@ def test_bad_starting_damping_is_rejected_with_its_value():
     fun, curvature, x_star = _quartic()
     with pytest.raises(ValueError, match="damping0"):
         batched_gauss_newton(fun, curvature, x_star + 1.0, damping0=torch.tensor([1.0, 2.0]))
+
+
+def test_a_stalled_problems_damping_does_not_freeze_the_next_solve():
+    # A problem that stalled ends with lam ~1e8. Carried over as it is, the next solve's step would be ~1e-8 of
+    # the Gauss-Newton one and its predicted decrease tiny, so the solver would call the problem converged
+    # without moving (in closed loop: no iteration for the rest of the run). The start is clipped to
+    # MAX_START_DAMPING = 1 and convergence is judged on the undamped model: on a diagonal quadratic
+    # (curvature = its own diagonal) the damped step (H + 1 * diag H)^-1 g is exactly half the Newton step.
+    D = 4
+    c = torch.logspace(-1, 2, D)
+    x_star = torch.zeros(1, D)
+
+    def fun(x, rows):
+        return (c * x * x).sum(1)
+
+    def curvature(x, rows):
+        return torch.diag(2 * c).expand(x.shape[0], D, D)
+
+    e = torch.ones(1, D)
+    res = batched_gauss_newton(fun, curvature, x_star + e, max_iter=1, damping=0.0, ftol=1e-10,
+                               damping0=torch.tensor([1e8]))
+    assert int(res.iterations[0]) == 1 and not bool(res.converged[0])
+    assert torch.allclose(res.x, x_star + e / 2, atol=1e-12)

@@ -28,6 +28,11 @@ from gpbal.control.optim import Objective, SolveResult, _evaluate, _value_and_gr
 #: ``curvature(x, rows)``: ``B' x D x D`` positive semi-definite Hessian approximations at the ``B' x D`` points
 Curvature = Callable[[Tensor, Tensor], Tensor]
 
+#: largest carried-over starting damping (``damping0``): ``H + diag(H)``, a step about half the Gauss-Newton one
+#: along the dominant directions, is what the bikebot circle's input bound needed after a cold start (1e-3 ->
+#: 1 in four rejected trials, docs/solver_profile.md)
+MAX_START_DAMPING = 1.0
+
 
 def _costs(fun: Objective, x: Tensor, rows: Tensor) -> Tensor:
     """Costs of the points ``x`` (``B' x D``) of problems ``rows``, without a graph."""
@@ -87,10 +92,12 @@ def batched_gauss_newton(
             own units); a longer step is shortened along its direction. It keeps a few warm-started
             iterations near the warm start, i.e. near where the model was right at the previous control
             step, where a converged step may move into the model's extrapolation. ``inf``: off.
-        damping0: ``B`` starting dampings (at least ``damping``), e.g. :attr:`SolveResult.damping` of the
-            previous, similar solve (a warm-started MPC step): a problem whose quadratic model needed a large
-            ``lam`` at the last control step starts there instead of paying the rejected trials again.
-            ``None``: every problem starts at ``damping``.
+        damping0: ``B`` starting dampings, e.g. :attr:`SolveResult.damping` of the previous, similar solve (a
+            warm-started MPC step): a problem whose quadratic model needed a large ``lam`` at the last control
+            step starts there instead of paying the rejected trials again. Clipped to ``[damping,
+            MAX_START_DAMPING]``: a problem that stalled (every trial rejected, ``lam`` ~1e8) would otherwise
+            start the next solve with steps too short to recover. ``None``: every problem starts at
+            ``damping``.
 
     Returns:
         :class:`~gpbal.control.optim.SolveResult`; ``evaluations`` counts the rows of cost + gradient calls
@@ -113,7 +120,7 @@ def batched_gauss_newton(
         lam = torch.as_tensor(damping0, dtype=x.dtype).reshape(-1)
         if lam.shape != (B,) or not bool(torch.isfinite(lam).all()):
             raise ValueError(f"damping0 must be {B} finite dampings, got {damping0}")
-        lam = lam.clamp_min(damping)
+        lam = lam.clamp(min=damping, max=max(damping, MAX_START_DAMPING))
     stale = torch.zeros(B, dtype=torch.bool)
     for it in range(max_iter):
         rows = active.nonzero().squeeze(1)
@@ -139,8 +146,13 @@ def batched_gauss_newton(
             slope = (g_rows[sel] * d_sel).sum(1)
             idx = rows[sel]
             if first:
-                # Newton decrement: the model's predicted decrease; tiny means converged, no evaluation needed
-                done_early = -0.5 * slope <= ftol * (1 + f[idx].abs())
+                # Newton decrement: the model's predicted decrease; tiny means converged, no evaluation needed.
+                # It is the undamped model's: a damped (short) step predicts a small decrease far from the optimum.
+                slope0 = slope
+                if bool((lam_rows > damping).any()):
+                    d0 = _direction(Hm[sel], diag[sel], torch.full_like(lam_rows, damping), g_rows[sel])
+                    slope0 = (g_rows[sel] * d0).sum(1)
+                done_early = -0.5 * slope0 <= ftol * (1 + f[idx].abs())
                 converged[idx[done_early]] = True
                 active[idx[done_early]] = False
                 pending[idx[done_early]] = False
