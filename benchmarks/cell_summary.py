@@ -67,9 +67,11 @@ def main() -> None:
     parser.add_argument("runs", nargs="+", help="RUN_DIR[:TIME_FILE]")
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--out", type=Path, default=None)
+    parser.add_argument("--note", action="append", default=[],
+                        help="a line of context for the JSON (the code a run used, its environment), repeatable")
     args = parser.parse_args()
     out = {"benchmark": "cell_summary", "cpu_model": cpu_model(), "torch": torch.__version__,
-           "load_average_at_summary": load_average(), **git_state(), "cells": []}
+           "load_average_at_summary": load_average(), **git_state(), "notes": args.note, "cells": []}
     for spec in args.runs:
         run_dir, _, time_file = spec.partition(":")
         out["cells"].append(cell(Path(run_dir), Path(time_file) if time_file else None))
