@@ -23,7 +23,8 @@ mpc:
   k_d: 6.0
   eps: 0.25
   # controller=gpmpc's solver here: three warm-started Gauss-Newton iterations with the damping carried from
-  # step to step (docs/solver_profile.md): 2-7 cost evaluations per solve against L-BFGS's 19-33, and one
-  # iteration leaves the circle's plans 20-40 % above the three-iteration cost
+  # step to step (docs/solver_profile.md): 3.5-8 cost evaluations per solve in the Table II cells against
+  # L-BFGS's 19-33 (15 iterations), 0/96 falls on all three references; one iteration leaves the circle's plans
+  # 20-40 % above the three-iteration cost
   solver: gauss_newton
   max_iter: 3
