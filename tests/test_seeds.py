@@ -41,6 +41,14 @@ def test_cache_key_hashes_the_effective_seeds(cfg_of):
     assert key("eval.seeds=[3]") == spelt  # initial conditions do not change the GPs
 
 
+def test_cache_key_ignores_fit_fields_at_their_defaults(cfg_of):
+    key = lambda *o: cache_key(cfg_of("evaluate", ["controller=gpmpc", *o]))  # noqa: E731
+    base = key()
+    # every GPFitSettings field is in conf/gp/default.yaml, so it is set without '+'; a default spelt out is no change
+    assert key("gp.fit.restarts=1", "gp.fit.lr=0.05", "gp.fit.jitter=[1e-6,1e-4,1e-2]") == base
+    assert len({base, key("gp.fit.restarts=4"), key("gp.fit.init_noise=0.1")}) == 3
+
+
 def test_root_seed_reaches_the_runs_and_is_recorded(cfg_of, tmp_path):
     a = run_evaluate(cfg_of("evaluate", [*SMALL, "seed=0"]), str(tmp_path / "a"))
     b = run_evaluate(cfg_of("evaluate", [*SMALL, "seed=1"]), str(tmp_path / "b"))

@@ -1,5 +1,7 @@
 # Exact GPs with ARD SE kernels, hyper-parameters by maximising the marginal likelihood (gpbal/gp).
-# The values are GPFitSettings' own defaults, listed so they can be overridden (gp.fit.patience=20);
+# Every GPFitSettings field with its own default, listed so each can be overridden without a '+'
+# (gp.fit.restarts=4); tests/test_defaults.py keeps the two equal, and the GP cache key ignores fields at their
+# defaults, so listing one never retrains a cached GP;
 # gp.frame (null: the robot's own, heading on the bikebot) is GPConfig's.
 defaults:
   - gp_schema
@@ -8,5 +10,18 @@ fit:                      # GPFitSettings (gpbal/gp/settings.py); an unknown key
   lbfgs_max_iter: 30
   patience: 10
   seed: null              # null: the run's root seed (gpbal/config/seeds.py)
+  max_iter: 500           # Adam epochs (optimizer: adam | adam+lbfgs)
+  lr: 0.05
+  lbfgs_inner_iter: 20
+  lbfgs_lr: 1.0
+  min_delta: 1.0e-06
+  init_lengthscale: null  # null: 1 (standardised units)
+  init_outputscale: 1.0
+  init_noise: 0.05
+  noise_lower_bound: 1.0e-06
+  jitter: [1.0e-06, 1.0e-04, 1.0e-02]
+  restarts: 1             # marginal-likelihood starts (gp.fit.restarts=4: the fig10 sweeps, the cart-pole vendor gap)
+  restart_epochs: 3
+  restart_lengthscale_range: [0.3, 30.0]
   progress_bar: true
   num_threads: 1          # the fit's ops are small: extra threads only wait on each other

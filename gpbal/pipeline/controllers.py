@@ -15,6 +15,7 @@ from gpbal.control.base import Controller
 from gpbal.control.learning import LearningController
 from gpbal.control.models import ControlModel, GPControlModel, OracleControlModel
 from gpbal.gp import load_gp
+from gpbal.gp.settings import GPFitSettings
 from gpbal.io import write_json
 from gpbal.pipeline.common import build, collect_or_load
 from gpbal.pipeline.train import checkpoint_config, train_and_save
@@ -25,6 +26,11 @@ log = logging.getLogger(__name__)
 
 def is_learning(cfg: DictConfig) -> bool:
     return "mpc" in cfg.controller
+
+
+def _plain(value):
+    """JSON-plain form (tuples as lists) so a config value and a dataclass default compare by value."""
+    return json.loads(json.dumps(value))
 
 
 def cache_key(cfg: DictConfig) -> str:
@@ -45,6 +51,11 @@ def cache_key(cfg: DictConfig) -> str:
             c["robot"].pop(k, None)
     for k in ("progress_bar", "num_threads"):  # how the fit is shown / run, not what it produces
         c["gp"]["fit"].pop(k, None)
+    # a field at GPFitSettings' default is left out (the seed, an effective value, stays): listing a default
+    # in conf/gp/default.yaml or setting it on the command line gives the key the field's absence gives
+    defaults = GPFitSettings().to_dict()
+    c["gp"]["fit"] = {k: v for k, v in c["gp"]["fit"].items()
+                      if k == "seed" or k not in defaults or _plain(v) != _plain(defaults[k])}
     if c["gp"].get("hypers", "fit") == "fit":  # the reference GP only matters to gp.hypers=fixed
         c["gp"].pop("reference_n_train", None)
         c["gp"].pop("reference_split_seed", None)
