@@ -194,3 +194,21 @@ def test_score_matches_hand_formulas() -> None:
         assert score[out]["coverage_2sigma"] == pytest.approx(np.mean(np.abs(e) <= 2 * np.sqrt(v)))
     with pytest.raises(ValueError, match="y_test shape"):
         gp.score(x_test, y_test[:, :1])
+
+
+@pytest.mark.parametrize("lowrank", [False, True])
+def test_query_without_a_graph_equals_the_differentiable_one(lowrank: bool) -> None:
+    """Queries that differentiate nothing take cached factors and no autograd node; the numbers are the same
+    as through the fused autograd.Function (mean, Jacobian, variance)."""
+    pred = make_gp(n=30, d=3, p=2).predictor()
+    if lowrank:
+        pred.use_lowrank_variance(max_rel_error=1e-6)
+    xq = 0.5 + torch.randn(4, 7, 3, dtype=D64)
+    graph = pred.predict_with_jacobian(xq.clone().requires_grad_(True))
+    with torch.no_grad():
+        plain = pred.predict_with_jacobian(xq)
+        mean_only = pred.mean(xq)
+    for a, b in zip(graph, plain, strict=True):
+        assert not b.requires_grad
+        torch.testing.assert_close(a.detach(), b, rtol=1e-12, atol=1e-12)
+    torch.testing.assert_close(mean_only, plain[0], rtol=0, atol=0)

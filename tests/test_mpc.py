@@ -390,3 +390,112 @@ def test_nu_term_options_scale_and_sum_the_variance_of_gp_alpha(gp_model):
     torch.testing.assert_close(costs["both"] - costs["off"], 3.0 * var.sum(1) / 4.0)
     with pytest.raises(ValueError, match="nu_scale"):
         settings(nu_scale="relative")
+
+
+def test_heading_frame_closed_form_jacobians_equal_differences():
+    """The heading frame's closed-form Jacobians (of the input map and of the world output) against the
+    central-difference defaults of InputFrame, away from standstill."""
+    from gpbal.robots.base import InputFrame
+    from gpbal.robots.bikebot import HeadingFrame
+
+    frame = HeadingFrame()
+    g = torch.Generator().manual_seed(3)
+    z = torch.randn(4, 3, 8, generator=g, dtype=torch.float64)
+    z[..., 2] += 1.5
+    mean = torch.randn(4, 3, 2, generator=g, dtype=torch.float64)
+    zf, t_z = frame.to_frame_jacobian(z)
+    zf_ref, t_ref = InputFrame.to_frame_jacobian(frame, z)
+    torch.testing.assert_close(zf, frame.to_frame(z), rtol=0, atol=0)
+    torch.testing.assert_close(t_z, t_ref, rtol=1e-7, atol=1e-8)
+    out = frame.theta_from_frame_jacobian(z, mean)
+    ref = InputFrame.theta_from_frame_jacobian(frame, z, mean)
+    for a, b in zip(out, ref, strict=True):
+        torch.testing.assert_close(a, b, rtol=1e-7, atol=1e-8)
+
+
+def _bikebot_like_model():
+    from gpbal.robots.bikebot import HeadingFrame
+
+    g = torch.Generator().manual_seed(7)
+    z_names = ["X", "Y", "X_dot", "Y_dot", "phi", "phi_dot", "phi_ddot", "v_dot"]
+    x = torch.randn(60, 6, generator=g, dtype=torch.float64)
+    x[:, 0] += 2.0
+    yt = torch.stack([torch.sin(x[:, 2]) + 0.3 * x[:, 4], x[:, 0] * x[:, 3] - x[:, 5]], 1)
+    ya = (x[:, 2:3] - 0.5 * x[:, 4:5]).clone()
+    gp_t = TrainedGP.from_hyperparameters(x, yt, z_names[2:], ["a_t", "a_n"], torch.ones(6), torch.ones(2), 1e-3)
+    gp_a = TrainedGP.from_hyperparameters(x, ya, z_names[2:], ["k"], torch.ones(6), torch.ones(1), 1e-3)
+    return GPControlModel(gp_t.predictor(), gp_a.predictor(), z_names, 2, 1, frame=HeadingFrame())
+
+
+@pytest.mark.parametrize("bounds", [False, True])
+def test_linearised_terms_equal_the_cost_and_its_autograd_gradient(bounds):
+    """gauss_newton_terms (one linearised pass, no autograd through the horizon) returns the cost without the
+    covariance terms and its exact gradient, soft bounds and nu term included, on a two-output GP model in the
+    bikebot's heading frame; its matrix is gauss_newton_matrix."""
+    from gpbal.robots.bikebot import Bikebot
+
+    robot = Bikebot()
+    model = _bikebot_like_model()
+    kw = dict(horizon=6, q1=(100.0, 100.0, 10.0, 10.0), q3=(100.0, 100.0, 10.0, 10.0), nu=3.0, covariance=True,
+              gradient="linearised", solver="gauss_newton")
+    if bounds:
+        kw.update(alpha_d_max=0.05, input_bound=0.3, data_bound=0.5)
+    mpc = GPMPC(model, settings(**kw), DT, terminal_frame=robot.error_frame, u_low=robot.u_low, u_high=robot.u_high)
+    mpc.set_terminal(torch.tensor([0.0, 0.0, 1.5, 0.0, 0.0, 0.0, 0.0, 0.0]))
+    g = torch.Generator().manual_seed(4)
+    th = torch.cat([0.1 * torch.randn(3, 2, generator=g), 1.5 + 0.1 * torch.randn(3, 2, generator=g)], 1)
+    al = 0.05 * torch.randn(3, 2, generator=g)
+    ref = th[:, None] + 0.05 * torch.randn(3, 8, 4, generator=g)
+    x = (1.5 * torch.randn(3, 14, generator=g)).requires_grad_(True)
+    cost = mpc.cost(x, th, al, al + 0.02, ref)
+    (grad,) = torch.autograd.grad(cost.sum(), x)
+    with torch.no_grad():
+        value, g_lin, H = mpc.gauss_newton_terms(x.detach(), th, al, al + 0.02, ref)
+        H_ref = mpc.gauss_newton_matrix(x.detach(), th, al, al + 0.02, ref)
+    if bounds:  # the soft bounds are active at this point: they add to the cost
+        plain = GPMPC(model, settings(**{**kw, "alpha_d_max": 100.0, "input_bound": 0.0, "data_bound": 0.0}), DT,
+                      terminal_frame=robot.error_frame)
+        plain.P_terminal = mpc.P_terminal
+        assert bool((cost.detach() > plain.cost(x.detach(), th, al, al + 0.02, ref) + 1.0).all())
+    torch.testing.assert_close(value, cost.detach(), rtol=1e-10, atol=1e-9)
+    torch.testing.assert_close(g_lin, grad, rtol=1e-8, atol=1e-8)
+    torch.testing.assert_close(H, H_ref, rtol=0, atol=0)
+    full = GPMPC(model, settings(**{**kw, "gradient": "autograd"}), DT, terminal_frame=robot.error_frame,
+                 u_low=robot.u_low, u_high=robot.u_high)
+    full.P_terminal = mpc.P_terminal
+    assert bool((full.cost(x.detach(), th, al, al + 0.02, ref) > cost.detach()).all())  # + tr(Q Sigma) > 0
+
+
+def test_linearised_gauss_newton_takes_the_autograd_solvers_steps():
+    """On an objective without covariance terms (covariance off) the linearised solver is the autograd one with
+    fewer passes: the same iterates, costs and damping."""
+    model = _bikebot_like_model()
+    from gpbal.robots.bikebot import Bikebot
+
+    robot = Bikebot()
+    out = {}
+    for grad in ("autograd", "linearised"):
+        s = settings(horizon=6, q1=(100.0, 100.0, 10.0, 10.0), q3=(100.0, 100.0, 10.0, 10.0), nu=1.0,
+                     covariance=False, gradient=grad, solver="gauss_newton", max_iter=4, input_bound=0.5)
+        mpc = GPMPC(model, s, DT, terminal_frame=robot.error_frame, u_low=robot.u_low, u_high=robot.u_high)
+        mpc.set_terminal(torch.tensor([0.0, 0.0, 1.5, 0.0, 0.0, 0.0, 0.0, 0.0]))
+        g = torch.Generator().manual_seed(5)
+        th = torch.cat([0.1 * torch.randn(3, 2, generator=g), 1.5 + 0.1 * torch.randn(3, 2, generator=g)], 1)
+        al = 0.05 * torch.randn(3, 2, generator=g)
+        ref = th[:, None] + 0.05 * torch.randn(3, 8, 4, generator=g)
+        out[grad] = mpc.solve(th, al, al, ref, torch.zeros(3, 7, 2)).result
+    a, b = out["autograd"], out["linearised"]
+    assert bool((a.iterations > 0).all())
+    torch.testing.assert_close(b.x, a.x, rtol=1e-8, atol=1e-9)
+    torch.testing.assert_close(b.cost, a.cost, rtol=1e-10, atol=1e-10)
+    torch.testing.assert_close(b.damping, a.damping)
+    assert b.evaluations == a.evaluations and torch.equal(b.iterations, a.iterations)
+
+
+@pytest.mark.parametrize("kw, match", [(dict(gradient="linearised", solver="lbfgs"), "Gauss-Newton"),
+                                       (dict(gradient="linearised", solver="gauss_newton", nu_horizon="sum"),
+                                        "nu_horizon"),
+                                       (dict(gradient="exact"), "controller.gradient")])
+def test_linearised_gradient_settings_are_validated(kw, match):
+    with pytest.raises(ValueError, match=match):
+        settings(**kw)

@@ -47,6 +47,28 @@ class GaussNewtonCurvature:
             flat: ``B x (H+1)m`` decisions; theta0: ``B x 2m``; alpha0, alpha_dk: ``B x 2n``;
                 ref: ``B x (H+2) x 2m``.
         """
+        return self.gauss_newton_terms(flat, theta0, alpha0, alpha_dk, ref, with_gradient=False)[2]
+
+    def gauss_newton_terms(self, flat: Tensor, theta0: Tensor, alpha0: Tensor, alpha_dk: Tensor, ref: Tensor,
+                           with_gradient: bool = True) -> tuple[Tensor | None, Tensor | None, Tensor]:
+        """Cost, exact gradient and Gauss-Newton matrix of the mean-path cost (plus ``nu ||Sigma_alpha(k)||``)
+        from one linearised rollout, without autograd through the horizon.
+
+        Every mean-path term is ``r^T W r`` of a residual the rollout computes, so with ``J = dr / d dec`` (the
+        sensitivities of :meth:`gauss_newton_matrix`) its gradient is ``2 J^T W r``: the pass that builds the
+        matrix gives the gradient for a few more products. The covariance terms ``tr(Q Sigma)`` are not part of
+        this objective (their gradient needs the GP's second derivatives at every step); ``nu``'s term enters
+        with its exact gradient (with ``nu_horizon="step"`` it depends on ``w(k)``, ``u_f(k)`` only). The value
+        equals :meth:`cost` without the covariance terms (the objective of ``controller.mpc.gradient=linearised``).
+
+        Args:
+            flat: ``B x (H+1)m`` decisions; theta0: ``B x 2m``; alpha0, alpha_dk: ``B x 2n``;
+                ref: ``B x (H+2) x 2m``.
+            with_gradient: ``False``: the matrix only (value and gradient ``None``).
+
+        Returns:
+            ``(cost B, gradient B x D, matrix B x D x D)``.
+        """
         s, m, n = self.s, self.m, self.n
         B = flat.shape[0]
         dec = flat.reshape(B, -1, m)
@@ -65,8 +87,9 @@ class GaussNewtonCurvature:
             mus.append(mu)
             S_mus.append(S_mu)
             ads.append(ad)
-        q1 = torch.sqrt(torch.diagonal(self.Q1))
-        J_stage = torch.cat([q1[:, None] * S for S in S_mus[1:-1]], dim=1)  # B x 2mH x D (states 1..H)
+        theta, ad_all = torch.stack(mus, 1), torch.stack(ads, 1)  # B x (H+2) x 2m, B x (H+2) x 2n
+        S_stage = torch.stack(S_mus[1:-1], 1)  # B x H x 2m x D (states 1..H; state 0 is fixed)
+        J_stage = (S_stage * torch.sqrt(torch.diagonal(self.Q1))[:, None]).reshape(B, -1, D)
         Hm = J_stage.mT @ J_stage
         S_end = S_mus[-1]
         R = self.terminal_frame(ref[:, -1]) if self.terminal_frame is not None else None
@@ -75,38 +98,86 @@ class GaussNewtonCurvature:
         S_z = torch.cat([S_end, S_ad[-1].expand(B, -1, -1)], dim=1)
         Hm = Hm + S_z.mT @ self.P_terminal @ S_z + self._constant_curvature(H1)
         # Active soft bounds on |alpha_d1| (states 0..H+1 of the plan; state 0 has no sensitivity).
-        active = (torch.stack(ads, 1)[..., :n].abs() > s.alpha_d_max).to(flat.dtype)  # B x (H+2) x n
+        ad1 = ad_all[..., :n]
+        ad_excess = (ad1.abs() - s.alpha_d_max).clamp_min(0.0)
         S1 = S_ad[:, :n]  # (H+2) x n x D
-        Hm = Hm + s.alpha_d_weight * torch.einsum("bti,tid,tie->bde", active, S1, S1)
+        Hm = Hm + s.alpha_d_weight * torch.einsum("bti,tid,tie->bde", (ad_excess > 0).to(flat.dtype), S1, S1)
         if self.dec_bounds is not None:
-            Hm = Hm + s.input_weight * torch.diag_embed((excess(dec, *self.dec_bounds) > 0).to(flat.dtype)
-                                                        .reshape(B, D))
+            lo, hi = self.dec_bounds
+            dec_res = (dec - hi).clamp_min(0.0) - (lo - dec).clamp_min(0.0)  # signed excess
+            Hm = Hm + s.input_weight * torch.diag_embed((dec_res != 0).to(flat.dtype).reshape(B, D))
+        want_nu = with_gradient and s.nu > 0 and not self.model.deterministic
+        z = None
+        if self.u_bounds is not None or want_nu:
+            z = self._plan_inputs(dec, theta[:, :-1], ad_all[:, :-1], theta0, alpha0, alpha_dk)
+        J_u = u_res = None
         if self.u_bounds is not None:
-            z = self._plan_inputs(dec, torch.stack(mus[:-1], 1), torch.stack(ads[:-1], 1), theta0, alpha0, alpha_dk)
-            Hm = Hm + s.input_weight * self._input_curvature(dec, z, S_mus, S_ad)
-        return 2.0 * Hm
+            J_u, u = self._input_jacobian(dec, z, S_mus, S_ad)  # B x H1 x m x D, B x H1 x m
+            lo, hi = self.u_bounds
+            u_res = (u - hi).clamp_min(0.0) - (lo - u).clamp_min(0.0)  # d excess^2 / du = 2 u_res
+            J_u = J_u * (u_res != 0).to(flat.dtype).unsqueeze(-1)
+            Hm = Hm + s.input_weight * torch.einsum("btid,btie->bde", J_u, J_u)
+        Hm = 2.0 * Hm
+        if not with_gradient:
+            return None, None, Hm
+        # value r^T W r and gradient 2 J^T W r of the same residuals
+        e = theta - ref
+        e_end = e[:, -1] if R is None else (R @ e[:, -1].unsqueeze(-1)).squeeze(-1)
+        z_end = torch.cat([e_end, ad_all[:, -1]], dim=1)
+        Pz = z_end @ self.P_terminal
+        r = torch.tensor([s.r_w] * n + [s.r_uf] * (m - n), dtype=flat.dtype)
+        value = ((e[:, :-1] @ self.Q1 * e[:, :-1]).sum((1, 2)) + (ad_all[:, :-1] @ self.Qa * ad_all[:, :-1]).sum((1, 2))
+                 + (dec.pow(2) * r).sum((1, 2)) + (Pz * z_end).sum(1) + (alpha_dk @ self.Q2 * alpha_dk).sum(1)
+                 + s.alpha_d_weight * ad_excess.pow(2).sum((1, 2)))
+        grad = (torch.einsum("btid,bti->bd", S_stage, e[:, 1:-1] @ self.Q1)
+                + torch.einsum("tid,bti->bd", S_ad[1:-1], ad_all[:, 1:-1] @ self.Qa)
+                + (dec * r).reshape(B, D) + (S_z.mT @ Pz.unsqueeze(-1)).squeeze(-1)
+                + s.alpha_d_weight * torch.einsum("tid,bti->bd", S1, torch.sign(ad1) * ad_excess))
+        if self.dec_bounds is not None:
+            value = value + s.input_weight * dec_res.pow(2).sum((1, 2))
+            grad = grad + s.input_weight * dec_res.reshape(B, D)
+        if J_u is not None:
+            value = value + s.input_weight * u_res.pow(2).sum((1, 2))
+            grad = grad + s.input_weight * torch.einsum("btid,bti->bd", J_u, u_res)
+        grad = 2.0 * grad
+        if want_nu:
+            nu_value, nu_grad = self._nu_term_gradient(z)
+            value = value + s.nu * nu_value
+            grad[:, :m] += s.nu * nu_grad
+        return value, grad, Hm
 
-    def _input_curvature(self, dec: Tensor, z: Tensor, S_mus: list[Tensor], S_ad: Tensor) -> Tensor:
-        """``B x D x D``: ``J_u^T diag(active) J_u`` of the implied-input bound (see :meth:`cost`), at decisions
-        ``dec`` (``B x (H+1) x m``) with plan inputs ``z`` (:meth:`_plan_inputs`) and state sensitivities."""
+    def _nu_term_gradient(self, z: Tensor) -> tuple[Tensor, Tensor]:
+        """``nu_penalty`` (``B``) and its gradient in ``(w(k), u_f(k))`` (``B x m``), from the plan inputs ``z``.
+
+        With ``nu_horizon="step"`` the term is gp_alpha's variance at ``z(0) = (theta(k), alpha(k), v(k), u_f(k))``,
+        where ``v(k) = w(k) - const``: its derivative in the decisions is its derivative in ``z(0)``'s last ``m``
+        columns, one small autograd pass at ``B`` points.
+        """
+        m = self.m
+        with torch.enable_grad():
+            tail = z[:, :1, -m:].detach().requires_grad_(True)
+            pen = self.nu_penalty(torch.cat([z[:, :1, :-m], tail], dim=-1))
+            (g,) = torch.autograd.grad(pen.sum(), tail)
+        return pen.detach(), g[:, 0]
+
+    def _input_jacobian(self, dec: Tensor, z: Tensor, S_mus: list[Tensor], S_ad: Tensor) -> tuple[Tensor, Tensor]:
+        """``(J_u, u)``: the implied inputs ``u = [u_d, u_f]`` along the plan (``B x (H+1) x m``, see :meth:`cost`)
+        and their sensitivities to the decisions (``B x (H+1) x m x D``), at decisions ``dec`` (``B x (H+1) x m``)
+        with plan inputs ``z`` (:meth:`_plan_inputs`) and the state sensitivities of the linearised rollout.
+
+        ``u_d(i) = v(i) + kappa(theta(i), alpha(i), v(i), u_f(i))`` with ``dv(i) / dw(i) = 1`` and ``alpha(i) =
+        alpha_d(i)`` (``alpha(0)`` is measured, and ``S_ad[0] = 0``): all steps in three batched products.
+        """
         m, n = self.m, self.n
         B, H1 = dec.shape[:2]
-        D = H1 * m
         kap, Jk = self.model.kappa_mean_jacobian(z)  # B x H1 x n, B x H1 x n x d
-        active = (excess(self._implied_inputs(z, kap, dec), *self.u_bounds) > 0).to(dec.dtype)  # B x H1 x m
-        J_u = dec.new_zeros(B, H1, m, D)
-        for i in range(H1):
-            cols = slice(i * m, (i + 1) * m)
-            # u_d(i) = v(i) + kappa(theta(i), alpha(i), v(i), u_f(i)); dv(i)/dw(i) = 1; alpha(0) is measured.
-            J_ud = Jk[:, i, :, : 2 * m] @ S_mus[i]
-            if i > 0:
-                J_ud = J_ud + Jk[:, i, :, 2 * m : 2 * m + 2 * n] @ S_ad[i]
-            J_ud[..., cols] += Jk[:, i, :, 2 * m + 2 * n :]
-            J_ud[..., i * m : i * m + n] += torch.eye(n, dtype=dec.dtype)
-            J_u[:, i, :n] = J_ud
-            J_u[:, i, n:, i * m + n : (i + 1) * m] = torch.eye(m - n, dtype=dec.dtype)
-        J_u = J_u * active.unsqueeze(-1)
-        return torch.einsum("btid,btie->bde", J_u, J_u)
+        J_ud = Jk[..., : 2 * m] @ torch.stack(S_mus[:H1], 1) + Jk[..., 2 * m : 2 * m + 2 * n] @ S_ad[:H1]
+        J_u = torch.cat([J_ud, dec.new_zeros(B, H1, m - n, H1 * m)], dim=2)  # B x H1 x m x D
+        own = J_u.view(B, H1, m, H1, m).diagonal(dim1=1, dim2=3)  # B x m x m x H1: d u(i) / d dec(i)
+        d_own = torch.cat([Jk[..., 2 * m + 2 * n :] + torch.eye(n, m, dtype=dec.dtype),
+                           torch.eye(m, dtype=dec.dtype)[n:].expand(B, H1, m - n, m)], dim=2)  # B x H1 x m x m
+        own += d_own.permute(0, 2, 3, 1)
+        return J_u, self._implied_inputs(z, kap, dec)
 
     def _constant_curvature(self, H1: int) -> Tensor:
         """``D x D``: the decision-independent part, ``sum_i S_ad(i)^T Q_alpha S_ad(i) + R``."""

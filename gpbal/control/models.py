@@ -16,18 +16,7 @@ import abc
 import torch
 from torch import Tensor
 
-from gpbal.robots.base import DynamicsModel, InputFrame, Robot
-
-
-def _perturbed(z: Tensor, k: int, h: float) -> Tensor:
-    """``2k x ... x d``: ``z + h e_i`` for the first ``k`` columns, then ``z - h e_i``."""
-    step = h * torch.eye(k, z.shape[-1], dtype=z.dtype, device=z.device).reshape(k, *([1] * (z.dim() - 1)), -1)
-    return torch.cat([z + step, z - step])
-
-
-def _central_difference(values: Tensor, k: int, h: float) -> Tensor:
-    """``... x p x k`` derivatives from ``2k x ... x p`` values at :func:`_perturbed` points."""
-    return ((values[:k] - values[k:]) / (2 * h)).movedim(0, -1)
+from gpbal.robots.base import DynamicsModel, InputFrame, Robot, central_difference, perturbed
 
 
 class ControlModel(abc.ABC):
@@ -53,8 +42,8 @@ class ControlModel(abc.ABC):
         float64 for these smooth models); GP models override it with the closed form.
         """
         mean, cov = self.theta_accel(z)
-        zs = _perturbed(z, 2 * self.m, h)
-        return mean, cov, _central_difference(self.theta_accel(zs)[0], 2 * self.m, h)
+        zs = perturbed(z, 2 * self.m, h)
+        return mean, cov, central_difference(self.theta_accel(zs)[0], 2 * self.m, h)
 
     def mean_jacobian(self, z: Tensor, h: float = 1e-5) -> tuple[Tensor, Tensor]:
         """Mean ``... x m`` and its Jacobian in every column of ``z``, ``... x m x (3m+2n)`` (no variance).
@@ -63,8 +52,8 @@ class ControlModel(abc.ABC):
         (``O(h^2)``); GP models override it with the closed form.
         """
         d = z.shape[-1]
-        values = self.theta_accel_mean(torch.cat([z[None], _perturbed(z, d, h)]))
-        return values[0], _central_difference(values[1:], d, h)
+        values = self.theta_accel_mean(torch.cat([z[None], perturbed(z, d, h)]))
+        return values[0], central_difference(values[1:], d, h)
 
     @abc.abstractmethod
     def kappa(self, z: Tensor) -> tuple[Tensor, Tensor]:
@@ -86,8 +75,8 @@ class ControlModel(abc.ABC):
     def kappa_mean_jacobian(self, z: Tensor, h: float = 1e-5) -> tuple[Tensor, Tensor]:
         """Mean ``... x n`` of ``kappa_alpha`` and its Jacobian ``... x n x (3m+2n)`` (default: differences)."""
         d = z.shape[-1]
-        values = self.kappa_mean(torch.cat([z[None], _perturbed(z, d, h)]))
-        return values[0], _central_difference(values[1:], d, h)
+        values = self.kappa_mean(torch.cat([z[None], perturbed(z, d, h)]))
+        return values[0], central_difference(values[1:], d, h)
 
 
 class OracleControlModel(ControlModel):
@@ -224,11 +213,10 @@ class GPControlModel(ControlModel):
         return mean
 
     def theta_accel_jac(self, z: Tensor, h: float = 1e-5) -> tuple[Tensor, Tensor, Tensor]:
-        return self._jacobian(self.gp_theta, self.idx_theta, z, 2 * self.m, h, want_var=True, world=self._theta_world)
+        return self._jacobian(self.gp_theta, self.idx_theta, z, 2 * self.m, h, want_var=True, theta=True)
 
     def mean_jacobian(self, z: Tensor, h: float = 1e-5) -> tuple[Tensor, Tensor]:
-        mean, _, jac = self._jacobian(self.gp_theta, self.idx_theta, z, z.shape[-1], h, want_var=False,
-                                      world=self._theta_world)
+        mean, _, jac = self._jacobian(self.gp_theta, self.idx_theta, z, z.shape[-1], h, want_var=False, theta=True)
         return mean, jac
 
     def kappa_prior_variance(self) -> Tensor:
@@ -238,8 +226,7 @@ class GPControlModel(ControlModel):
         return self.gp_alpha.mean(self._frame(z)[..., self.idx_alpha])
 
     def kappa_mean_jacobian(self, z: Tensor, h: float = 1e-5) -> tuple[Tensor, Tensor]:
-        mean, _, jac = self._jacobian(self.gp_alpha, self.idx_alpha, z, z.shape[-1], h, want_var=False,
-                                      world=lambda zz, mu, var: (mu, var))  # kappa_alpha is frame-invariant
+        mean, _, jac = self._jacobian(self.gp_alpha, self.idx_alpha, z, z.shape[-1], h, want_var=False, theta=False)
         return mean, jac
 
     def _theta_world(self, z: Tensor, mean: Tensor, var: Tensor) -> tuple[Tensor, Tensor]:
@@ -248,33 +235,31 @@ class GPControlModel(ControlModel):
         return self.frame.theta_from_frame(z, mean, var)
 
     def _jacobian(self, gp, idx: Tensor, z: Tensor, k: int, h: float, want_var: bool,
-                  world) -> tuple[Tensor, Tensor | None, Tensor]:
+                  theta: bool) -> tuple[Tensor, Tensor | None, Tensor]:
         """``gp``'s world-frame mean, covariance (``None`` unless ``want_var``) and ``d mean / d z[..., :k]``.
 
-        ``world(z, mean_f, var_f) -> (mean, cov)`` maps the GP's frame outputs to the world.
+        ``theta``: the output is theta2_dot (rotated back to the world by the frame, covariance ``... x m x m``);
+        otherwise it is frame-invariant (kappa_alpha). The chain rule runs through the frame's own Jacobians
+        (closed form where the frame has one, :meth:`InputFrame.to_frame_jacobian`) with the GP's closed-form
+        Jacobian in the middle, so the GP is queried once.
         """
-        zf = self._frame(z)
+        zf, t_z = (z, None) if self.frame is None else self.frame.to_frame_jacobian(z, h)
         if want_var:
             mean_f, var_f, jac_f = gp.predict_with_jacobian(zf[..., idx])
         else:
             (mean_f, jac_f), var_f = gp.mean_and_jacobian(zf[..., idx]), None
-        var_w = var_f if want_var else torch.zeros_like(mean_f)
-        if self.frame is None:
-            full = jac_f.new_zeros(*jac_f.shape[:-1], z.shape[-1])
-            full[..., idx] = jac_f
-            mean, cov = world(z, mean_f, var_w)
-            return mean, cov if want_var else None, full[..., :k]
-        # World mean = R(z) mu_f(T(z)). The GP part has a closed-form Jacobian; only the cheap frame maps T and
-        # R are differenced, with mu_f linearised around T(z): mu_f(T(z +- h e_i)) ~ mu_f + J_f (T(z +- h e_i) -
-        # T(z)). The second-order terms cancel in the central difference, so the error stays O(h^2) while the
-        # GP is queried once instead of 1 + 2k times (the generic fallback in ControlModel). All 2k perturbed
-        # points go through the frame maps as one stacked batch: one set of small ops, not 2k of them.
-        zs = _perturbed(z, k, h)  # 2k x ... x d
-        dzf = (self._frame(zs) - zf)[..., idx]
-        mean_s = mean_f + (jac_f @ dzf.unsqueeze(-1)).squeeze(-1)
-        world_s = world(zs, mean_s, torch.zeros_like(mean_s))[0]
-        mean, cov = world(z, mean_f, var_w)
-        return mean, cov if want_var else None, _central_difference(world_s, k, h)
+        if t_z is None:
+            jac = jac_f.new_zeros(*jac_f.shape[:-1], z.shape[-1])
+            jac[..., idx] = jac_f
+        else:
+            jac = jac_f @ t_z[..., idx, :]  # ... x p x d: d mu_f(T(z)) / d z
+        mean, cov = mean_f, None
+        if theta and self.frame is not None:
+            mean, w_m, w_z = self.frame.theta_from_frame_jacobian(z, mean_f, h)
+            jac = w_m @ jac + w_z
+        if want_var:
+            cov = self._theta_world(z, mean_f, var_f)[1] if theta else var_f
+        return mean, cov, jac[..., :k]
 
     def kappa(self, z: Tensor) -> tuple[Tensor, Tensor]:
         return self.gp_alpha(self._frame(z)[..., self.idx_alpha])

@@ -115,6 +115,13 @@ class MPCSettings:
     #: problem whose quadratic model needed damping (a soft bound about to become active) does not pay the
     #: same rejected trials again at every step
     warm_damping: bool = True
+    #: Gauss-Newton: where the cost's gradient comes from. ``autograd``: backpropagation through the rollout of
+    #: the full cost (33). ``linearised``: the same linearised rollout that builds the Gauss-Newton matrix gives
+    #: cost, gradient and matrix in one pass with no autograd graph (``2 J^T W r``), and the trials evaluate the
+    #: mean path only; the objective then leaves out the covariance terms ``tr(Q Sigma)`` (their gradient needs
+    #: the GPs' second derivatives along the horizon), keeps ``nu ||Sigma_alpha(k)||`` exactly. The covariance is
+    #: ~1e-4 of the cost; measured in docs/solver_profile.md
+    gradient: str = "autograd"
     #: Gauss-Newton: evaluate the gradient at the last accepted point (diagnostics only; ``False`` saves one of
     #: three cost passes of a one-iteration real-time step and reports grad_norm NaN for those problems)
     final_gradient: bool = True
@@ -136,6 +143,14 @@ class MPCSettings:
             raise ValueError(f"controller.covariance_form={self.covariance_form!r}; choose 'exact' or 'paper'")
         if self.solver not in ("lbfgs", "gauss_newton"):
             raise ValueError(f"controller.solver={self.solver!r}; choose 'lbfgs' or 'gauss_newton'")
+        if self.gradient not in ("autograd", "linearised"):
+            raise ValueError(f"controller.gradient={self.gradient!r}; choose 'autograd' or 'linearised'")
+        if self.gradient == "linearised" and self.solver != "gauss_newton":
+            raise ValueError(f"controller.gradient='linearised' is the Gauss-Newton solver's (its matrix and gradient "
+                             f"come from one pass); got controller.solver={self.solver!r}")
+        if self.gradient == "linearised" and self.nu_horizon != "step":
+            raise ValueError("controller.gradient='linearised' differentiates the nu term at step k only; "
+                             f"got controller.nu_horizon={self.nu_horizon!r}")
         if not self.ftol >= 0:
             raise ValueError(f"controller.ftol must be >= 0, got {self.ftol}")
         if self.nu_scale not in ("raw", "prior"):
@@ -237,12 +252,15 @@ class GPMPC(GaussNewtonCurvature):
         self.Q2 = torch.diag(torch.tensor(settings.q2, dtype=torch.float64))
         self.Qa = torch.diag(torch.tensor(settings.q_alpha, dtype=torch.float64))
         self.P_terminal: Tensor | None = None  # (2m+2n) square, set by set_terminal
-        self.with_cov = settings.covariance and not model.deterministic
+        # the covariance terms are part of the solver's objective only when autograd differentiates them
+        self.with_cov = settings.covariance and not model.deterministic and settings.gradient == "autograd"
         if settings.compile and settings.compile_cache_dir:
             _use_inductor_cache(settings.compile_cache_dir)
         self._cost = torch.compile(self.cost, dynamic=False) if settings.compile else self.cost
         self._gn_matrix = (torch.compile(self.gauss_newton_matrix, dynamic=False) if settings.compile
                            else self.gauss_newton_matrix)
+        self._gn_terms = (torch.compile(self.gauss_newton_terms, dynamic=False) if settings.compile
+                          else self.gauss_newton_terms)
         self._cache: dict = {}  # decision-independent Gauss-Newton pieces, per horizon
 
     @property
@@ -408,12 +426,16 @@ class GPMPC(GaussNewtonCurvature):
             return self._cost(x, theta0[rows], alpha0[rows], alpha_dk[rows], ref[rows])
 
         if self.s.solver == "gauss_newton":
+            linearise = None
+            if self.s.gradient == "linearised":
+                def linearise(x: Tensor, rows: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+                    return self._gn_terms(x, theta0[rows], alpha0[rows], alpha_dk[rows], ref[rows])
             res = batched_gauss_newton(
                 objective, lambda x, rows: self._gn_matrix(x, theta0[rows], alpha0[rows], alpha_dk[rows], ref[rows]),
                 dec0.reshape(B, -1), max_iter=self.s.max_iter, gtol=self.s.gtol, ftol=self.s.ftol,
                 compact=not self.s.compile, final_gradient=self.s.final_gradient,
                 trust_radius=self.s.trust_radius if self.s.trust_radius > 0 else math.inf,
-                damping0=damping0 if self.s.warm_damping else None)
+                damping0=damping0 if self.s.warm_damping else None, linearise=linearise)
         else:
             res = batched_lbfgs(objective, dec0.reshape(B, -1), max_iter=self.s.max_iter, history=self.s.history,
                                 gtol=self.s.gtol, ftol=self.s.ftol, gamma0=gamma0,

@@ -13,6 +13,9 @@ linearisation pass for the matrix, a ``D x D`` Cholesky solve, and Levenberg-Mar
 alone (no gradient): the damping rises on a rejected step and falls on an accepted one. A problem stops when
 the predicted decrease ``-g^T d / 2`` (the Newton decrement) or the gradient norm is small, before paying for
 a trial.
+
+With a ``linearise`` callable (the MPC's ``controller.mpc.gradient=linearised``) the cost + gradient and the matrix
+come from one pass at every accepted point, without autograd: an iteration is one linearisation and its trials.
 """
 
 from __future__ import annotations
@@ -27,6 +30,8 @@ from gpbal.control.optim import Objective, SolveResult, _evaluate, _value_and_gr
 
 #: ``curvature(x, rows)``: ``B' x D x D`` positive semi-definite Hessian approximations at the ``B' x D`` points
 Curvature = Callable[[Tensor, Tensor], Tensor]
+#: ``linearise(x, rows)``: costs ``B'``, gradients ``B' x D`` and curvatures ``B' x D x D`` at once
+Linearisation = Callable[[Tensor, Tensor], tuple[Tensor, Tensor, Tensor]]
 
 #: largest carried-over starting damping (``damping0``): ``H + diag(H)``, a step about half the Gauss-Newton one
 #: along the dominant directions, is what the bikebot circle's input bound needed after a cold start (1e-3 ->
@@ -38,6 +43,20 @@ def _costs(fun: Objective, x: Tensor, rows: Tensor) -> Tensor:
     """Costs of the points ``x`` (``B' x D``) of problems ``rows``, without a graph."""
     with torch.no_grad():
         return fun(x, rows)
+
+
+def _relinearise(linearise: Linearisation, x: Tensor, mask: Tensor, compact: bool, f: Tensor, g: Tensor,
+                 H: Tensor) -> tuple[Tensor, Tensor, Tensor, int]:
+    """:func:`~gpbal.control.optim._evaluate` for a linearisation: cost, gradient and curvature at ``x`` for the
+    problems in ``mask`` (copies of the others' kept), and the rows evaluated."""
+    with torch.no_grad():
+        if not compact:
+            return (*linearise(x, torch.arange(x.shape[0])), x.shape[0])
+        rows = mask.nonzero().squeeze(1)
+        f, g = f.clone(), g.clone()  # H is the solver's own; updated in place
+        if rows.numel():
+            f[rows], g[rows], H[rows] = linearise(x[rows], rows)
+    return f, g, H, int(rows.numel())
 
 
 def _direction(Hm: Tensor, diag: Tensor, lam: Tensor, g: Tensor) -> Tensor:
@@ -64,6 +83,7 @@ def batched_gauss_newton(
     final_gradient: bool = True,
     trust_radius: float = math.inf,
     damping0: Tensor | None = None,
+    linearise: Linearisation | None = None,
 ) -> SolveResult:
     """Minimise ``B`` independent objectives with Gauss-Newton steps, damped per problem (Levenberg-Marquardt)
     until they pass the Armijo test.
@@ -98,6 +118,10 @@ def batched_gauss_newton(
             MAX_START_DAMPING]``: a problem that stalled (every trial rejected, ``lam`` ~1e8) would otherwise
             start the next solve with steps too short to recover. ``None``: every problem starts at
             ``damping``.
+        linearise: optional ``linearise(x, rows) -> (f, g, H)`` that gives cost, gradient and curvature of the
+            same objective in one pass (the MPC's linearised rollout): it replaces the autograd cost + gradient
+            and the separate ``curvature`` call at every accepted point; ``fun`` still serves the trials (under
+            ``no_grad``).
 
     Returns:
         :class:`~gpbal.control.optim.SolveResult`; ``evaluations`` counts the rows of cost + gradient calls
@@ -109,7 +133,12 @@ def batched_gauss_newton(
         raise ValueError(f"trust_radius must be > 0 (inf: off), got {trust_radius}")
     B, D = x0.shape
     x = x0.detach().clone()
-    f, g = _value_and_grad(fun, x, torch.arange(B))
+    H_all = None  # B x D x D curvature at x, kept from the linearisation when there is one
+    if linearise is None:
+        f, g = _value_and_grad(fun, x, torch.arange(B))
+    else:
+        with torch.no_grad():
+            f, g, H_all = linearise(x, torch.arange(B))
     evaluations, rejected = B, 0
     active = g.norm(dim=1) > gtol
     converged = ~active
@@ -126,8 +155,11 @@ def batched_gauss_newton(
         rows = active.nonzero().squeeze(1)
         if not rows.numel():
             break
-        with torch.no_grad():
-            Hm = curvature(x[rows], rows) if compact else curvature(x, torch.arange(B))[rows]
+        if H_all is not None:
+            Hm = H_all[rows]
+        else:
+            with torch.no_grad():
+                Hm = curvature(x[rows], rows) if compact else curvature(x, torch.arange(B))[rows]
         Hm = 0.5 * (Hm + Hm.mT)
         diag = Hm.diagonal(dim1=-2, dim2=-1)
         diag = diag.clamp_min(1e-12 * diag.mean(-1, keepdim=True).clamp_min(1e-300))  # Marquardt scale, never 0
@@ -185,6 +217,9 @@ def batched_gauss_newton(
             # budget spent: the accepted point and its cost are known; skip the gradient nobody will use
             stale = moved
             f_moved, g_moved = f_new, g
+        elif linearise is not None:
+            f_moved, g_moved, H_all, n_rows = _relinearise(linearise, x_new, moved, compact, f, g, H_all)
+            evaluations += n_rows
         else:
             f_moved, g_moved, n_rows = _evaluate(fun, x_new, moved, compact, f, g)
             evaluations += n_rows

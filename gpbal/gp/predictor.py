@@ -18,7 +18,7 @@ from __future__ import annotations
 import torch
 from torch import Tensor, nn
 
-from gpbal.gp.se_query import se_kernel, se_query, se_reduced
+from gpbal.gp.se_query import se_kernel, se_query, se_query_constants, se_query_nograd, se_reduced
 
 __all__ = ["GPPredictor", "cholesky_with_jitter"]
 
@@ -109,6 +109,7 @@ class GPPredictor(nn.Module):
         self.register_buffer("query_scale", 1.0 / (x_std.unsqueeze(0) * lengthscale))  # p x d, raw -> scaled
         self.register_buffer("y_mean", y_mean)
         self.register_buffer("y_std", y_std)
+        self._constants: dict = {}  # decision-independent query factors (:meth:`_query_constants`)
 
     @classmethod
     def from_hyperparameters(
@@ -204,8 +205,12 @@ class GPPredictor(nn.Module):
         """Raw-unit mean ``... x p``, Jacobian ``... x p x d`` and variance ``... x p`` (None when not wanted)
         through the fused query of :mod:`gpbal.gp.se_query` (hand-derived backward)."""
         s, batch = self._scaled(x)
-        mu, jac, latent = se_query(s, self.train_scaled, self.train_sq, self.alpha, self.outputscale, self.chol,
-                                    self.var_basis, want_jac, want_var)
+        if torch.is_grad_enabled() and s.requires_grad:
+            mu, jac, latent = se_query(s, self.train_scaled, self.train_sq, self.alpha, self.outputscale, self.chol,
+                                        self.var_basis, want_jac, want_var)
+        else:  # nothing to differentiate: the same formulas on cached factors, no autograd node (a third of the ops)
+            mu, jac, latent = se_query_nograd(s, *self._query_constants(want_jac, want_var), self.outputscale,
+                                              self.chol, want_jac, want_var)
         mean = self._out(mu, batch) * self.y_std + self.y_mean
         var = None
         if want_var:
@@ -214,6 +219,17 @@ class GPPredictor(nn.Module):
             jac = (jac * (self.query_scale.unsqueeze(1) * self.y_std.reshape(-1, 1, 1))).transpose(0, 1)
             jac = jac.reshape(*batch, self.num_outputs, self.num_inputs)
         return mean, jac, var
+
+    def _query_constants(self, want_jac: bool, want_var: bool) -> tuple[Tensor, Tensor, bool]:
+        """The query-independent factors of :func:`~gpbal.gp.se_query.se_query_nograd`, built once per kind of
+        query (and again when the variance basis changes)."""
+        lowrank = want_var and self.var_basis is not None
+        key = (want_jac, lowrank, None if self.var_basis is None else id(self.var_basis), self.alpha.dtype)
+        if key not in self._constants:
+            x_aug, cols = se_query_constants(self.train_scaled, self.train_sq, self.alpha, self.outputscale,
+                                             self.var_basis if lowrank else None, want_jac)
+            self._constants[key] = (x_aug, cols, lowrank)
+        return self._constants[key]
 
     def use_lowrank_variance(self, max_rel_error: float = 1e-3, n_check: int = 2000, seed: int = 0) -> dict:
         """Switch the variance to a low-rank form, ``var(x) = k** - ||W^T k_x||^2``.

@@ -25,7 +25,7 @@ import torch
 from torch import Tensor
 from torch.autograd.function import once_differentiable
 
-__all__ = ["se_kernel", "se_query", "se_reduced"]
+__all__ = ["se_kernel", "se_query", "se_query_constants", "se_query_nograd", "se_reduced"]
 
 
 def se_kernel(s: Tensor, train: Tensor, train_sq: Tensor, outputscale: Tensor) -> Tensor:
@@ -54,11 +54,18 @@ def se_reduced(k: Tensor, basis: Tensor | None, chol: Tensor) -> tuple[Tensor, T
 def _log_kernel_factors(s: Tensor, train: Tensor, train_sq: Tensor, outputscale: Tensor) -> tuple[Tensor, Tensor]:
     """``(s_aug, x_aug)`` with ``s_aug @ x_aug^T = log k = s.X - |s|^2 / 2 - |X|^2 / 2 + log s_f`` (``p x Q x (d+2)``,
     ``p x N x (d+2)``): the whole log-kernel block in one matmul instead of a broadcast sum, a matmul and a scale."""
-    ones_q = s.new_ones(*s.shape[:-1], 1)
-    s_aug = torch.cat([s, -0.5 * s.pow(2).sum(-1, keepdim=True), ones_q], -1)
+    return _query_factor(s), _train_factor(train, train_sq, outputscale)
+
+
+def _query_factor(s: Tensor) -> Tensor:
+    """``p x Q x (d+2)``: ``[s, -|s|^2 / 2, 1]``, the query side of :func:`_log_kernel_factors`."""
+    return torch.cat([s, -0.5 * s.pow(2).sum(-1, keepdim=True), torch.ones_like(s[..., :1])], -1)
+
+
+def _train_factor(train: Tensor, train_sq: Tensor, outputscale: Tensor) -> Tensor:
+    """``p x N x (d+2)``: ``[X, 1, log s_f - |X|^2 / 2]``, the training side of :func:`_log_kernel_factors`."""
     ones_n = train.new_ones(*train.shape[:-1], 1)
-    x_aug = torch.cat([train, ones_n, (torch.log(outputscale).unsqueeze(-1) - 0.5 * train_sq).unsqueeze(-1)], -1)
-    return s_aug, x_aug
+    return torch.cat([train, ones_n, (torch.log(outputscale).unsqueeze(-1) - 0.5 * train_sq).unsqueeze(-1)], -1)
 
 
 class _SEQuery(torch.autograd.Function):
@@ -152,3 +159,35 @@ def se_query(
         not clamped at 0).
     """
     return _SEQuery.apply(s, train, train_sq, alpha, outputscale, chol, basis, want_jac, want_var)
+
+
+def se_query_constants(train: Tensor, train_sq: Tensor, alpha: Tensor, outputscale: Tensor, basis: Tensor | None,
+                       want_jac: bool) -> tuple[Tensor, Tensor]:
+    """``(x_aug, cols)``: the training side of the log-kernel matmul (``p x N x (d+2)``) and the columns
+    ``[alpha, alpha X, W]`` (``p x N x (1 [+ d] [+ r])``) the kernel block is multiplied with. They depend on the
+    GP only, so a caller that queries many times (the MPC, hundreds of times per control step) builds them once."""
+    x_aug = _train_factor(train, train_sq, outputscale)
+    cols = [alpha.unsqueeze(-1)]
+    if want_jac:
+        cols.append(alpha.unsqueeze(-1) * train)
+    if basis is not None:
+        cols.append(basis)
+    return x_aug.contiguous(), torch.cat(cols, -1).contiguous()
+
+
+def se_query_nograd(s: Tensor, x_aug: Tensor, cols: Tensor, lowrank: bool, outputscale: Tensor, chol: Tensor,
+                    want_jac: bool, want_var: bool) -> tuple[Tensor, Tensor | None, Tensor | None]:
+    """:func:`se_query` without an autograd node, on the factors of :func:`se_query_constants` (built with
+    ``want_jac`` and with the basis when ``lowrank``): the same formulas, the MPC's cost-only trial evaluations
+    and its linearisation (which differentiate nothing) take half of the small operations."""
+    d = s.shape[-1]
+    k = torch.bmm(_query_factor(s), x_aug.mT).exp_()
+    out = torch.bmm(k, cols)
+    mu = out[..., 0]
+    jac = out[..., 1 : 1 + d] - mu.unsqueeze(-1) * s if want_jac else None
+    var = None
+    if lowrank:
+        var = outputscale.unsqueeze(-1) - out[..., 1 + (d if want_jac else 0) :].pow(2).sum(-1)
+    elif want_var:
+        var = outputscale.unsqueeze(-1) - se_reduced(k, None, chol)[0]
+    return mu, jac, var

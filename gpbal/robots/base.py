@@ -88,6 +88,17 @@ class DynamicsModel(abc.ABC):
         """
 
 
+def perturbed(z: Tensor, k: int, h: float) -> Tensor:
+    """``2k x ... x d``: ``z + h e_i`` for the first ``k`` columns, then ``z - h e_i``."""
+    step = h * torch.eye(k, z.shape[-1], dtype=z.dtype, device=z.device).reshape(k, *([1] * (z.dim() - 1)), -1)
+    return torch.cat([z + step, z - step])
+
+
+def central_difference(values: Tensor, k: int, h: float) -> Tensor:
+    """``... x p x k`` derivatives from ``2k x ... x p`` values at :func:`perturbed` points."""
+    return ((values[:k] - values[k:]) / (2 * h)).movedim(0, -1)
+
+
 class InputFrame(abc.ABC):
     """A symmetry of the dynamics the GPs can be learned in (e.g. the bikebot's heading frame)."""
 
@@ -103,6 +114,29 @@ class InputFrame(abc.ABC):
     @abc.abstractmethod
     def theta_to_frame(self, z: Tensor, y_theta: Tensor) -> Tensor:
         """World targets ``... x m`` -> frame targets (used to build the training set)."""
+
+    def to_frame_jacobian(self, z: Tensor, h: float = 1e-5) -> tuple[Tensor, Tensor]:
+        """``to_frame(z)`` (``... x d``) and its Jacobian ``d to_frame / d z`` (``... x d x d``).
+
+        The Gauss-Newton MPC chains the GPs' closed-form Jacobians through the frame at every horizon step.
+        Default: central differences of :meth:`to_frame` (``O(h^2)``), all ``2d`` points in one stacked batch;
+        a frame with a closed form overrides it (it is called hundreds of times per control step).
+        """
+        d = z.shape[-1]
+        values = self.to_frame(torch.cat([z[None], perturbed(z, d, h)]))
+        return values[0], central_difference(values[1:], d, h)
+
+    def theta_from_frame_jacobian(self, z: Tensor, mean: Tensor, h: float = 1e-5) -> tuple[Tensor, Tensor, Tensor]:
+        """The world mean of frame mean ``mean`` (``... x m``) at ``z`` and its two Jacobians: ``d world / d mean``
+        (``... x m x m``) and ``d world / d z`` at fixed ``mean`` (``... x m x d``).
+
+        Default: central differences of :meth:`theta_from_frame` in both arguments (``O(h^2)``), stacked.
+        """
+        d, m = z.shape[-1], mean.shape[-1]
+        zs = torch.cat([z[None], perturbed(z, d, h), z.expand(2 * m, *z.shape)])
+        ms = torch.cat([mean[None], mean.expand(2 * d, *mean.shape), perturbed(mean, m, h)])
+        world = self.theta_from_frame(zs, ms, torch.zeros_like(ms))[0]
+        return world[0], central_difference(world[2 * d + 1 :], m, h), central_difference(world[1 : 2 * d + 1], d, h)
 
 
 @dataclass

@@ -352,3 +352,34 @@ class HeadingFrame(InputFrame):
         rot = torch.stack([torch.stack([c, -s], -1), torch.stack([s, c], -1)], -2)  # ... x 2 x 2
         cov = rot @ torch.diag_embed(var) @ rot.mT
         return _rotate(mean, c, s), cov
+
+    # Closed-form Jacobians (the Gauss-Newton MPC calls them at every horizon step). With psi = atan2(Y_dot, X_dot),
+    # d psi / d(X_dot, Y_dot) = (-s, c) / v, and for any rotated vector q' = R(-psi) q, d q' / d psi = (q'_1, -q'_0);
+    # for the world output a_w = R(psi) a_f, d a_w / d psi = (-a_w1, a_w0).
+    def _psi_gradient(self, z: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+        """``c``, ``s`` (each ``...``) and ``d psi / d z`` (``... x d``, nonzero in the velocity columns only)."""
+        v = torch.sqrt(z[..., 2] ** 2 + z[..., 3] ** 2).clamp_min(1e-9)
+        c, s = z[..., 2] / v, z[..., 3] / v
+        g = torch.zeros_like(z)
+        g[..., 2], g[..., 3] = -s / v, c / v
+        return c, s, g
+
+    def to_frame_jacobian(self, z: Tensor, h: float = 1e-5) -> tuple[Tensor, Tensor]:
+        c, s, g = self._psi_gradient(z)
+        zf = torch.cat([_rotate(z[..., 0:2], c, -s), _rotate(z[..., 2:4], c, -s), z[..., 4:]], dim=-1)
+        d = z.shape[-1]
+        jac = torch.zeros(*z.shape, d, dtype=z.dtype, device=z.device)
+        rot = torch.stack([torch.stack([c, s], -1), torch.stack([-s, c], -1)], -2)  # R(-psi)
+        jac[..., 0:2, 0:2] = rot
+        jac[..., 2:4, 2:4] = rot
+        jac[..., 4:, 4:] = torch.eye(d - 4, dtype=z.dtype, device=z.device)
+        turn = torch.stack([zf[..., [1, 3]], -zf[..., [0, 2]]], -1).reshape(*z.shape[:-1], 4)  # d zf[0:4] / d psi
+        jac[..., 0:4, :] += turn.unsqueeze(-1) * g.unsqueeze(-2)
+        return zf, jac
+
+    def theta_from_frame_jacobian(self, z: Tensor, mean: Tensor, h: float = 1e-5) -> tuple[Tensor, Tensor, Tensor]:
+        c, s, g = self._psi_gradient(z)
+        world = _rotate(mean, c, s)
+        rot = torch.stack([torch.stack([c, -s], -1), torch.stack([s, c], -1)], -2)  # R(psi)
+        turn = torch.stack([-world[..., 1], world[..., 0]], -1)
+        return world, rot, turn.unsqueeze(-1) * g.unsqueeze(-2)
