@@ -22,7 +22,8 @@ mpc:
   alpha_d_max: ${robot.mpc.alpha_d_max}
   input_bound: ${robot.mpc.input_bound}  # fraction of the actuator limits the plan's u_d, u_f should stay in
   solver: ${robot.mpc.solver}      # lbfgs | gauss_newton, per robot (conf/robot/*.yaml)
-  gradient: autograd  # gauss_newton: autograd (the full cost (33)) | linearised (one pass, no tr(Q Sigma) terms)
+  gradient: ${robot.mpc.gradient}  # gauss_newton: autograd (the full cost (33)) | linearised (one pass per
+                                   # iteration, no autograd; leaves out the tr(Q Sigma) terms), per robot
   final_gradient: true  # gauss_newton: false skips the diagnostic gradient after the last iteration (real time)
   trust_radius: 0.0  # gauss_newton: cap on any decision's change per iteration (rad/s^2, m/s^2; 0: off)
   warm_damping: true  # gauss_newton: start each step's Levenberg-Marquardt damping where the last one ended

@@ -28,3 +28,7 @@ mpc:
   # 20-40 % above the three-iteration cost
   solver: gauss_newton
   max_iter: 3
+  # cost, gradient and Gauss-Newton matrix from one linearised rollout, no autograd (docs/solver_profile.md):
+  # the control step 5x faster at B = 1; the objective leaves out tr(Q Sigma), 1e-6 of the cost here, and the
+  # circle cell (32 x 10 s) is the same without it (0.134 / 0.044 deg against 0.135 / 0.044 deg, 0 falls)
+  gradient: linearised

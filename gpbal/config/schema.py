@@ -60,6 +60,8 @@ class MPCWeights:
     #: the solver controller=gpmpc uses on this robot unless controller/solver=... picks one (the measured best)
     solver: str = "lbfgs"
     max_iter: int = 15
+    #: Gauss-Newton's gradient on this robot (``MPCSettings.gradient``): ``autograd`` or ``linearised``
+    gradient: str = "autograd"
 
 
 @dataclass
