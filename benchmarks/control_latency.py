@@ -199,11 +199,9 @@ def main() -> None:
     if args.checkpoint is not None and not args.checkpoint.is_file():
         parser.error(f"--checkpoint {args.checkpoint} is not a file")
     out["gps"] = str(args.checkpoint) if args.checkpoint else f"fixed hyper-parameters, N = {args.n_train} pool points"
-    # the fp64 GEMM peak at this thread count, measured in this run: every B >= 256 row reports its fraction
-    peak = None
-    if max(args.batches) >= 256:
-        out["peak"] = machine_peaks((args.threads,))
-        peak = out["peak"][f"float64_t{args.threads}"]["gflops_median"]
+    # the fp64 GEMM peak at this thread count, measured in this run (every row; B >= 256 rows report a fraction)
+    out["peak"] = machine_peaks((args.threads,))
+    peak = out["peak"][f"float64_t{args.threads}"]["gflops_median"]
     for variance in args.variance:
         if args.checkpoint is not None:
             from gpbal.pipeline.controllers import load_control_model
@@ -233,8 +231,9 @@ def run_composed(args: argparse.Namespace, overrides: list[str], out: dict) -> N
     cfg, robot, traj, built, info = composed_setup(overrides)
     out.update({"overrides": overrides, "robot": robot.name, "trajectory": type(traj).__name__,
                 "controller_info": info, "n_train": info.get("n_train")})
-    if max(args.batches) >= 256:  # the same-run fp64 GEMM peak the B >= 256 rows are read against
-        out["peak"] = machine_peaks((args.threads,))
+    # the same-run fp64 GEMM peak (median of 7 samples; it moves ~30 % between runs): B >= 256 rows are read
+    # against it, and every row can be compared across hosts through it
+    out["peak"] = machine_peaks((args.threads,))
     peak = out.get("peak", {}).get(f"float64_t{args.threads}", {}).get("gflops_median")
     for solver in args.solver:
         for max_iter in args.max_iter:

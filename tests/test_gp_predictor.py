@@ -212,3 +212,18 @@ def test_query_without_a_graph_equals_the_differentiable_one(lowrank: bool) -> N
         assert not b.requires_grad
         torch.testing.assert_close(a.detach(), b, rtol=1e-12, atol=1e-12)
     torch.testing.assert_close(mean_only, plain[0], rtol=0, atol=0)
+
+
+def test_large_query_batches_go_in_blocks_with_the_same_numbers(monkeypatch) -> None:
+    """A no-graph query larger than the block limit is split into row blocks; the result equals one block."""
+    import gpbal.gp.se_query as se_query
+
+    pred = make_gp(n=30, d=3, p=2).predictor()
+    pred.use_lowrank_variance(max_rel_error=1e-6)
+    xq = 0.5 + torch.randn(50, 3, dtype=D64)
+    with torch.no_grad():
+        whole = pred.predict_with_jacobian(xq)
+        monkeypatch.setattr(se_query, "MAX_BLOCK", 2 * 30 * 7)  # blocks of 7 rows: 8 blocks, the last short
+        blocks = pred.predict_with_jacobian(xq)
+    for a, b in zip(whole, blocks, strict=True):
+        torch.testing.assert_close(a, b, rtol=1e-13, atol=1e-13)

@@ -61,7 +61,9 @@ def _relinearise(linearise: Linearisation, x: Tensor, mask: Tensor, compact: boo
 
 def _direction(Hm: Tensor, diag: Tensor, lam: Tensor, g: Tensor) -> Tensor:
     """``-(H + lam diag(H))^-1 g`` per row (``B' x D``); rows whose factorisation fails take ``-g / diag``."""
-    chol, info = torch.linalg.cholesky_ex(Hm + torch.diag_embed(lam[:, None] * diag))
+    damped = Hm.clone()  # H + lam diag(H) without a B x D x D diag_embed (at B = 1024 each is 25 MB)
+    damped.diagonal(dim1=-2, dim2=-1).add_(lam[:, None] * diag)
+    chol, info = torch.linalg.cholesky_ex(damped)
     d = -g / diag
     ok = info == 0
     if bool(ok.any()):

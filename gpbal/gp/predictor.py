@@ -110,6 +110,7 @@ class GPPredictor(nn.Module):
         self.register_buffer("y_mean", y_mean)
         self.register_buffer("y_std", y_std)
         self._constants: dict = {}  # decision-independent query factors (:meth:`_query_constants`)
+        self._workspace: dict = {}  # the kernel-block buffer no-graph queries reuse (se_query_nograd)
 
     @classmethod
     def from_hyperparameters(
@@ -210,7 +211,7 @@ class GPPredictor(nn.Module):
                                         self.var_basis, want_jac, want_var)
         else:  # nothing to differentiate: the same formulas on cached factors, no autograd node (a third of the ops)
             mu, jac, latent = se_query_nograd(s, *self._query_constants(want_jac, want_var), self.outputscale,
-                                              self.chol, want_jac, want_var)
+                                              self.chol, want_jac, want_var, workspace=self._workspace)
         mean = self._out(mu, batch) * self.y_std + self.y_mean
         var = None
         if want_var:

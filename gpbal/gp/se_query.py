@@ -175,13 +175,49 @@ def se_query_constants(train: Tensor, train_sq: Tensor, alpha: Tensor, outputsca
     return x_aug.contiguous(), torch.cat(cols, -1).contiguous()
 
 
+#: largest kernel block (``p x Q x N`` entries) one no-graph query writes at once: 2e6 float64 (16 MB) stays in
+#: cache, a larger block is memory-bound. Measured (1 thread, N = 800, p = 1): 28,672 queries in one block 137 ms,
+#: in blocks of 2,048 rows 35 ms, of 1,024 rows 46 ms
+MAX_BLOCK = 2_000_000
+
+
 def se_query_nograd(s: Tensor, x_aug: Tensor, cols: Tensor, lowrank: bool, outputscale: Tensor, chol: Tensor,
-                    want_jac: bool, want_var: bool) -> tuple[Tensor, Tensor | None, Tensor | None]:
+                    want_jac: bool, want_var: bool,
+                    workspace: dict | None = None) -> tuple[Tensor, Tensor | None, Tensor | None]:
     """:func:`se_query` without an autograd node, on the factors of :func:`se_query_constants` (built with
     ``want_jac`` and with the basis when ``lowrank``): the same formulas, the MPC's cost-only trial evaluations
-    and its linearisation (which differentiate nothing) take half of the small operations."""
+    and its linearisation (which differentiate nothing) take half of the small operations. Large query batches
+    go in row blocks of at most :data:`MAX_BLOCK` kernel entries.
+
+    ``workspace``: a dict the caller keeps between queries; the kernel block is then written into one reused
+    buffer instead of a fresh allocation (a fresh 16 MB block is mapped and zeroed by the OS at every query, which
+    made large queries 2-3x slower and their timing erratic). Nothing returned aliases the buffer.
+    """
+    p, Q, N = s.shape[0], s.shape[1], x_aug.shape[1]
+    rows = max(1, MAX_BLOCK // (p * N))
+    buf = None
+    if workspace is not None:
+        size = p * min(Q, rows) * N
+        buf = workspace.get(s.dtype)
+        if buf is None or buf.numel() < size:
+            buf = workspace[s.dtype] = torch.empty(max(size, MAX_BLOCK), dtype=s.dtype, device=s.device)
+    if Q > rows:
+        parts = [_se_query_block(s[:, i : i + rows], x_aug, cols, lowrank, outputscale, chol, want_jac, want_var, buf)
+                 for i in range(0, Q, rows)]
+        return tuple(None if part[0] is None else torch.cat(part, 1) for part in zip(*parts, strict=True))
+    return _se_query_block(s, x_aug, cols, lowrank, outputscale, chol, want_jac, want_var, buf)
+
+
+def _se_query_block(s: Tensor, x_aug: Tensor, cols: Tensor, lowrank: bool, outputscale: Tensor, chol: Tensor,
+                    want_jac: bool, want_var: bool, buf: Tensor | None) -> tuple[Tensor, Tensor | None, Tensor | None]:
+    """One block of :func:`se_query_nograd` (the kernel block written into ``buf`` when given)."""
     d = s.shape[-1]
-    k = torch.bmm(_query_factor(s), x_aug.mT).exp_()
+    if buf is None:
+        k = torch.bmm(_query_factor(s), x_aug.mT)
+    else:
+        k = torch.bmm(_query_factor(s), x_aug.mT, out=buf[: s.shape[0] * s.shape[1] * x_aug.shape[1]]
+                      .view(s.shape[0], s.shape[1], x_aug.shape[1]))
+    k = k.exp_()
     out = torch.bmm(k, cols)
     mu = out[..., 0]
     jac = out[..., 1 : 1 + d] - mu.unsqueeze(-1) * s if want_jac else None
