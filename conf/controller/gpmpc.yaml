@@ -25,7 +25,8 @@ mpc:
   gradient: ${robot.mpc.gradient}  # gauss_newton: autograd (the full cost (33)) | linearised (one pass per
                                    # iteration, no autograd; leaves out the tr(Q Sigma) terms), per robot
   final_gradient: true  # gauss_newton: false skips the diagnostic gradient after the last iteration (real time)
-  trust_radius: 0.0  # gauss_newton: cap on any decision's change per iteration (rad/s^2, m/s^2; 0: off)
+  trust_radius: ${robot.mpc.trust_radius}  # gauss_newton: cap on any decision's change per iteration
+                                           # (rad/s^2, m/s^2; 0: off), per robot
   warm_damping: true  # gauss_newton: start each step's Levenberg-Marquardt damping where the last one ended
   data_bound: 0.0    # >0: soft bound of w, u_f to this multiple of the GP training box (0: off)
   max_iter: ${robot.mpc.max_iter}

@@ -32,3 +32,6 @@ mpc:
   # the control step 5x faster at B = 1; the objective leaves out tr(Q Sigma), 1e-6 of the cost here, and the
   # circle cell (32 x 10 s) is the same without it (0.134 / 0.044 deg against 0.135 / 0.044 deg, 0 falls)
   gradient: linearised
+  # no decision moves more than 1 rad/s^2 (phi_ddot) or 1 m/s^2 (v_dot) per iteration: the vendor-gap circle's
+  # one fall in 96 (a 3.5 deg initial lean; the plan's step took phi_ddot out of the data, gp_alpha's sigma went to
+  # its prior and the steering saturated) is gone, 0/96, and the nominal circle is unchanged (0.133 m / 0.042 deg)

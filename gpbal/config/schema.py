@@ -62,6 +62,8 @@ class MPCWeights:
     max_iter: int = 15
     #: Gauss-Newton's gradient on this robot (``MPCSettings.gradient``): ``autograd`` or ``linearised``
     gradient: str = "autograd"
+    #: Gauss-Newton's trust radius on this robot (``MPCSettings.trust_radius``; 0: off)
+    trust_radius: float = 0.0
 
 
 @dataclass

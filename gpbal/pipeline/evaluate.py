@@ -38,7 +38,8 @@ def controller_diagnostics(ro) -> dict:
         return {}
     valid = ro.valid_mask()
     out = {}
-    for key in ("mpc_cost", "mpc_grad_norm", "mpc_iterations", "mpc_converged", "mpc_evaluations", "sigma_alpha"):
+    for key in ("mpc_cost", "mpc_grad_norm", "mpc_iterations", "mpc_converged", "mpc_evaluations", "mpc_rejected",
+                "sigma_alpha"):
         if key not in ro.info:
             continue
         v = ro.info[key].reshape(*valid.shape, -1).max(-1)[valid]
