@@ -203,3 +203,16 @@ def test_mismatch_experiment_composes_with_a_gap(cfg_of):
                                        "+robot.plant.tau_c=0.01", "logger=none"]))
     assert obj.robot.mismatch == "vendor_gap" and obj.robot.gap == 0.5 and obj.robot.plant == {"tau_c": 0.01}
     assert obj.eval.n_runs == 32 and obj.eval.seeds == [0, 1]
+
+
+@pytest.mark.parametrize("robot, solver, gradient, trust_radius, max_iter",
+                         [("furuta", "gauss_newton", "autograd", 0.0, 1),
+                          ("bikebot", "gauss_newton", "linearised", 1.0, 3)])
+def test_each_robot_gets_its_measured_solver(robot, solver, gradient, trust_radius, max_iter):
+    """controller=gpmpc builds the solver settings each robot's yaml names (docs/solver_profile.md), and
+    controller/solver=lbfgs switches the Gauss-Newton-only gradient back to autograd."""
+    mpc = build(compose("evaluate", overrides=[f"robot={robot}", "controller=gpmpc"]).controller.mpc, "controller.mpc")
+    assert (mpc.solver, mpc.gradient, mpc.trust_radius, mpc.max_iter) == (solver, gradient, trust_radius, max_iter)
+    lbfgs = build(compose("evaluate", overrides=[f"robot={robot}", "controller=gpmpc", "controller/solver=lbfgs"])
+                  .controller.mpc, "controller.mpc")
+    assert (lbfgs.solver, lbfgs.gradient) == ("lbfgs", "autograd")

@@ -35,3 +35,4 @@ mpc:
   # no decision moves more than 1 rad/s^2 (phi_ddot) or 1 m/s^2 (v_dot) per iteration: the vendor-gap circle's
   # one fall in 96 (a 3.5 deg initial lean; the plan's step took phi_ddot out of the data, gp_alpha's sigma went to
   # its prior and the steering saturated) is gone, 0/96, and the nominal circle is unchanged (0.133 m / 0.042 deg)
+  trust_radius: 1.0
