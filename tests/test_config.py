@@ -132,11 +132,13 @@ def test_experiments_compose_with_every_controller(experiment, controller):
 NOISE = [0.0030680] * 2  # 2 counts of the 4096-count encoders
 SWEEPS = {  # experiment: what every point of its sweep must be
     "fig10a": {"controller.name": "gpmpc", "controller.mpc.nu": 1.0, "data.collector.position_noise_std": NOISE,
-               "controller.mpc.solver": "gauss_newton", "data.collector.n_swings": 300, "gp.fit.restarts": 4},
+               "controller.mpc.solver": "gauss_newton", "data.collector.n_swings": 300, "gp.fit.restarts": 4,
+               "controller.mpc.gradient": "autograd"},
     "fig10b": {"controller.name": "gpmpc", "data.n_train": 50, "data.split_seed": 0,
-               "data.collector.position_noise_std": NOISE, "controller.mpc.solver": "gauss_newton"},
+               "data.collector.position_noise_std": NOISE, "controller.mpc.solver": "gauss_newton",
+               "controller.mpc.gradient": "autograd"},
     "theorem1": {"controller.name": "gpmpc", "data.collector.position_noise_std": NOISE,
-                 "controller.mpc.solver": "gauss_newton"},
+                 "controller.mpc.solver": "gauss_newton", "controller.mpc.gradient": "autograd"},
 }
 
 
@@ -159,6 +161,7 @@ def test_theorem1_sweeps_compose_at_their_grid_corners(experiment, end):
     point = [f"{k}={_grid(v)[end]}" for k, v in params.items()]
     cfg = compose("evaluate", overrides=[f"experiment={experiment}", *point])
     validate(cfg)
+    build(cfg.controller.mpc, "controller.mpc")  # the settings accept the point (nu_horizon=sum needs autograd)
     assert cfg.robot.name == "furuta" and cfg.trajectory._target_.endswith("CompositeSine")
     assert cfg.eval.duration == pytest.approx(4 * math.pi) and cfg.eval.steady_fraction == 0.5 and cfg.eval.theorem1
     assert cfg.eval.n_runs * len(cfg.eval.seeds) >= MIN_RUNS[experiment]
@@ -206,7 +209,7 @@ def test_mismatch_experiment_composes_with_a_gap(cfg_of):
 
 
 @pytest.mark.parametrize("robot, solver, gradient, trust_radius, max_iter",
-                         [("furuta", "gauss_newton", "autograd", 0.0, 1),
+                         [("furuta", "gauss_newton", "linearised", 0.0, 1),
                           ("bikebot", "gauss_newton", "linearised", 1.0, 3)])
 def test_each_robot_gets_its_measured_solver(robot, solver, gradient, trust_radius, max_iter):
     """controller=gpmpc builds the solver settings each robot's yaml names (docs/solver_profile.md), and

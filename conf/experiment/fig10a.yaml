@@ -14,6 +14,9 @@ defaults:
   - override /controller: gpmpc_gn
   - override /trajectory: composite_sine
 experiment: fig10a
+robot:
+  mpc:
+    gradient: autograd  # the full cost (33), tr(Q Sigma) included, as its results in docs/results.md were run
 data:
   n_test: 1000
   collector:

@@ -9,6 +9,9 @@ defaults:
   - override /controller: gpmpc_gn
   - override /trajectory: composite_sine
 experiment: fig10b
+robot:
+  mpc:
+    gradient: autograd  # the full cost (33), tr(Q Sigma) included, as its results in docs/results.md were run
 data:
   n_train: 50
   split_seed: 0

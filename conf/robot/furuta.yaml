@@ -23,3 +23,8 @@ mpc:
   # a step), 1.5-2.3 min per cell instead of 25-27
   solver: gauss_newton
   max_iter: 1
+  # cost, gradient and matrix from one linearised rollout (docs/solver_profile.md): Table I's nominal cells the
+  # same as with autograd's gradient of the full cost (96 runs x 10 s: composite sine 4.115 +- 0.437 / 0.314 deg
+  # against 4.113 +- 0.437 / 0.314, square wave 7.261 +- 0.116 / 0.162 against the same), the B = 1 control step
+  # 37.6 -> 11.9 ms; the Theorem 1 / Fig. 10 presets keep autograd (the full cost (33), nu summed over the horizon)
+  gradient: linearised
