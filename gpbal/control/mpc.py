@@ -28,7 +28,10 @@ Departures from the paper (each measured; see README "Design decisions"):
   GPs' training range (``data_bound``, off by default).
 
 Solvers: batched L-BFGS (:mod:`gpbal.control.optim`) or batched Gauss-Newton / Levenberg-Marquardt
-(:mod:`gpbal.control.newton`) on the matrix of :mod:`gpbal.control.gn_curvature`.
+(:mod:`gpbal.control.newton`) on the matrix of :mod:`gpbal.control.gn_curvature`, with the gradient from autograd
+(the full cost) or, ``gradient="linearised"``, from the same linearised rollout as the matrix (one pass, no
+autograd graph; the objective then leaves out the ``tr(Q Sigma)`` terms, the robots' default, see
+``MPCSettings.gradient``).
 """
 
 from __future__ import annotations
