@@ -499,3 +499,17 @@ def test_linearised_gauss_newton_takes_the_autograd_solvers_steps():
 def test_linearised_gradient_settings_are_validated(kw, match):
     with pytest.raises(ValueError, match=match):
         settings(**kw)
+
+
+def test_plan_profile_and_lazy_prediction_equal_the_rollout(gp_model):
+    """The returned alpha_d comes from (25b) in closed form and theta from a mean rollout on first access; both
+    equal the rollout of the solution."""
+    mpc = GPMPC(gp_model, settings(horizon=6, solver="gauss_newton", max_iter=2), DT)
+    mpc.set_terminal(torch.zeros(5))
+    g = torch.Generator().manual_seed(8)
+    th, al = 0.3 * torch.randn(3, 2, generator=g), 0.1 * torch.randn(3, 2, generator=g)
+    plan = mpc.solve(th, al, al + 0.03, 0.2 * torch.randn(3, 8, 2, generator=g), torch.zeros(3, 7, 1))
+    assert plan._theta is None  # not computed until asked
+    theta, _, ad = mpc.rollout(torch.cat([plan.w, plan.u_f], -1), th, al + 0.03, with_cov=False)
+    torch.testing.assert_close(plan.alpha_d, ad, rtol=1e-12, atol=1e-14)
+    torch.testing.assert_close(plan.theta, theta, rtol=0, atol=0)

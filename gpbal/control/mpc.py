@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import math
 import os
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import torch
@@ -204,23 +205,29 @@ def _scaled_box(lo: Tensor, hi: Tensor, scale: float) -> tuple[Tensor, Tensor]:
     return (torch.where(finite, mid - scale * half, lo), torch.where(finite, mid + scale * half, hi))
 
 
-@dataclass
 class Plan:
     """Solution of one batched MPC solve.
 
     Attributes:
         w: ``B x (H+1) x n``; u_f: ``B x (H+1) x (m-n)``.
         alpha_d: ``B x (H+2) x 2n`` planned balance profile (index 0 is ``alpha_dk``).
-        theta: ``B x (H+2) x 2m`` predicted mean (the covariance enters the solver's cost but is not recomputed for
-            the returned plan: it would cost a full variance pass per control step).
+        theta: ``B x (H+2) x 2m`` predicted mean, computed on first access (a mean rollout through the GPs, as
+            costly as one cost evaluation: the controller does not need it, so a control step does not pay for
+            it; the covariance enters the solver's cost but is not recomputed for the returned plan).
         result: per-problem solver diagnostics.
     """
 
-    w: Tensor
-    u_f: Tensor
-    alpha_d: Tensor
-    theta: Tensor
-    result: SolveResult
+    def __init__(self, w: Tensor, u_f: Tensor, alpha_d: Tensor, result: SolveResult,
+                 predict: Callable[[], Tensor] | Tensor) -> None:
+        self.w, self.u_f, self.alpha_d, self.result = w, u_f, alpha_d, result
+        self._theta = predict if isinstance(predict, Tensor) else None
+        self._predict = None if isinstance(predict, Tensor) else predict
+
+    @property
+    def theta(self) -> Tensor:
+        if self._theta is None:
+            self._theta = self._predict()
+        return self._theta
 
 
 class GPMPC(GaussNewtonCurvature):
@@ -444,6 +451,24 @@ class GPMPC(GaussNewtonCurvature):
                                 gtol=self.s.gtol, ftol=self.s.ftol, gamma0=gamma0,
                                 compact=not self.s.compile)  # a compiled cost keeps fixed shapes (no recompiles)
         dec = res.x.reshape(B, -1, self.m)
-        with torch.no_grad():  # mean only: the controller needs alpha_d and the inputs, not the covariance again
-            theta, _, ad = self.rollout(dec, theta0, alpha_dk, with_cov=False)
-        return Plan(w=dec[..., : self.n], u_f=dec[..., self.n :], alpha_d=ad, theta=theta, result=res)
+
+        def predict() -> Tensor:  # mean only: the covariance is not recomputed for the plan
+            with torch.no_grad():
+                return self.rollout(dec, theta0, alpha_dk, with_cov=False)[0]
+
+        return Plan(w=dec[..., : self.n], u_f=dec[..., self.n :], alpha_d=self.alpha_d_path(res.x, alpha_dk),
+                    result=res, predict=predict)
+
+    def alpha_d_path(self, flat: Tensor, alpha_dk: Tensor) -> Tensor:
+        """``B x (H+2) x 2n``: the balance profile (25b) the decisions ``flat`` (``B x (H+1)m``) give from
+        ``alpha_dk`` (``B x 2n``); (25b) is linear, so two products with cached matrices, no rollout."""
+        H1 = flat.shape[1] // self.m
+        key = ("fpow", H1)
+        if key not in self._cache:  # Fn^i, i = 0 .. H+1
+            powers = [torch.eye(2 * self.n, dtype=torch.float64)]
+            for _ in range(H1):
+                powers.append(self.Fn @ powers[-1])
+            self._cache[key] = torch.stack(powers)
+        S_ad = self._alpha_d_sensitivity(H1)  # (H+2) x 2n x D
+        return (torch.einsum("tid,bd->bti", S_ad.to(flat.dtype), flat.detach())
+                + torch.einsum("tij,bj->bti", self._cache[key].to(flat.dtype), alpha_dk))
