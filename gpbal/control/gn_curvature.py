@@ -18,6 +18,11 @@ def excess(u: Tensor, lo: Tensor, hi: Tensor) -> Tensor:
     return (u - hi).clamp_min(0.0) + (lo - u).clamp_min(0.0)
 
 
+def signed_excess(u: Tensor, lo: Tensor, hi: Tensor) -> Tensor:
+    """:func:`excess` with the sign of the side it lies on: ``d excess^2 / du = 2 signed_excess``."""
+    return (u - hi).clamp_min(0.0) - (lo - u).clamp_min(0.0)
+
+
 class GaussNewtonCurvature:
     """``gauss_newton_matrix`` and its decision-independent pieces (cached per horizon in ``self._cache``)."""
 
@@ -103,8 +108,7 @@ class GaussNewtonCurvature:
         S1 = S_ad[:, :n]  # (H+2) x n x D
         Hm = Hm + s.alpha_d_weight * torch.einsum("bti,tid,tie->bde", (ad_excess > 0).to(flat.dtype), S1, S1)
         if self.dec_bounds is not None:
-            lo, hi = self.dec_bounds
-            dec_res = (dec - hi).clamp_min(0.0) - (lo - dec).clamp_min(0.0)  # signed excess
+            dec_res = signed_excess(dec, *self.dec_bounds)
             Hm = Hm + s.input_weight * torch.diag_embed((dec_res != 0).to(flat.dtype).reshape(B, D))
         want_nu = with_gradient and s.nu > 0 and not self.model.deterministic
         z = None
@@ -113,29 +117,21 @@ class GaussNewtonCurvature:
         J_u = u_res = None
         if self.u_bounds is not None:
             J_u, u = self._input_jacobian(dec, z, S_mus, S_ad)  # B x H1 x m x D, B x H1 x m
-            lo, hi = self.u_bounds
-            u_res = (u - hi).clamp_min(0.0) - (lo - u).clamp_min(0.0)  # d excess^2 / du = 2 u_res
+            u_res = signed_excess(u, *self.u_bounds)
             J_u = J_u * (u_res != 0).to(flat.dtype).unsqueeze(-1)
             J_uf = J_u.reshape(B, -1, D)
             Hm = Hm + s.input_weight * (J_uf.mT @ J_uf)  # one bmm: 2.7x faster than the 4-index einsum at B = 1024
         Hm = 2.0 * Hm
         if not with_gradient:
             return None, None, Hm
-        # value r^T W r and gradient 2 J^T W r of the same residuals
+        # value r^T W r (the cost's own mean-path terms) and gradient 2 J^T W r of the same residuals
+        value, z_end = self._mean_path_cost(dec, theta, ad_all, alpha_dk, ref, R)
         e = theta - ref
-        e_end = e[:, -1] if R is None else (R @ e[:, -1].unsqueeze(-1)).squeeze(-1)
-        z_end = torch.cat([e_end, ad_all[:, -1]], dim=1)
-        Pz = z_end @ self.P_terminal
-        r = torch.tensor([s.r_w] * n + [s.r_uf] * (m - n), dtype=flat.dtype)
-        value = ((e[:, :-1] @ self.Q1 * e[:, :-1]).sum((1, 2)) + (ad_all[:, :-1] @ self.Qa * ad_all[:, :-1]).sum((1, 2))
-                 + (dec.pow(2) * r).sum((1, 2)) + (Pz * z_end).sum(1) + (alpha_dk @ self.Q2 * alpha_dk).sum(1)
-                 + s.alpha_d_weight * ad_excess.pow(2).sum((1, 2)))
         grad = (torch.einsum("btid,bti->bd", S_stage, e[:, 1:-1] @ self.Q1)
                 + torch.einsum("tid,bti->bd", S_ad[1:-1], ad_all[:, 1:-1] @ self.Qa)
-                + (dec * r).reshape(B, D) + (S_z.mT @ Pz.unsqueeze(-1)).squeeze(-1)
+                + (dec * self.r_dec).reshape(B, D) + (S_z.mT @ (z_end @ self.P_terminal).unsqueeze(-1)).squeeze(-1)
                 + s.alpha_d_weight * torch.einsum("tid,bti->bd", S1, torch.sign(ad1) * ad_excess))
         if self.dec_bounds is not None:
-            value = value + s.input_weight * dec_res.pow(2).sum((1, 2))
             grad = grad + s.input_weight * dec_res.reshape(B, D)
         if J_u is not None:
             value = value + s.input_weight * u_res.pow(2).sum((1, 2))
@@ -185,6 +181,5 @@ class GaussNewtonCurvature:
         key = ("const", H1)
         if key not in self._cache:
             S = self._alpha_d_sensitivity(H1)[1:-1]  # stage states 1..H
-            r = torch.tensor([self.s.r_w] * self.n + [self.s.r_uf] * (self.m - self.n), dtype=torch.float64)
-            self._cache[key] = torch.einsum("tid,ij,tje->de", S, self.Qa, S) + torch.diag(r.repeat(H1))
+            self._cache[key] = torch.einsum("tid,ij,tje->de", S, self.Qa, S) + torch.diag(self.r_dec.repeat(H1))
         return self._cache[key]

@@ -124,7 +124,7 @@ class MPCSettings:
     #: cost, gradient and matrix in one pass with no autograd graph (``2 J^T W r``), and the trials evaluate the
     #: mean path only; the objective then leaves out the covariance terms ``tr(Q Sigma)`` (their gradient needs
     #: the GPs' second derivatives along the horizon), keeps ``nu ||Sigma_alpha(k)||`` exactly. The covariance is
-    #: ~1e-4 of the cost; measured in docs/solver_profile.md
+    #: 1e-6 of the bikebot's cost; measured in docs/solver_profile.md
     gradient: str = "autograd"
     #: Gauss-Newton: evaluate the gradient at the last accepted point (diagnostics only; ``False`` saves one of
     #: three cost passes of a one-iteration real-time step and reports grad_norm NaN for those problems)
@@ -261,6 +261,8 @@ class GPMPC(GaussNewtonCurvature):
         self.Q1 = torch.diag(torch.tensor(settings.q1, dtype=torch.float64))
         self.Q2 = torch.diag(torch.tensor(settings.q2, dtype=torch.float64))
         self.Qa = torch.diag(torch.tensor(settings.q_alpha, dtype=torch.float64))
+        #: ``m`` input weights ``R`` on one step's decisions ``[w, u_f]``
+        self.r_dec = torch.tensor([settings.r_w] * n + [settings.r_uf] * (m - n), dtype=torch.float64)
         self.P_terminal: Tensor | None = None  # (2m+2n) square, set by set_terminal
         # the covariance terms are part of the solver's objective only when autograd differentiates them
         self.with_cov = settings.covariance and not model.deterministic and settings.gradient == "autograd"
@@ -349,24 +351,12 @@ class GPMPC(GaussNewtonCurvature):
         B = flat.shape[0]
         dec = flat.reshape(B, -1, m)
         theta, sigma, ad = self.rollout(dec, theta0, alpha_dk, with_cov=self.with_cov)
-        e = theta - ref
-        stage = (e[:, :-1] @ self.Q1 * e[:, :-1]).sum((1, 2)) + (ad[:, :-1] @ self.Qa * ad[:, :-1]).sum((1, 2))
-        stage = stage + s.r_w * dec[..., :n].pow(2).sum((1, 2)) + s.r_uf * dec[..., n:].pow(2).sum((1, 2))
-        e_end = e[:, -1]
         R = self.terminal_frame(ref[:, -1]) if self.terminal_frame is not None else None
-        if R is not None:
-            e_end = (R @ e_end.unsqueeze(-1)).squeeze(-1)
-        z_end = torch.cat([e_end, ad[:, -1]], dim=1)
-        terminal = (z_end @ self.P_terminal * z_end).sum(1)
-        total = stage + terminal + (alpha_dk @ self.Q2 * alpha_dk).sum(1)
+        total, _ = self._mean_path_cost(dec, theta, ad, alpha_dk, ref, R)
         if self.with_cov:
             total = total + torch.einsum("ij,btji->b", self.Q1, sigma[:, :-1])
             sig_end = sigma[:, -1] if R is None else R @ sigma[:, -1] @ R.mT
             total = total + torch.einsum("ij,bji->b", self.P_terminal[: 2 * m, : 2 * m], sig_end)
-        ad_excess = (ad[..., :n].abs() - s.alpha_d_max).clamp_min(0.0)
-        total = total + s.alpha_d_weight * ad_excess.pow(2).sum((1, 2))
-        if self.dec_bounds is not None:
-            total = total + s.input_weight * excess(dec, *self.dec_bounds).pow(2).sum((1, 2))
         want_var = s.nu > 0 and not self.model.deterministic
         if self.u_bounds is None and not want_var:
             return total
@@ -377,6 +367,24 @@ class GPMPC(GaussNewtonCurvature):
         if want_var:
             total = total + s.nu * self.nu_penalty(z)
         return total
+
+    def _mean_path_cost(self, dec: Tensor, theta: Tensor, ad: Tensor, alpha_dk: Tensor, ref: Tensor,
+                        R: Tensor | None) -> tuple[Tensor, Tensor]:
+        """``B`` mean-path part of (33) (tracking, balance profile, inputs, terminal, ``alpha_dk``, the soft
+        bounds on ``alpha_d`` and the decisions) and the terminal state ``z_end`` (``B x (2m+2n)``), from the
+        rollout ``theta`` (``B x (H+2) x 2m``), ``ad`` (``B x (H+2) x 2n``) and the terminal frame ``R``."""
+        s, n = self.s, self.n
+        e = theta - ref
+        stage = (e[:, :-1] @ self.Q1 * e[:, :-1]).sum((1, 2)) + (ad[:, :-1] @ self.Qa * ad[:, :-1]).sum((1, 2))
+        stage = stage + s.r_w * dec[..., :n].pow(2).sum((1, 2)) + s.r_uf * dec[..., n:].pow(2).sum((1, 2))
+        e_end = e[:, -1] if R is None else (R @ e[:, -1].unsqueeze(-1)).squeeze(-1)
+        z_end = torch.cat([e_end, ad[:, -1]], dim=1)
+        total = stage + (z_end @ self.P_terminal * z_end).sum(1) + (alpha_dk @ self.Q2 * alpha_dk).sum(1)
+        ad_excess = (ad[..., :n].abs() - s.alpha_d_max).clamp_min(0.0)
+        total = total + s.alpha_d_weight * ad_excess.pow(2).sum((1, 2))
+        if self.dec_bounds is not None:
+            total = total + s.input_weight * excess(dec, *self.dec_bounds).pow(2).sum((1, 2))
+        return total, z_end
 
     def nu_penalty(self, z: Tensor) -> Tensor:
         """``B``: the variance term of (33) without ``nu``, from the plan inputs ``z`` (``B x (H+1) x d``).

@@ -26,7 +26,7 @@ from collections.abc import Callable
 import torch
 from torch import Tensor
 
-from gpbal.control.optim import Objective, SolveResult, _evaluate, _value_and_grad
+from gpbal.control.optim import Objective, SolveResult, _evaluate, _value_and_grad, evaluate_rows
 
 #: ``curvature(x, rows)``: ``B' x D x D`` positive semi-definite Hessian approximations at the ``B' x D`` points
 Curvature = Callable[[Tensor, Tensor], Tensor]
@@ -49,14 +49,8 @@ def _relinearise(linearise: Linearisation, x: Tensor, mask: Tensor, compact: boo
                  H: Tensor) -> tuple[Tensor, Tensor, Tensor, int]:
     """:func:`~gpbal.control.optim._evaluate` for a linearisation: cost, gradient and curvature at ``x`` for the
     problems in ``mask`` (copies of the others' kept), and the rows evaluated."""
-    with torch.no_grad():
-        if not compact:
-            return (*linearise(x, torch.arange(x.shape[0])), x.shape[0])
-        rows = mask.nonzero().squeeze(1)
-        f, g = f.clone(), g.clone()  # H is the solver's own; updated in place
-        if rows.numel():
-            f[rows], g[rows], H[rows] = linearise(x[rows], rows)
-    return f, g, H, int(rows.numel())
+    with torch.no_grad():  # H is the solver's own: updated in place
+        return evaluate_rows(linearise, x, mask, compact, (f.clone(), g.clone(), H))
 
 
 def _direction(Hm: Tensor, diag: Tensor, lam: Tensor, g: Tensor) -> Tensor:

@@ -70,17 +70,24 @@ def _value_and_grad(fun: Objective, x: Tensor, rows: Tensor) -> tuple[Tensor, Te
     return f.detach(), g.detach()
 
 
+def evaluate_rows(evaluate, x: Tensor, mask: Tensor, compact: bool, current: tuple[Tensor, ...]) -> tuple:
+    """``(*outputs, rows evaluated)``: ``evaluate(x, rows)`` (a tuple of per-problem tensors) for the problems in
+    ``mask`` (``B``). With ``compact`` only those rows are evaluated and written into ``current`` (in place: pass
+    copies of what must stay), without it the whole batch is evaluated (fixed shapes, for a compiled objective)."""
+    if not compact:
+        return (*evaluate(x, torch.arange(x.shape[0])), x.shape[0])
+    rows = mask.nonzero().squeeze(1)
+    if rows.numel():
+        for held, new in zip(current, evaluate(x[rows], rows), strict=True):
+            held[rows] = new
+    return (*current, int(rows.numel()))
+
+
 def _evaluate(fun: Objective, x: Tensor, mask: Tensor, compact: bool, f: Tensor,
               g: Tensor) -> tuple[Tensor, Tensor, int]:
     """Cost, gradient and rows evaluated at ``x`` for the problems in ``mask`` (``B``); with ``compact`` the other
     rows keep ``f``, ``g`` (copies), without it the whole batch is evaluated."""
-    if not compact:
-        return (*_value_and_grad(fun, x, torch.arange(x.shape[0])), x.shape[0])
-    rows = mask.nonzero().squeeze(1)
-    f, g = f.clone(), g.clone()
-    if rows.numel():
-        f[rows], g[rows] = _value_and_grad(fun, x[rows], rows)
-    return f, g, int(rows.numel())
+    return evaluate_rows(lambda xr, rows: _value_and_grad(fun, xr, rows), x, mask, compact, (f.clone(), g.clone()))
 
 
 def _backtrack(step: Tensor, slope: Tensor, rise: Tensor, finite: Tensor) -> Tensor:

@@ -223,9 +223,9 @@ class GPPredictor(nn.Module):
 
     def _query_constants(self, want_jac: bool, want_var: bool) -> tuple[Tensor, Tensor, bool]:
         """The query-independent factors of :func:`~gpbal.gp.se_query.se_query_nograd`, built once per kind of
-        query (and again when the variance basis changes)."""
+        query (cleared when the variance basis changes)."""
         lowrank = want_var and self.var_basis is not None
-        key = (want_jac, lowrank, None if self.var_basis is None else id(self.var_basis), self.alpha.dtype)
+        key = (want_jac, lowrank, self.alpha.dtype)  # use_lowrank_variance clears them
         if key not in self._constants:
             x_aug, cols = se_query_constants(self.train_scaled, self.train_sq, self.alpha, self.outputscale,
                                              self.var_basis if lowrank else None, want_jac)
@@ -246,6 +246,7 @@ class GPPredictor(nn.Module):
         """
         with torch.no_grad():
             self.var_basis = None
+            self._constants.clear()  # built with the old (or no) basis
             K = self.train_kernel()
             lam, U = torch.linalg.eigh(K)  # ascending
             lam, U = lam.flip(-1), U.flip(-1)

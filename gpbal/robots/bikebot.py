@@ -333,13 +333,26 @@ class HeadingFrame(InputFrame):
     """
 
     def _cs(self, z: Tensor) -> tuple[Tensor, Tensor]:
+        return self._heading(z)[:2]
+
+    @staticmethod
+    def _heading(z: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+        """``cos psi``, ``sin psi`` and the speed ``v`` (each ``...``) of the velocity columns of ``z``."""
         v = torch.sqrt(z[..., 2] ** 2 + z[..., 3] ** 2).clamp_min(1e-9)
-        return z[..., 2] / v, z[..., 3] / v
+        return z[..., 2] / v, z[..., 3] / v, v
+
+    @staticmethod
+    def _rotation(c: Tensor, s: Tensor) -> Tensor:
+        """``... x 2 x 2`` rotation by the angle with cosine ``c`` and sine ``s``."""
+        return torch.stack([torch.stack([c, -s], -1), torch.stack([s, c], -1)], -2)
+
+    @staticmethod
+    def _to_frame(z: Tensor, c: Tensor, s: Tensor) -> Tensor:
+        return torch.cat([_rotate(z[..., 0:2], c, -s), _rotate(z[..., 2:4], c, -s), z[..., 4:]], dim=-1)
 
     def to_frame(self, z: Tensor) -> Tensor:
         """``... x 8`` world inputs -> the same columns with positions and velocity rotated by ``-psi``."""
-        c, s = self._cs(z)
-        return torch.cat([_rotate(z[..., 0:2], c, -s), _rotate(z[..., 2:4], c, -s), z[..., 4:]], dim=-1)
+        return self._to_frame(z, *self._cs(z))
 
     def theta_to_frame(self, z: Tensor, y_theta: Tensor) -> Tensor:
         """World ``(X_ddot, Y_ddot)`` (``... x 2``) -> ``(a_t, a_n)``."""
@@ -349,7 +362,7 @@ class HeadingFrame(InputFrame):
     def theta_from_frame(self, z: Tensor, mean: Tensor, var: Tensor) -> tuple[Tensor, Tensor]:
         """Frame mean ``... x 2`` and variances ``... x 2`` -> world mean and covariance ``... x 2 x 2``."""
         c, s = self._cs(z)
-        rot = torch.stack([torch.stack([c, -s], -1), torch.stack([s, c], -1)], -2)  # ... x 2 x 2
+        rot = self._rotation(c, s)
         cov = rot @ torch.diag_embed(var) @ rot.mT
         return _rotate(mean, c, s), cov
 
@@ -358,18 +371,17 @@ class HeadingFrame(InputFrame):
     # for the world output a_w = R(psi) a_f, d a_w / d psi = (-a_w1, a_w0).
     def _psi_gradient(self, z: Tensor) -> tuple[Tensor, Tensor, Tensor]:
         """``c``, ``s`` (each ``...``) and ``d psi / d z`` (``... x d``, nonzero in the velocity columns only)."""
-        v = torch.sqrt(z[..., 2] ** 2 + z[..., 3] ** 2).clamp_min(1e-9)
-        c, s = z[..., 2] / v, z[..., 3] / v
+        c, s, v = self._heading(z)
         g = torch.zeros_like(z)
         g[..., 2], g[..., 3] = -s / v, c / v
         return c, s, g
 
     def to_frame_jacobian(self, z: Tensor, h: float = 1e-5) -> tuple[Tensor, Tensor]:
         c, s, g = self._psi_gradient(z)
-        zf = torch.cat([_rotate(z[..., 0:2], c, -s), _rotate(z[..., 2:4], c, -s), z[..., 4:]], dim=-1)
+        zf = self._to_frame(z, c, s)
         d = z.shape[-1]
         jac = torch.zeros(*z.shape, d, dtype=z.dtype, device=z.device)
-        rot = torch.stack([torch.stack([c, s], -1), torch.stack([-s, c], -1)], -2)  # R(-psi)
+        rot = self._rotation(c, -s)  # R(-psi)
         jac[..., 0:2, 0:2] = rot
         jac[..., 2:4, 2:4] = rot
         jac[..., 4:, 4:] = torch.eye(d - 4, dtype=z.dtype, device=z.device)
@@ -380,6 +392,5 @@ class HeadingFrame(InputFrame):
     def theta_from_frame_jacobian(self, z: Tensor, mean: Tensor, h: float = 1e-5) -> tuple[Tensor, Tensor, Tensor]:
         c, s, g = self._psi_gradient(z)
         world = _rotate(mean, c, s)
-        rot = torch.stack([torch.stack([c, -s], -1), torch.stack([s, c], -1)], -2)  # R(psi)
         turn = torch.stack([-world[..., 1], world[..., 0]], -1)
-        return world, rot, turn.unsqueeze(-1) * g.unsqueeze(-2)
+        return world, self._rotation(c, s), turn.unsqueeze(-1) * g.unsqueeze(-2)
