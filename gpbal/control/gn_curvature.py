@@ -55,7 +55,8 @@ class GaussNewtonCurvature:
         return self.gauss_newton_terms(flat, theta0, alpha0, alpha_dk, ref, with_gradient=False)[2]
 
     def gauss_newton_terms(self, flat: Tensor, theta0: Tensor, alpha0: Tensor, alpha_dk: Tensor, ref: Tensor,
-                           with_gradient: bool = True) -> tuple[Tensor | None, Tensor | None, Tensor]:
+                           with_gradient: bool = True,
+                           theta: Tensor | None = None) -> tuple[Tensor | None, Tensor | None, Tensor]:
         """Cost, exact gradient and Gauss-Newton matrix of the mean-path cost (plus ``nu ||Sigma_alpha(k)||``)
         from one linearised rollout, without autograd through the horizon.
 
@@ -70,6 +71,8 @@ class GaussNewtonCurvature:
             flat: ``B x (H+1)m`` decisions; theta0: ``B x 2m``; alpha0, alpha_dk: ``B x 2n``;
                 ref: ``B x (H+2) x 2m``.
             with_gradient: ``False``: the matrix only (value and gradient ``None``).
+            theta: ``B x (H+2) x 2m`` mean path of ``flat`` when already known (the accepted trial's rollout,
+                :meth:`~gpbal.control.mpc.GPMPC.solve`); ``None``: rolled out here.
 
         Returns:
             ``(cost B, gradient B x D, matrix B x D x D)``.
@@ -79,24 +82,15 @@ class GaussNewtonCurvature:
         dec = flat.reshape(B, -1, m)
         H1, D = dec.shape[1], flat.shape[1]
         S_ad = self._alpha_d_sensitivity(H1)
-        mu, ad = theta0, alpha_dk
-        S_mu = flat.new_zeros(B, 2 * m, D)
-        mus, ads, S_mus = [mu], [ad], [S_mu]
-        for i in range(H1):
-            w, u_f = dec[:, i, :n], dec[:, i, n:]
-            acc, J = self.model.mean_jacobian(torch.cat([mu, ad, w, u_f], dim=1))
-            d_acc = J[..., : 2 * m] @ S_mu + J[..., 2 * m : 2 * m + 2 * n] @ S_ad[i]
-            d_acc[..., i * m : (i + 1) * m] += J[..., 2 * m + 2 * n :]
-            S_mu = self.Fm @ S_mu + self.Gm @ d_acc
-            mu, ad = self._advance(mu, ad, acc, w)
-            mus.append(mu)
-            S_mus.append(S_mu)
-            ads.append(ad)
-        theta, ad_all = torch.stack(mus, 1), torch.stack(ads, 1)  # B x (H+2) x 2m, B x (H+2) x 2n
-        S_stage = torch.stack(S_mus[1:-1], 1)  # B x H x 2m x D (states 1..H; state 0 is fixed)
+        if theta is None:
+            theta, _, ad_all = self.rollout(dec, theta0, alpha_dk, with_cov=False)
+        else:
+            ad_all = self.alpha_d_path(flat, alpha_dk)
+        S_all = self._state_sensitivities(dec, theta, ad_all, S_ad)  # (H+2) x B x 2m x D
+        S_stage = S_all[1:-1].transpose(0, 1)  # B x H x 2m x D (states 1..H; state 0 is fixed)
         J_stage = (S_stage * torch.sqrt(torch.diagonal(self.Q1))[:, None]).reshape(B, -1, D)
         Hm = torch.einsum("bkd,bke->bde", J_stage, J_stage)  # 1.6x faster than J^T @ J at B = 1024
-        S_end = S_mus[-1]
+        S_end = S_all[-1]
         R = self.terminal_frame(ref[:, -1]) if self.terminal_frame is not None else None
         if R is not None:
             S_end = R @ S_end
@@ -116,7 +110,7 @@ class GaussNewtonCurvature:
             z = self._plan_inputs(dec, theta[:, :-1], ad_all[:, :-1], theta0, alpha0, alpha_dk)
         J_u = u_res = None
         if self.u_bounds is not None:
-            J_u, u = self._input_jacobian(dec, z, S_mus, S_ad)  # B x H1 x m x D, B x H1 x m
+            J_u, u = self._input_jacobian(dec, z, S_all, S_ad)  # B x H1 x m x D, B x H1 x m
             u_res = signed_excess(u, *self.u_bounds)
             J_u = J_u * (u_res != 0).to(flat.dtype).unsqueeze(-1)
             J_uf = J_u.reshape(B, -1, D)
@@ -143,6 +137,28 @@ class GaussNewtonCurvature:
             grad[:, :m] += s.nu * nu_grad
         return value, grad, Hm
 
+    def _state_sensitivities(self, dec: Tensor, theta: Tensor, ad: Tensor, S_ad: Tensor) -> Tensor:
+        """``(H+2) x B x 2m x D``: ``d theta(i) / d dec`` along the mean path ``theta`` (``B x (H+2) x 2m``) with
+        balance profile ``ad`` (``B x (H+2) x 2n``) under decisions ``dec`` (``B x (H+1) x m``).
+
+        ``dmu(i+1) = (F + G J_theta(i)) dmu(i) + G (J_alpha(i) S_ad(i) + J_dec(i) E_i)``: the path is known, so the
+        model's Jacobians at all ``H+1`` steps come from one batched query (a step-by-step query paid ~300 small
+        operations per horizon step at B = 1), and only the ``2m x D`` recursion runs step by step.
+        """
+        m, n = self.m, self.n
+        B, H1 = dec.shape[:2]
+        z = torch.cat([theta[:, :-1], ad[:, :-1], dec], dim=-1)  # B x (H+1) x (3m+2n): each step's inputs
+        J = self.model.mean_jacobian(z)[1].transpose(0, 1)  # (H+1) x B x m x (3m+2n)
+        A = self.Fm + self.Gm @ J[..., : 2 * m]  # (H+1) x B x 2m x 2m
+        C = self.Gm @ (J[..., 2 * m : 2 * m + 2 * n] @ S_ad[:H1, None])  # (H+1) x B x 2m x D
+        own = C.view(H1, B, 2 * m, H1, m).diagonal(dim1=0, dim2=3)  # B x 2m x m x (H+1): block of dec(i) at step i
+        own += (self.Gm @ J[..., 2 * m + 2 * n :]).permute(1, 2, 3, 0)
+        S = dec.new_empty(H1 + 1, B, 2 * m, H1 * m)
+        S[0] = 0.0
+        for i in range(H1):
+            torch.baddbmm(C[i], A[i], S[i], out=S[i + 1])
+        return S
+
     def _nu_term_gradient(self, z: Tensor) -> tuple[Tensor, Tensor]:
         """``nu_penalty`` (``B``) and its gradient in ``(w(k), u_f(k))`` (``B x m``), from the plan inputs ``z``.
 
@@ -157,10 +173,11 @@ class GaussNewtonCurvature:
             (g,) = torch.autograd.grad(pen.sum(), tail)
         return pen.detach(), g[:, 0]
 
-    def _input_jacobian(self, dec: Tensor, z: Tensor, S_mus: list[Tensor], S_ad: Tensor) -> tuple[Tensor, Tensor]:
+    def _input_jacobian(self, dec: Tensor, z: Tensor, S_all: Tensor, S_ad: Tensor) -> tuple[Tensor, Tensor]:
         """``(J_u, u)``: the implied inputs ``u = [u_d, u_f]`` along the plan (``B x (H+1) x m``, see :meth:`cost`)
         and their sensitivities to the decisions (``B x (H+1) x m x D``), at decisions ``dec`` (``B x (H+1) x m``)
-        with plan inputs ``z`` (:meth:`_plan_inputs`) and the state sensitivities of the linearised rollout.
+        with plan inputs ``z`` (:meth:`_plan_inputs`) and the state sensitivities ``S_all`` of the linearised rollout
+        (``(H+2) x B x 2m x D``, :meth:`_state_sensitivities`).
 
         ``u_d(i) = v(i) + kappa(theta(i), alpha(i), v(i), u_f(i))`` with ``dv(i) / dw(i) = 1`` and ``alpha(i) =
         alpha_d(i)`` (``alpha(0)`` is measured, and ``S_ad[0] = 0``): all steps in three batched products.
@@ -168,7 +185,7 @@ class GaussNewtonCurvature:
         m, n = self.m, self.n
         B, H1 = dec.shape[:2]
         kap, Jk = self.model.kappa_mean_jacobian(z)  # B x H1 x n, B x H1 x n x d
-        J_ud = Jk[..., : 2 * m] @ torch.stack(S_mus[:H1], 1) + Jk[..., 2 * m : 2 * m + 2 * n] @ S_ad[:H1]
+        J_ud = Jk[..., : 2 * m] @ S_all[:H1].transpose(0, 1) + Jk[..., 2 * m : 2 * m + 2 * n] @ S_ad[:H1]
         J_u = torch.cat([J_ud, dec.new_zeros(B, H1, m - n, H1 * m)], dim=2)  # B x H1 x m x D
         own = J_u.view(B, H1, m, H1, m).diagonal(dim1=1, dim2=3)  # B x m x m x H1: d u(i) / d dec(i)
         d_own = torch.cat([Jk[..., 2 * m + 2 * n :] + torch.eye(n, m, dtype=dec.dtype),

@@ -207,10 +207,9 @@ class GPControlModel(ControlModel):
         return self._theta_world(z, mean, var)
 
     def theta_accel_mean(self, z: Tensor) -> Tensor:
-        mean = self.gp_theta.mean(self._frame(z)[..., self.idx_theta])
         if self.frame is not None:
-            return self.frame.theta_from_frame(z, mean, torch.zeros_like(mean))[0]
-        return mean
+            return self.frame.theta_mean(z, lambda zf: self.gp_theta.mean(zf[..., self.idx_theta]))
+        return self.gp_theta.mean(z[..., self.idx_theta])
 
     def theta_accel_jac(self, z: Tensor, h: float = 1e-5) -> tuple[Tensor, Tensor, Tensor]:
         return self._jacobian(self.gp_theta, self.idx_theta, z, 2 * self.m, h, want_var=True, theta=True)

@@ -230,6 +230,33 @@ class Plan:
         return self._theta
 
 
+class _PathMemo:
+    """The mean path of the decisions each problem was last evaluated at, within one solve.
+
+    The Gauss-Newton solver linearises at the point a trial was just accepted at; the trial's cost came from the
+    same mean rollout, so the linearisation reuses it instead of rolling the GPs out again (exact: the path is
+    looked up only when the decisions are bit-for-bit those of the trial).
+    """
+
+    def __init__(self, B: int) -> None:
+        self.x: Tensor | None = None
+        self.theta: Tensor | None = None
+        self.B = B
+
+    def store(self, x: Tensor, rows: Tensor, theta: Tensor) -> None:
+        """Record ``theta`` (``B' x (H+2) x 2m``) as the path of ``x`` (``B' x D``) for problems ``rows``."""
+        if self.x is None:
+            self.x = x.new_full((self.B, x.shape[1]), float("nan"))
+            self.theta = theta.new_empty(self.B, *theta.shape[1:])
+        self.x[rows], self.theta[rows] = x, theta
+
+    def lookup(self, x: Tensor, rows: Tensor) -> Tensor | None:
+        """The stored paths of problems ``rows`` if all were last evaluated at exactly ``x``, else ``None``."""
+        if self.x is None or not bool((self.x[rows] == x).all()):
+            return None
+        return self.theta[rows]
+
+
 class GPMPC(GaussNewtonCurvature):
     """Batched MPC over a :class:`~gpbal.control.models.ControlModel` (robot-agnostic: m, n from the model)."""
 
@@ -268,7 +295,7 @@ class GPMPC(GaussNewtonCurvature):
         self.with_cov = settings.covariance and not model.deterministic and settings.gradient == "autograd"
         if settings.compile and settings.compile_cache_dir:
             _use_inductor_cache(settings.compile_cache_dir)
-        self._cost = torch.compile(self.cost, dynamic=False) if settings.compile else self.cost
+        self._cost = torch.compile(self.cost_and_path, dynamic=False) if settings.compile else self.cost_and_path
         self._gn_matrix = (torch.compile(self.gauss_newton_matrix, dynamic=False) if settings.compile
                            else self.gauss_newton_matrix)
         self._gn_terms = (torch.compile(self.gauss_newton_terms, dynamic=False) if settings.compile
@@ -315,9 +342,11 @@ class GPMPC(GaussNewtonCurvature):
     def rollout(self, dec: Tensor, theta0: Tensor, alpha_dk: Tensor, with_cov: bool) -> tuple[Tensor, ...]:
         """Predict (25b), (27) under decisions ``dec`` (``B x (H+1) x m``).
 
-        Returns ``theta`` (``B x (H+2) x 2m``), ``sigma`` (``B x (H+2) x 2m x 2m``) and ``alpha_d``
-        (``B x (H+2) x 2n``).
+        Returns ``theta`` (``B x (H+2) x 2m``), ``sigma`` (``B x (H+2) x 2m x 2m``; ``None`` without ``with_cov``)
+        and ``alpha_d`` (``B x (H+2) x 2n``).
         """
+        if not with_cov:
+            return self._mean_rollout(dec, theta0, alpha_dk)
         m, n = self.m, self.n
         B, H1 = dec.shape[0], dec.shape[1]
         mu, ad = theta0, alpha_dk
@@ -326,20 +355,39 @@ class GPMPC(GaussNewtonCurvature):
         for i in range(H1):
             w, u_f = dec[:, i, :n], dec[:, i, n:]
             z = torch.cat([mu, ad, w, u_f], dim=1)
-            if with_cov:
-                acc, cov_gp, J = self.model.theta_accel_jac(z)
-                if self.s.covariance_form == "paper":  # (27b) as printed: no theta / gp cross terms
-                    sig = self.Fm @ sig @ self.Fm.T + self.Gm @ (J @ sig @ J.mT + cov_gp) @ self.Gm.T
-                else:  # linearisation of theta(i+1) = F theta + G mu_gp(theta): (F + G J) Sigma (F + G J)^T
-                    A = self.Fm + self.Gm @ J
-                    sig = A @ sig @ A.mT + self.Gm @ cov_gp @ self.Gm.T
-            else:
-                acc = self.model.theta_accel_mean(z)
+            acc, cov_gp, J = self.model.theta_accel_jac(z)
+            if self.s.covariance_form == "paper":  # (27b) as printed: no theta / gp cross terms
+                sig = self.Fm @ sig @ self.Fm.T + self.Gm @ (J @ sig @ J.mT + cov_gp) @ self.Gm.T
+            else:  # linearisation of theta(i+1) = F theta + G mu_gp(theta): (F + G J) Sigma (F + G J)^T
+                A = self.Fm + self.Gm @ J
+                sig = A @ sig @ A.mT + self.Gm @ cov_gp @ self.Gm.T
             mu, ad = self._advance(mu, ad, acc, w)
             mus.append(mu)
             sigs.append(sig)
             ads.append(ad)
         return torch.stack(mus, 1), torch.stack(sigs, 1), torch.stack(ads, 1)
+
+    def _mean_rollout(self, dec: Tensor, theta0: Tensor, alpha_dk: Tensor) -> tuple[Tensor, None, Tensor]:
+        """:meth:`rollout` of the mean (27a) and the profile (25b) only, as one joint state ``x = [theta, alpha_d]``
+        (``B x (2m+2n)``) and ``x(i+1) = x(i) F^T + [theta2_dot(i), w(i)] G^T``: the solver's trials and
+        linearisations run it many times per control step, and at small ``B`` each step costs its number of
+        tensor operations, so the step is one model call and two products."""
+        m, n = self.m, self.n
+        key = "joint_step"
+        if key not in self._cache:
+            F = torch.block_diag(self.Fm, self.Fn)
+            G = torch.block_diag(self.Gm, self.Gn)  # (2m+2n) x (m+n): [theta2_dot, w] -> state
+            self._cache[key] = (F.T.contiguous(), G.T.contiguous())
+        FT, GT = (t.to(dec.dtype) for t in self._cache[key])
+        x = torch.cat([theta0, alpha_dk], dim=1)
+        xs = [x]
+        for i in range(dec.shape[1]):
+            d_i = dec[:, i]  # [w(i), u_f(i)]: z(i) = (theta, alpha_d, w, u_f) is x(i) followed by d_i
+            acc = self.model.theta_accel_mean(torch.cat([x, d_i], dim=1))
+            x = torch.addmm(x @ FT, torch.cat([acc, d_i[:, :n]], dim=1), GT)
+            xs.append(x)
+        path = torch.stack(xs, 1)
+        return path[..., : 2 * m], None, path[..., 2 * m :]
 
     def _advance(self, mu: Tensor, ad: Tensor, acc: Tensor, w: Tensor) -> tuple[Tensor, Tensor]:
         """One step of the mean (27a) and of the balance profile (25b): ``B x 2m``, ``B x 2n``."""
@@ -347,6 +395,11 @@ class GPMPC(GaussNewtonCurvature):
 
     def cost(self, flat: Tensor, theta0: Tensor, alpha0: Tensor, alpha_dk: Tensor, ref: Tensor) -> Tensor:
         """Per-problem cost (33) of decisions ``flat`` (``B x (H+1)m``); ``ref`` is ``B x (H+2) x 2m``."""
+        return self.cost_and_path(flat, theta0, alpha0, alpha_dk, ref)[0]
+
+    def cost_and_path(self, flat: Tensor, theta0: Tensor, alpha0: Tensor, alpha_dk: Tensor,
+                      ref: Tensor) -> tuple[Tensor, Tensor]:
+        """:meth:`cost` (``B``) and the predicted mean path it was computed on (``B x (H+2) x 2m``)."""
         s, m, n = self.s, self.m, self.n
         B = flat.shape[0]
         dec = flat.reshape(B, -1, m)
@@ -359,14 +412,14 @@ class GPMPC(GaussNewtonCurvature):
             total = total + torch.einsum("ij,bji->b", self.P_terminal[: 2 * m, : 2 * m], sig_end)
         want_var = s.nu > 0 and not self.model.deterministic
         if self.u_bounds is None and not want_var:
-            return total
+            return total, theta
         z = self._plan_inputs(dec, theta[:, :-1], ad[:, :-1], theta0, alpha0, alpha_dk)
         if self.u_bounds is not None:
             u = self._implied_inputs(z, self.model.kappa_mean(z), dec)
             total = total + s.input_weight * excess(u, *self.u_bounds).pow(2).sum((1, 2))
         if want_var:
             total = total + s.nu * self.nu_penalty(z)
-        return total
+        return total, theta
 
     def _mean_path_cost(self, dec: Tensor, theta: Tensor, ad: Tensor, alpha_dk: Tensor, ref: Tensor,
                         R: Tensor | None) -> tuple[Tensor, Tensor]:
@@ -440,14 +493,21 @@ class GPMPC(GaussNewtonCurvature):
         if self.P_terminal is None:
             raise RuntimeError("GPMPC.set_terminal must be called before solve")
         B = theta0.shape[0]
+        linearised = self.s.solver == "gauss_newton" and self.s.gradient == "linearised"
+        memo = _PathMemo(B) if linearised else None
+
         def objective(x: Tensor, rows: Tensor) -> Tensor:
-            return self._cost(x, theta0[rows], alpha0[rows], alpha_dk[rows], ref[rows])
+            total, theta = self._cost(x, theta0[rows], alpha0[rows], alpha_dk[rows], ref[rows])
+            if memo is not None and not torch.is_grad_enabled():
+                memo.store(x, rows, theta)
+            return total
 
         if self.s.solver == "gauss_newton":
             linearise = None
-            if self.s.gradient == "linearised":
+            if linearised:
                 def linearise(x: Tensor, rows: Tensor) -> tuple[Tensor, Tensor, Tensor]:
-                    return self._gn_terms(x, theta0[rows], alpha0[rows], alpha_dk[rows], ref[rows])
+                    return self._gn_terms(x, theta0[rows], alpha0[rows], alpha_dk[rows], ref[rows],
+                                          theta=memo.lookup(x, rows))
             res = batched_gauss_newton(
                 objective, lambda x, rows: self._gn_matrix(x, theta0[rows], alpha0[rows], alpha_dk[rows], ref[rows]),
                 dec0.reshape(B, -1), max_iter=self.s.max_iter, gtol=self.s.gtol, ftol=self.s.ftol,

@@ -18,6 +18,7 @@ from __future__ import annotations
 import abc
 import dataclasses
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import torch
@@ -110,6 +111,13 @@ class InputFrame(abc.ABC):
     def theta_from_frame(self, z: Tensor, mean: Tensor, var: Tensor) -> tuple[Tensor, Tensor]:
         """Frame outputs (``... x m`` mean, ``... x m`` variance) -> world mean ``... x m`` and covariance
         ``... x m x m``."""
+
+    def theta_mean(self, z: Tensor, frame_mean: Callable[[Tensor], Tensor]) -> Tensor:
+        """World ``theta2_dot`` mean (``... x m``) at ``z`` (``... x d``) of ``frame_mean``, a model learned in the
+        frame: ``frame_mean(to_frame(z))`` mapped back, without the covariance (the MPC's mean-only rollouts call
+        it at every horizon step; a frame overrides it to compute what both maps share once)."""
+        mean = frame_mean(self.to_frame(z))
+        return self.theta_from_frame(z, mean, torch.zeros_like(mean))[0]
 
     @abc.abstractmethod
     def theta_to_frame(self, z: Tensor, y_theta: Tensor) -> Tensor:

@@ -44,6 +44,7 @@ reference.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
 
 import torch
@@ -315,11 +316,6 @@ class Bikebot(Robot):
         return super().input_frame(name)
 
 
-def _rotate(v: Tensor, c: Tensor, s: Tensor) -> Tensor:
-    """Rotate planar vectors ``... x 2`` by the angle with cosine ``c`` and sine ``s`` (each ``...``)."""
-    return torch.stack([c * v[..., 0] - s * v[..., 1], s * v[..., 0] + c * v[..., 1]], dim=-1)
-
-
 class HeadingFrame(InputFrame):
     """The bikebot's rotation symmetry about the vertical (DESIGN.md §4).
 
@@ -332,65 +328,62 @@ class HeadingFrame(InputFrame):
     Columns of ``z``: ``[X, Y, X_dot, Y_dot, phi, phi_dot, phi_ddot, v_dot]``.
     """
 
-    def _cs(self, z: Tensor) -> tuple[Tensor, Tensor]:
-        return self._heading(z)[:2]
-
+    # Planar vectors are rotated as rows: for a row q (``... x 2``), ``q @ R(psi)`` is ``R(-psi) q`` and
+    # ``q @ R(psi)^T`` is ``R(psi) q``, so position and velocity rotate together in one product of a ``2 x 2``
+    # block. The MPC calls these at every horizon step of every rollout, where each small tensor operation costs
+    # about as much as the arithmetic, so they are written with as few operations as the formulas allow.
     @staticmethod
     def _heading(z: Tensor) -> tuple[Tensor, Tensor, Tensor]:
-        """``cos psi``, ``sin psi`` and the speed ``v`` (each ``...``) of the velocity columns of ``z``."""
-        v = torch.sqrt(z[..., 2] ** 2 + z[..., 3] ** 2).clamp_min(1e-9)
-        return z[..., 2] / v, z[..., 3] / v, v
+        """``R(psi)`` (``... x 2 x 2``), the unit heading ``(cos psi, sin psi)`` (``... x 2``) and the speed ``v``
+        (``... x 1``) of the velocity columns of ``z``."""
+        vel = z[..., 2:4]
+        v = torch.linalg.vector_norm(vel, dim=-1, keepdim=True).clamp_min(1e-9)
+        cs = vel / v
+        c, s = cs[..., 0], cs[..., 1]
+        return torch.stack([c, -s, s, c], -1).unflatten(-1, (2, 2)), cs, v
 
     @staticmethod
-    def _rotation(c: Tensor, s: Tensor) -> Tensor:
-        """``... x 2 x 2`` rotation by the angle with cosine ``c`` and sine ``s``."""
-        return torch.stack([torch.stack([c, -s], -1), torch.stack([s, c], -1)], -2)
-
-    @staticmethod
-    def _to_frame(z: Tensor, c: Tensor, s: Tensor) -> Tensor:
-        return torch.cat([_rotate(z[..., 0:2], c, -s), _rotate(z[..., 2:4], c, -s), z[..., 4:]], dim=-1)
+    def _to_frame(z: Tensor, rot: Tensor) -> Tensor:
+        return torch.cat([(z[..., :4].unflatten(-1, (2, 2)) @ rot).flatten(-2), z[..., 4:]], dim=-1)
 
     def to_frame(self, z: Tensor) -> Tensor:
         """``... x 8`` world inputs -> the same columns with positions and velocity rotated by ``-psi``."""
-        return self._to_frame(z, *self._cs(z))
+        return self._to_frame(z, self._heading(z)[0])
 
     def theta_to_frame(self, z: Tensor, y_theta: Tensor) -> Tensor:
         """World ``(X_ddot, Y_ddot)`` (``... x 2``) -> ``(a_t, a_n)``."""
-        c, s = self._cs(z)
-        return _rotate(y_theta, c, -s)
+        return (y_theta.unsqueeze(-2) @ self._heading(z)[0]).squeeze(-2)
 
     def theta_from_frame(self, z: Tensor, mean: Tensor, var: Tensor) -> tuple[Tensor, Tensor]:
         """Frame mean ``... x 2`` and variances ``... x 2`` -> world mean and covariance ``... x 2 x 2``."""
-        c, s = self._cs(z)
-        rot = self._rotation(c, s)
-        cov = rot @ torch.diag_embed(var) @ rot.mT
-        return _rotate(mean, c, s), cov
+        rot = self._heading(z)[0]
+        return (mean.unsqueeze(-2) @ rot.mT).squeeze(-2), (rot * var.unsqueeze(-2)) @ rot.mT
+
+    def theta_mean(self, z: Tensor, frame_mean: Callable[[Tensor], Tensor]) -> Tensor:
+        rot = self._heading(z)[0]  # once for both maps
+        return (frame_mean(self._to_frame(z, rot)).unsqueeze(-2) @ rot.mT).squeeze(-2)
 
     # Closed-form Jacobians (the Gauss-Newton MPC calls them at every horizon step). With psi = atan2(Y_dot, X_dot),
     # d psi / d(X_dot, Y_dot) = (-s, c) / v, and for any rotated vector q' = R(-psi) q, d q' / d psi = (q'_1, -q'_0);
-    # for the world output a_w = R(psi) a_f, d a_w / d psi = (-a_w1, a_w0).
-    def _psi_gradient(self, z: Tensor) -> tuple[Tensor, Tensor, Tensor]:
-        """``c``, ``s`` (each ``...``) and ``d psi / d z`` (``... x d``, nonzero in the velocity columns only)."""
-        c, s, v = self._heading(z)
-        g = torch.zeros_like(z)
-        g[..., 2], g[..., 3] = -s / v, c / v
-        return c, s, g
-
+    # for the world output a_w = R(psi) a_f, d a_w / d psi = (-a_w1, a_w0). Only the velocity columns move psi.
     def to_frame_jacobian(self, z: Tensor, h: float = 1e-5) -> tuple[Tensor, Tensor]:
-        c, s, g = self._psi_gradient(z)
-        zf = self._to_frame(z, c, s)
+        rot, cs, v = self._heading(z)
+        zf = self._to_frame(z, rot)
         d = z.shape[-1]
         jac = torch.zeros(*z.shape, d, dtype=z.dtype, device=z.device)
-        rot = self._rotation(c, -s)  # R(-psi)
-        jac[..., 0:2, 0:2] = rot
-        jac[..., 2:4, 2:4] = rot
+        jac[..., 0:2, 0:2] = rot.mT  # R(-psi)
+        jac[..., 2:4, 2:4] = rot.mT
         jac[..., 4:, 4:] = torch.eye(d - 4, dtype=z.dtype, device=z.device)
-        turn = torch.stack([zf[..., [1, 3]], -zf[..., [0, 2]]], -1).reshape(*z.shape[:-1], 4)  # d zf[0:4] / d psi
-        jac[..., 0:4, :] += turn.unsqueeze(-1) * g.unsqueeze(-2)
+        turn = torch.stack([zf[..., [1, 3]], -zf[..., [0, 2]]], -1).flatten(-2)  # d zf[0:4] / d psi
+        d_psi = cs.flip(-1) * cs.new_tensor([-1.0, 1.0]) / v  # d psi / d(X_dot, Y_dot) = (-s, c) / v
+        jac[..., 0:4, 2:4] += turn.unsqueeze(-1) * d_psi.unsqueeze(-2)
         return zf, jac
 
     def theta_from_frame_jacobian(self, z: Tensor, mean: Tensor, h: float = 1e-5) -> tuple[Tensor, Tensor, Tensor]:
-        c, s, g = self._psi_gradient(z)
-        world = _rotate(mean, c, s)
+        rot, cs, v = self._heading(z)
+        world = (mean.unsqueeze(-2) @ rot.mT).squeeze(-2)
         turn = torch.stack([-world[..., 1], world[..., 0]], -1)
-        return world, self._rotation(c, s), turn.unsqueeze(-1) * g.unsqueeze(-2)
+        d_psi = cs.flip(-1) * cs.new_tensor([-1.0, 1.0]) / v
+        w_z = z.new_zeros(*world.shape, z.shape[-1])
+        w_z[..., 2:4] = turn.unsqueeze(-1) * d_psi.unsqueeze(-2)
+        return world, rot, w_z
