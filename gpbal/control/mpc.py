@@ -400,7 +400,7 @@ class GPMPC(GaussNewtonCurvature):
     def cost_and_path(self, flat: Tensor, theta0: Tensor, alpha0: Tensor, alpha_dk: Tensor,
                       ref: Tensor) -> tuple[Tensor, Tensor]:
         """:meth:`cost` (``B``) and the predicted mean path it was computed on (``B x (H+2) x 2m``)."""
-        s, m, n = self.s, self.m, self.n
+        s, m = self.s, self.m
         B = flat.shape[0]
         dec = flat.reshape(B, -1, m)
         theta, sigma, ad = self.rollout(dec, theta0, alpha_dk, with_cov=self.with_cov)
