@@ -211,7 +211,9 @@ def test_query_without_a_graph_equals_the_differentiable_one(lowrank: bool) -> N
     for a, b in zip(graph, plain, strict=True):
         assert not b.requires_grad
         torch.testing.assert_close(a.detach(), b, rtol=1e-12, atol=1e-12)
-    torch.testing.assert_close(mean_only, plain[0], rtol=0, atol=0)
+    # the mean-only query multiplies the kernel block by one column, not 1 + d + r: the BLAS kernel may sum in
+    # another order, so equal to rounding, not bit for bit
+    torch.testing.assert_close(mean_only, plain[0], rtol=1e-13, atol=1e-14)
 
 
 def test_large_query_batches_go_in_blocks_with_the_same_numbers(monkeypatch) -> None:

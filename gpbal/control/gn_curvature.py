@@ -54,9 +54,24 @@ class GaussNewtonCurvature:
         """
         return self.gauss_newton_terms(flat, theta0, alpha0, alpha_dk, ref, with_gradient=False)[2]
 
+    def linearised_path(self, flat: Tensor, theta0: Tensor, alpha_dk: Tensor,
+                        theta: Tensor | None = None) -> tuple[Tensor, Tensor, Tensor]:
+        """The mean path, the balance profile and the state sensitivities at decisions ``flat`` (``B x D``):
+        ``theta`` ``B x (H+2) x 2m``, ``alpha_d`` ``B x (H+2) x 2n``, ``S`` ``(H+2) x B x 2m x D``.
+
+        ``theta``: the mean path when already known (the accepted trial's rollout); ``None``: rolled out here.
+        """
+        B = flat.shape[0]
+        dec = flat.reshape(B, -1, self.m)
+        if theta is None:
+            theta, _, ad = self.rollout(dec, theta0, alpha_dk, with_cov=False)
+        else:
+            ad = self.alpha_d_path(flat, alpha_dk)
+        return theta, ad, self._state_sensitivities(dec, theta, ad, self._alpha_d_sensitivity(dec.shape[1]))
+
     def gauss_newton_terms(self, flat: Tensor, theta0: Tensor, alpha0: Tensor, alpha_dk: Tensor, ref: Tensor,
-                           with_gradient: bool = True,
-                           theta: Tensor | None = None) -> tuple[Tensor | None, Tensor | None, Tensor]:
+                           with_gradient: bool = True, path: tuple[Tensor, Tensor, Tensor] | None = None
+                           ) -> tuple[Tensor | None, Tensor | None, Tensor]:
         """Cost, exact gradient and Gauss-Newton matrix of the mean-path cost (plus ``nu ||Sigma_alpha(k)||``)
         from one linearised rollout, without autograd through the horizon.
 
@@ -71,8 +86,7 @@ class GaussNewtonCurvature:
             flat: ``B x (H+1)m`` decisions; theta0: ``B x 2m``; alpha0, alpha_dk: ``B x 2n``;
                 ref: ``B x (H+2) x 2m``.
             with_gradient: ``False``: the matrix only (value and gradient ``None``).
-            theta: ``B x (H+2) x 2m`` mean path of ``flat`` when already known (the accepted trial's rollout,
-                :meth:`~gpbal.control.mpc.GPMPC.solve`); ``None``: rolled out here.
+            path: :meth:`linearised_path` at ``flat`` when already computed; ``None``: computed here.
 
         Returns:
             ``(cost B, gradient B x D, matrix B x D x D)``.
@@ -82,11 +96,7 @@ class GaussNewtonCurvature:
         dec = flat.reshape(B, -1, m)
         H1, D = dec.shape[1], flat.shape[1]
         S_ad = self._alpha_d_sensitivity(H1)
-        if theta is None:
-            theta, _, ad_all = self.rollout(dec, theta0, alpha_dk, with_cov=False)
-        else:
-            ad_all = self.alpha_d_path(flat, alpha_dk)
-        S_all = self._state_sensitivities(dec, theta, ad_all, S_ad)  # (H+2) x B x 2m x D
+        theta, ad_all, S_all = self.linearised_path(flat, theta0, alpha_dk) if path is None else path
         S_stage = S_all[1:-1].transpose(0, 1)  # B x H x 2m x D (states 1..H; state 0 is fixed)
         J_stage = (S_stage * torch.sqrt(torch.diagonal(self.Q1))[:, None]).reshape(B, -1, D)
         Hm = torch.einsum("bkd,bke->bde", J_stage, J_stage)  # 1.6x faster than J^T @ J at B = 1024

@@ -49,6 +49,7 @@ from gpbal.control.linear import double_integrator, solve_dare
 from gpbal.control.models import ControlModel
 from gpbal.control.newton import batched_gauss_newton
 from gpbal.control.optim import SolveResult, batched_lbfgs
+from gpbal.control.parallel_rollout import PathMemo, newton_rollout
 
 
 @dataclass
@@ -126,6 +127,11 @@ class MPCSettings:
     #: the GPs' second derivatives along the horizon), keeps ``nu ||Sigma_alpha(k)||`` exactly. The covariance is
     #: 1e-6 of the bikebot's cost; measured in docs/solver_profile.md
     gradient: str = "autograd"
+    #: Gauss-Newton with ``gradient="linearised"``: a trial of at most this many problems rolls its mean path out
+    #: across the whole horizon at once (Newton's method from the linearisation's prediction, two model queries
+    #: instead of ``H+1`` one after another; :mod:`gpbal.control.parallel_rollout`) instead of step by step; larger
+    #: batches, where the model's arithmetic and not the number of calls is the cost, stay sequential. 0: off
+    parallel_rollout_max_batch: int = 16
     #: Gauss-Newton: evaluate the gradient at the last accepted point (diagnostics only; ``False`` saves one of
     #: three cost passes of a one-iteration real-time step and reports grad_norm NaN for those problems)
     final_gradient: bool = True
@@ -179,6 +185,9 @@ class MPCSettings:
         for name in ("alpha_d_max", "eps", "k_p", "k_d"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"controller.{name} must be > 0, got {getattr(self, name)}")
+        if not isinstance(self.parallel_rollout_max_batch, int) or self.parallel_rollout_max_batch < 0:
+            raise ValueError(f"controller.parallel_rollout_max_batch must be an integer >= 0 (0: off), "
+                             f"got {self.parallel_rollout_max_batch!r}")
         if not isinstance(self.max_iter, int) or self.max_iter < 1:
             raise ValueError(f"controller.max_iter must be an integer >= 1, got {self.max_iter!r}")
 
@@ -196,6 +205,11 @@ def _use_inductor_cache(path: str) -> None:
     current = os.environ.get("TORCHINDUCTOR_CACHE_DIR")
     if current is None or os.path.abspath(current) == os.path.abspath(default_cache_dir()):
         os.environ["TORCHINDUCTOR_CACHE_DIR"] = os.path.abspath(path)
+
+
+#: largest defect (state units: m, m/s, rad, rad/s) a parallel rollout may leave: the sequential rollout's own
+#: rounding is ~1e-13 here, and two Newton iterations from the linear prediction reach ~1e-12 (bikebot circle)
+PARALLEL_ROLLOUT_TOL = 1e-10
 
 
 def _scaled_box(lo: Tensor, hi: Tensor, scale: float) -> tuple[Tensor, Tensor]:
@@ -228,33 +242,6 @@ class Plan:
         if self._theta is None:
             self._theta = self._predict()
         return self._theta
-
-
-class _PathMemo:
-    """The mean path of the decisions each problem was last evaluated at, within one solve.
-
-    The Gauss-Newton solver linearises at the point a trial was just accepted at; the trial's cost came from the
-    same mean rollout, so the linearisation reuses it instead of rolling the GPs out again (exact: the path is
-    looked up only when the decisions are bit-for-bit those of the trial).
-    """
-
-    def __init__(self, B: int) -> None:
-        self.x: Tensor | None = None
-        self.theta: Tensor | None = None
-        self.B = B
-
-    def store(self, x: Tensor, rows: Tensor, theta: Tensor) -> None:
-        """Record ``theta`` (``B' x (H+2) x 2m``) as the path of ``x`` (``B' x D``) for problems ``rows``."""
-        if self.x is None:
-            self.x = x.new_full((self.B, x.shape[1]), float("nan"))
-            self.theta = theta.new_empty(self.B, *theta.shape[1:])
-        self.x[rows], self.theta[rows] = x, theta
-
-    def lookup(self, x: Tensor, rows: Tensor) -> Tensor | None:
-        """The stored paths of problems ``rows`` if all were last evaluated at exactly ``x``, else ``None``."""
-        if self.x is None or not bool((self.x[rows] == x).all()):
-            return None
-        return self.theta[rows]
 
 
 class GPMPC(GaussNewtonCurvature):
@@ -339,13 +326,25 @@ class GPMPC(GaussNewtonCurvature):
         return self.model.mean_jacobian(z[None])[1][0]
 
     # ------------------------------------------------------------------------------------------- cost
-    def rollout(self, dec: Tensor, theta0: Tensor, alpha_dk: Tensor, with_cov: bool) -> tuple[Tensor, ...]:
+    def rollout(self, dec: Tensor, theta0: Tensor, alpha_dk: Tensor, with_cov: bool,
+                guess: Tensor | None = None) -> tuple[Tensor, ...]:
         """Predict (25b), (27) under decisions ``dec`` (``B x (H+1) x m``).
+
+        ``guess``: ``B x (H+2) x 2m`` prediction of the mean path (without ``with_cov``): the path is then solved
+        for across the horizon at once (:func:`~gpbal.control.parallel_rollout.newton_rollout`), step by step
+        only if that does not converge.
 
         Returns ``theta`` (``B x (H+2) x 2m``), ``sigma`` (``B x (H+2) x 2m x 2m``; ``None`` without ``with_cov``)
         and ``alpha_d`` (``B x (H+2) x 2n``).
         """
         if not with_cov:
+            if guess is not None:
+                FT, GT_acc, GT_w = self._joint_step(dec.dtype)
+                ad = self.alpha_d_path(dec.reshape(dec.shape[0], -1), alpha_dk)  # (25b) is linear: exact already
+                path = newton_rollout(self.model.mean_jacobian, torch.cat([guess, ad], dim=-1), dec, FT, GT_acc,
+                                      dec[..., : self.n] @ GT_w, tol=PARALLEL_ROLLOUT_TOL, max_sweeps=4)
+                if path is not None:
+                    return path[..., : 2 * self.m], None, path[..., 2 * self.m :]
             return self._mean_rollout(dec, theta0, alpha_dk)
         m, n = self.m, self.n
         B, H1 = dec.shape[0], dec.shape[1]
@@ -369,25 +368,32 @@ class GPMPC(GaussNewtonCurvature):
 
     def _mean_rollout(self, dec: Tensor, theta0: Tensor, alpha_dk: Tensor) -> tuple[Tensor, None, Tensor]:
         """:meth:`rollout` of the mean (27a) and the profile (25b) only, as one joint state ``x = [theta, alpha_d]``
-        (``B x (2m+2n)``) and ``x(i+1) = x(i) F^T + [theta2_dot(i), w(i)] G^T``: the solver's trials and
+        (``B x (2m+2n)``) and ``x(i+1) = x(i) F^T + theta2_dot(i) G_acc^T + w(i) G_w^T``: the solver's trials and
         linearisations run it many times per control step, and at small ``B`` each step costs its number of
         tensor operations, so the step is one model call and two products."""
         m, n = self.m, self.n
-        key = "joint_step"
-        if key not in self._cache:
-            F = torch.block_diag(self.Fm, self.Fn)
-            G = torch.block_diag(self.Gm, self.Gn)  # (2m+2n) x (m+n): [theta2_dot, w] -> state
-            self._cache[key] = (F.T.contiguous(), G.T.contiguous())
-        FT, GT = (t.to(dec.dtype) for t in self._cache[key])
+        FT, GT_acc, GT_w = self._joint_step(dec.dtype)
+        drive = dec[..., :n] @ GT_w  # B x (H+1) x (2m+2n): what w(i) adds to x(i+1), for all steps at once
         x = torch.cat([theta0, alpha_dk], dim=1)
         xs = [x]
         for i in range(dec.shape[1]):
-            d_i = dec[:, i]  # [w(i), u_f(i)]: z(i) = (theta, alpha_d, w, u_f) is x(i) followed by d_i
-            acc = self.model.theta_accel_mean(torch.cat([x, d_i], dim=1))
-            x = torch.addmm(x @ FT, torch.cat([acc, d_i[:, :n]], dim=1), GT)
+            # z(i) = (theta, alpha_d, w, u_f) is x(i) followed by dec(i)
+            acc = self.model.theta_accel_mean(torch.cat([x, dec[:, i]], dim=1))
+            x = torch.addmm(torch.addmm(drive[:, i], x, FT), acc, GT_acc)
             xs.append(x)
         path = torch.stack(xs, 1)
         return path[..., : 2 * m], None, path[..., 2 * m :]
+
+    def _joint_step(self, dtype: torch.dtype) -> tuple[Tensor, Tensor, Tensor]:
+        """``F^T`` (``s x s``), ``G_acc^T`` (``m x s``), ``G_w^T`` (``n x s``) of the joint state ``x = [theta,
+        alpha_d]`` (``s = 2m+2n``): ``x(i+1) = x(i) F^T + theta2_dot(i) G_acc^T + w(i) G_w^T``."""
+        key = "joint_step"
+        if key not in self._cache:
+            m = self.m
+            F = torch.block_diag(self.Fm, self.Fn)
+            G = torch.block_diag(self.Gm, self.Gn)  # (2m+2n) x (m+n): [theta2_dot, w] -> state
+            self._cache[key] = (F.T.contiguous(), G[:, :m].T.contiguous(), G[:, m:].T.contiguous())
+        return tuple(t.to(dtype) for t in self._cache[key])
 
     def _advance(self, mu: Tensor, ad: Tensor, acc: Tensor, w: Tensor) -> tuple[Tensor, Tensor]:
         """One step of the mean (27a) and of the balance profile (25b): ``B x 2m``, ``B x 2n``."""
@@ -397,13 +403,14 @@ class GPMPC(GaussNewtonCurvature):
         """Per-problem cost (33) of decisions ``flat`` (``B x (H+1)m``); ``ref`` is ``B x (H+2) x 2m``."""
         return self.cost_and_path(flat, theta0, alpha0, alpha_dk, ref)[0]
 
-    def cost_and_path(self, flat: Tensor, theta0: Tensor, alpha0: Tensor, alpha_dk: Tensor,
-                      ref: Tensor) -> tuple[Tensor, Tensor]:
-        """:meth:`cost` (``B``) and the predicted mean path it was computed on (``B x (H+2) x 2m``)."""
+    def cost_and_path(self, flat: Tensor, theta0: Tensor, alpha0: Tensor, alpha_dk: Tensor, ref: Tensor,
+                      guess: Tensor | None = None) -> tuple[Tensor, Tensor]:
+        """:meth:`cost` (``B``) and the predicted mean path it was computed on (``B x (H+2) x 2m``); ``guess``: a
+        prediction of that path (see :meth:`rollout`)."""
         s, m = self.s, self.m
         B = flat.shape[0]
         dec = flat.reshape(B, -1, m)
-        theta, sigma, ad = self.rollout(dec, theta0, alpha_dk, with_cov=self.with_cov)
+        theta, sigma, ad = self.rollout(dec, theta0, alpha_dk, with_cov=self.with_cov, guess=guess)
         R = self.terminal_frame(ref[:, -1]) if self.terminal_frame is not None else None
         total, _ = self._mean_path_cost(dec, theta, ad, alpha_dk, ref, R)
         if self.with_cov:
@@ -494,10 +501,12 @@ class GPMPC(GaussNewtonCurvature):
             raise RuntimeError("GPMPC.set_terminal must be called before solve")
         B = theta0.shape[0]
         linearised = self.s.solver == "gauss_newton" and self.s.gradient == "linearised"
-        memo = _PathMemo(B) if linearised else None
+        parallel = linearised and not self.s.compile and B <= self.s.parallel_rollout_max_batch
+        memo = PathMemo(B, keep_sensitivities=parallel) if linearised else None
 
         def objective(x: Tensor, rows: Tensor) -> Tensor:
-            total, theta = self._cost(x, theta0[rows], alpha0[rows], alpha_dk[rows], ref[rows])
+            guess = memo.guess(x, rows) if parallel else None
+            total, theta = self._cost(x, theta0[rows], alpha0[rows], alpha_dk[rows], ref[rows], guess=guess)
             if memo is not None and not torch.is_grad_enabled():
                 memo.store(x, rows, theta)
             return total
@@ -506,8 +515,9 @@ class GPMPC(GaussNewtonCurvature):
             linearise = None
             if linearised:
                 def linearise(x: Tensor, rows: Tensor) -> tuple[Tensor, Tensor, Tensor]:
-                    return self._gn_terms(x, theta0[rows], alpha0[rows], alpha_dk[rows], ref[rows],
-                                          theta=memo.lookup(x, rows))
+                    path = self.linearised_path(x, theta0[rows], alpha_dk[rows], theta=memo.lookup(x, rows))
+                    memo.linearised(x, rows, path[0], path[2])
+                    return self._gn_terms(x, theta0[rows], alpha0[rows], alpha_dk[rows], ref[rows], path=path)
             res = batched_gauss_newton(
                 objective, lambda x, rows: self._gn_matrix(x, theta0[rows], alpha0[rows], alpha_dk[rows], ref[rows]),
                 dec0.reshape(B, -1), max_iter=self.s.max_iter, gtol=self.s.gtol, ftol=self.s.ftol,

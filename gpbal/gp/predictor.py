@@ -183,8 +183,9 @@ class GPPredictor(nn.Module):
                 f"got shape {tuple(x.shape)}"
             )
         batch = x.shape[:-1]
-        xq = x.to(dtype=self.alpha.dtype, device=self.alpha.device).reshape(1, -1, self.num_inputs)
-        return (xq - self.x_mean) * self.query_scale.unsqueeze(1), batch
+        if x.dtype != self.alpha.dtype or x.device != self.alpha.device:
+            x = x.to(dtype=self.alpha.dtype, device=self.alpha.device)
+        return (x.reshape(1, -1, self.num_inputs) - self.x_mean) * self.query_scale.unsqueeze(1), batch
 
     def _kernel(self, x: Tensor) -> tuple[Tensor, Tensor, torch.Size]:
         """Scaled queries ``p x Q x d`` and kernel block ``p x Q x N`` for raw ``... x d`` queries."""
@@ -212,7 +213,7 @@ class GPPredictor(nn.Module):
         else:  # nothing to differentiate: the same formulas on cached factors, no autograd node (a third of the ops)
             mu, jac, latent = se_query_nograd(s, *self._query_constants(want_jac, want_var), self.outputscale,
                                               self.chol, want_jac, want_var, workspace=self._workspace)
-        mean = self._out(mu, batch) * self.y_std + self.y_mean
+        mean = torch.addcmul(self.y_mean, self._out(mu, batch), self.y_std)
         var = None
         if want_var:
             var = self._out(self._latent_to_var(latent, include_noise), batch) * self.y_std.pow(2)
@@ -221,15 +222,15 @@ class GPPredictor(nn.Module):
             jac = jac.reshape(*batch, self.num_outputs, self.num_inputs)
         return mean, jac, var
 
-    def _query_constants(self, want_jac: bool, want_var: bool) -> tuple[Tensor, Tensor, bool]:
+    def _query_constants(self, want_jac: bool, want_var: bool) -> tuple[Tensor, Tensor, Tensor, bool]:
         """The query-independent factors of :func:`~gpbal.gp.se_query.se_query_nograd`, built once per kind of
         query (cleared when the variance basis changes)."""
         lowrank = want_var and self.var_basis is not None
         key = (want_jac, lowrank, self.alpha.dtype)  # use_lowrank_variance clears them
         if key not in self._constants:
-            x_aug, cols = se_query_constants(self.train_scaled, self.train_sq, self.alpha, self.outputscale,
-                                             self.var_basis if lowrank else None, want_jac)
-            self._constants[key] = (x_aug, cols, lowrank)
+            train_t, bias, cols = se_query_constants(self.train_scaled, self.train_sq, self.alpha, self.outputscale,
+                                                     self.var_basis if lowrank else None, want_jac)
+            self._constants[key] = (train_t, bias, cols, lowrank)
         return self._constants[key]
 
     def use_lowrank_variance(self, max_rel_error: float = 1e-3, n_check: int = 2000, seed: int = 0) -> dict:

@@ -316,6 +316,10 @@ class Bikebot(Robot):
         return super().input_frame(name)
 
 
+#: ``(cos psi, sin psi) @ _ROTATION_ENTRIES`` = the entries ``[c, -s, s, c]`` of ``R(psi)``, row by row
+_ROTATION_ENTRIES = torch.tensor([[1.0, 0.0, 0.0, 1.0], [0.0, -1.0, 1.0, 0.0]], dtype=torch.float64)
+
+
 class HeadingFrame(InputFrame):
     """The bikebot's rotation symmetry about the vertical (DESIGN.md §4).
 
@@ -339,8 +343,7 @@ class HeadingFrame(InputFrame):
         vel = z[..., 2:4]
         v = torch.linalg.vector_norm(vel, dim=-1, keepdim=True).clamp_min(1e-9)
         cs = vel / v
-        c, s = cs[..., 0], cs[..., 1]
-        return torch.stack([c, -s, s, c], -1).unflatten(-1, (2, 2)), cs, v
+        return (cs @ _ROTATION_ENTRIES.to(cs.dtype)).unflatten(-1, (2, 2)), cs, v
 
     @staticmethod
     def _to_frame(z: Tensor, rot: Tensor) -> Tensor:
@@ -361,7 +364,7 @@ class HeadingFrame(InputFrame):
 
     def theta_mean(self, z: Tensor, frame_mean: Callable[[Tensor], Tensor]) -> Tensor:
         rot = self._heading(z)[0]  # once for both maps
-        return (frame_mean(self._to_frame(z, rot)).unsqueeze(-2) @ rot.mT).squeeze(-2)
+        return (rot @ frame_mean(self._to_frame(z, rot)).unsqueeze(-1)).squeeze(-1)
 
     # Closed-form Jacobians (the Gauss-Newton MPC calls them at every horizon step). With psi = atan2(Y_dot, X_dot),
     # d psi / d(X_dot, Y_dot) = (-s, c) / v, and for any rotated vector q' = R(-psi) q, d q' / d psi = (q'_1, -q'_0);

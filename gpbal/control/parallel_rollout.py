@@ -1,0 +1,120 @@
+"""The MPC's mean path across the whole horizon at once, and what one solve remembers of its paths.
+
+A mean rollout (27a) is a recurrence, ``x(i+1) = x(i) F^T + mu(z(i)) G_acc^T + w(i) G_w^T`` with ``z(i) = (x(i),
+dec(i))``, so it is ``H+1`` model calls one after another. At small batches each call costs its number of tensor
+operations, not its arithmetic (a bikebot step is ~45 operations for an 800-point kernel row), and a Gauss-Newton
+control step rolls out ~9 times. Written as one nonlinear system in all the states, the recurrence can be solved
+by Newton's method instead: every iteration queries the model (mean and Jacobian) at all ``H+1`` steps in one
+batch and solves the linearised recurrence with a parallel prefix scan (``log2 H`` levels), and from the
+linearisation's own prediction of the trial path (``theta + S d``, error ``O(|d|^2)``) two iterations reach
+~1e-12 (quadratic convergence). This is the DEER idea (Lim et al., "Parallelizing non-linear sequential models
+over the sequence length", ICLR 2024) on the MPC's rollout. It pays the model ~3x the arithmetic of the
+sequential rollout, so it serves small batches only (``MPCSettings.parallel_rollout_max_batch``); a path that
+does not converge within the iteration budget is rolled out step by step.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import torch
+from torch import Tensor
+
+
+def linear_recurrence(A: Tensor, r: Tensor) -> Tensor:
+    """``d(1..T)`` (``B x T x s``) of ``d(i+1) = A(i) d(i) + r(i)``, ``d(0) = 0``, by a Hillis-Steele prefix scan.
+
+    Args:
+        A: ``B x T x s x s``; r: ``B x T x s``.
+    """
+    T = A.shape[1]
+    M, c = A, r
+    off = 1
+    while off < T:
+        # element i then maps d(i+1-2 off) to d(i+1): compose it with the map ending ``off`` steps earlier
+        c = torch.cat([c[:, :off], c[:, off:] + (M[:, off:] @ c[:, :-off].unsqueeze(-1)).squeeze(-1)], 1)
+        if 2 * off < T:
+            M = torch.cat([M[:, :off], M[:, off:] @ M[:, :-off]], 1)
+        off *= 2
+    return c
+
+
+def newton_rollout(accel_jacobian: Callable[[Tensor], tuple[Tensor, Tensor]], guess: Tensor, dec: Tensor,
+                   FT: Tensor, GT_acc: Tensor, drive: Tensor, tol: float, max_sweeps: int) -> Tensor | None:
+    """The path of ``x(i+1) = x(i) F^T + acc(z(i)) G_acc^T + drive(i)``, ``z(i) = (x(i), dec(i))``, by Newton's
+    method on all steps at once, or ``None`` if its defect is not below ``tol`` within ``max_sweeps`` model queries.
+
+    Args:
+        accel_jacobian: ``z`` (``B x T x (s + k)``) -> mean ``B x T x a`` and its Jacobian ``B x T x a x (s + k)``.
+        guess: ``B x (T+1) x s`` starting path; ``guess[:, 0]`` is the initial state, kept.
+        dec: ``B x T x k`` decisions; FT: ``s x s``; GT_acc: ``a x s``; drive: ``B x T x s``.
+        tol: largest accepted defect ``|x(i+1) - step(x(i))|`` (the states' own units).
+        max_sweeps: model queries allowed (each gives the defect and, if needed, the next Newton correction).
+
+    Returns:
+        ``B x (T+1) x s`` path, or ``None``.
+    """
+    s = guess.shape[-1]
+    X = guess
+    for _ in range(max_sweeps):
+        acc, J = accel_jacobian(torch.cat([X[:, :-1], dec], dim=-1))
+        defect = torch.baddbmm(drive, X[:, :-1], FT.expand(X.shape[0], -1, -1)) + acc @ GT_acc - X[:, 1:]
+        if not bool(defect.abs().amax() > tol):
+            return X
+        A = FT.T + GT_acc.T @ J[..., :s]  # B x T x s x s: d step(x(i)) / d x(i)
+        X = torch.cat([X[:, :1], X[:, 1:] + linear_recurrence(A, defect)], dim=1)
+    return None
+
+
+class PathMemo:
+    """What one batched solve knows of each problem's paths: the mean path of the decisions it was last evaluated
+    at, and the linearisation (point, path, sensitivities) of its current iterate.
+
+    The Gauss-Newton solver linearises at the point a trial was just accepted at; the trial's cost came from the
+    same mean rollout, so the linearisation reuses it (looked up only when the decisions are bit-for-bit those
+    of the trial). A trial near a linearisation point starts its parallel rollout from the linear prediction
+    ``theta + S (x - x_lin)``.
+
+    Args:
+        B: problems in the solve.
+        keep_sensitivities: remember the linearisations' ``S`` (``B x (H+2) x 2m x D``; only needed, and only
+            kept, when trials roll out in parallel).
+    """
+
+    def __init__(self, B: int, keep_sensitivities: bool) -> None:
+        self.B, self.keep_sensitivities = B, keep_sensitivities
+        self.x = self.theta = None
+        self.x_lin = self.theta_lin = self.S_lin = None
+
+    def store(self, x: Tensor, rows: Tensor, theta: Tensor) -> None:
+        """Record ``theta`` (``B' x (H+2) x 2m``) as the path of ``x`` (``B' x D``) for problems ``rows``."""
+        if self.x is None:
+            self.x = x.new_full((self.B, x.shape[1]), float("nan"))
+            self.theta = theta.new_empty(self.B, *theta.shape[1:])
+        self.x[rows], self.theta[rows] = x, theta
+
+    def lookup(self, x: Tensor, rows: Tensor) -> Tensor | None:
+        """The stored paths of problems ``rows`` if all were last evaluated at exactly ``x``, else ``None``."""
+        if self.x is None or not bool((self.x[rows] == x).all()):
+            return None
+        return self.theta[rows]
+
+    def linearised(self, x: Tensor, rows: Tensor, theta: Tensor, S: Tensor) -> None:
+        """Record the linearisation of problems ``rows`` at ``x``: path ``theta``, ``S`` ``(H+2) x B' x 2m x D``."""
+        if not self.keep_sensitivities:
+            return
+        if self.x_lin is None:
+            self.x_lin = x.new_full((self.B, x.shape[1]), float("nan"))
+            self.theta_lin = theta.new_empty(self.B, *theta.shape[1:])
+            self.S_lin = S.new_empty(self.B, *S.shape[:1], *S.shape[2:])
+        self.x_lin[rows], self.theta_lin[rows], self.S_lin[rows] = x, theta, S.transpose(0, 1)
+
+    def guess(self, x: Tensor, rows: Tensor) -> Tensor | None:
+        """``B' x (H+2) x 2m``: the linear prediction of the mean path at ``x`` (``B' x D``) for problems ``rows``,
+        or ``None`` unless every one of them has a linearisation."""
+        if self.x_lin is None:
+            return None
+        x_lin = self.x_lin[rows]
+        if bool(torch.isnan(x_lin[:, 0]).any()):
+            return None
+        return self.theta_lin[rows] + (self.S_lin[rows] @ (x - x_lin)[:, None, :, None]).squeeze(-1)
