@@ -54,17 +54,18 @@ class GaussNewtonCurvature:
         """
         return self.gauss_newton_terms(flat, theta0, alpha0, alpha_dk, ref, with_gradient=False)[2]
 
-    def linearised_path(self, flat: Tensor, theta0: Tensor, alpha_dk: Tensor,
-                        theta: Tensor | None = None) -> tuple[Tensor, Tensor, Tensor]:
+    def linearised_path(self, flat: Tensor, theta0: Tensor, alpha_dk: Tensor, theta: Tensor | None = None,
+                        guess: Tensor | None = None) -> tuple[Tensor, Tensor, Tensor]:
         """The mean path, the balance profile and the state sensitivities at decisions ``flat`` (``B x D``):
         ``theta`` ``B x (H+2) x 2m``, ``alpha_d`` ``B x (H+2) x 2n``, ``S`` ``(H+2) x B x 2m x D``.
 
-        ``theta``: the mean path when already known (the accepted trial's rollout); ``None``: rolled out here.
+        ``theta``: the mean path when already known (the accepted trial's rollout); ``None``: rolled out here,
+        from the prediction ``guess`` (``B x (H+2) x 2m``, see :meth:`~gpbal.control.mpc.GPMPC.rollout`) if given.
         """
         B = flat.shape[0]
         dec = flat.reshape(B, -1, self.m)
         if theta is None:
-            theta, _, ad = self.rollout(dec, theta0, alpha_dk, with_cov=False)
+            theta, _, ad = self.rollout(dec, theta0, alpha_dk, with_cov=False, guess=guess)
         else:
             ad = self.alpha_d_path(flat, alpha_dk)
         return theta, ad, self._state_sensitivities(dec, theta, ad, self._alpha_d_sensitivity(dec.shape[1]))

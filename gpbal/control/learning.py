@@ -53,6 +53,10 @@ class LearningController(Controller):
         self.alpha_dk = y0[:, 2 * m :].clone()
         self.gamma = None  # L-BFGS scale carried from step to step (the first step has unit length)
         self.damping = None  # Gauss-Newton damping carried from step to step (settings.warm_damping)
+        # the previous plan's mean path, shifted: where a parallel rollout starts (settings.parallel_rollout_max_batch)
+        self.path = None
+        self.keep_path = (self.settings.solver == "gauss_newton" and self.settings.gradient == "linearised"
+                          and B <= self.settings.parallel_rollout_max_batch)
         self.offsets = torch.arange(H + 2, dtype=y0.dtype) * dt
 
     def step(self, t: float, y: Tensor) -> ControlOutput:
@@ -63,7 +67,7 @@ class LearningController(Controller):
         ref_theta = torch.cat([ref.pos, ref.vel], dim=-1)
         t0 = time.perf_counter()
         plan = self.mpc.solve(theta, alpha, self.alpha_dk, ref_theta, self.dec, gamma0=self.gamma,
-                              damping0=self.damping)
+                              damping0=self.damping, path0=self.path)
         solve_time = time.perf_counter() - t0
         w0, uf0 = plan.w[:, 0], plan.u_f[:, 0]
         e = alpha - self.alpha_dk
@@ -80,6 +84,8 @@ class LearningController(Controller):
         self.alpha_dk = plan.alpha_d[:, 1].detach()
         self.dec = torch.cat([plan.w, plan.u_f], dim=-1).detach()
         self.dec = torch.cat([self.dec[:, 1:], self.dec[:, -1:]], dim=1)
+        if self.keep_path:  # known to the solver, no extra rollout; the last state repeated as the new end
+            self.path = torch.cat([plan.theta[:, 1:], plan.theta[:, -1:]], dim=1)
         r = plan.result
         self.gamma, self.damping = r.gamma, r.damping
         info = {

@@ -481,7 +481,7 @@ class GPMPC(GaussNewtonCurvature):
         return torch.cat([z[..., 2 * m + 2 * n : 2 * m + 3 * n] + kappa, dec[..., n:]], dim=-1)
 
     def solve(self, theta0: Tensor, alpha0: Tensor, alpha_dk: Tensor, ref: Tensor, dec0: Tensor,
-              gamma0: Tensor | None = None, damping0: Tensor | None = None) -> Plan:
+              gamma0: Tensor | None = None, damping0: Tensor | None = None, path0: Tensor | None = None) -> Plan:
         """One batched solve.
 
         Args:
@@ -493,6 +493,9 @@ class GPMPC(GaussNewtonCurvature):
                 Gauss-Newton); ``None``: unit-length first step.
             damping0: ``B`` Gauss-Newton starting dampings, e.g. the previous step's ``plan.result.damping``
                 (used when ``settings.warm_damping``; ignored by L-BFGS).
+            path0: ``B x (H+2) x 2m`` prediction of the mean path under ``dec0`` (the previous plan's, shifted):
+                with a parallel rollout (``settings.parallel_rollout_max_batch``) the first linearisation starts
+                its Newton iterations there instead of rolling out step by step; ignored otherwise.
 
         Returns:
             :class:`Plan`.
@@ -515,7 +518,12 @@ class GPMPC(GaussNewtonCurvature):
             linearise = None
             if linearised:
                 def linearise(x: Tensor, rows: Tensor) -> tuple[Tensor, Tensor, Tensor]:
-                    path = self.linearised_path(x, theta0[rows], alpha_dk[rows], theta=memo.lookup(x, rows))
+                    known = memo.lookup(x, rows)
+                    guess = None
+                    if known is None and parallel and path0 is not None:
+                        guess = torch.cat([theta0[rows, None], path0[rows, 1:]], dim=1)  # the measured theta(k)
+                    path = self.linearised_path(x, theta0[rows], alpha_dk[rows], theta=known, guess=guess)
+                    memo.store(x, rows, path[0])
                     memo.linearised(x, rows, path[0], path[2])
                     return self._gn_terms(x, theta0[rows], alpha0[rows], alpha_dk[rows], ref[rows], path=path)
             res = batched_gauss_newton(
@@ -531,6 +539,9 @@ class GPMPC(GaussNewtonCurvature):
         dec = res.x.reshape(B, -1, self.m)
 
         def predict() -> Tensor:  # mean only: the covariance is not recomputed for the plan
+            known = None if memo is None else memo.lookup(res.x, torch.arange(B))
+            if known is not None:  # the solver evaluated the returned decisions: their path is known
+                return known
             with torch.no_grad():
                 return self.rollout(dec, theta0, alpha_dk, with_cov=False)[0]
 
