@@ -130,8 +130,9 @@ class MPCSettings:
     #: Gauss-Newton with ``gradient="linearised"``: a trial of at most this many problems rolls its mean path out
     #: across the whole horizon at once (Newton's method from the linearisation's prediction, two model queries
     #: instead of ``H+1`` one after another; :mod:`gpbal.control.parallel_rollout`) instead of step by step; larger
-    #: batches, where the model's arithmetic and not the number of calls is the cost, stay sequential. 0: off
-    parallel_rollout_max_batch: int = 16
+    #: batches, where the model's arithmetic and not the number of calls is the cost, stay sequential (bikebot
+    #: circle, one warm-started solve: 218 against 248 ms at B = 4, 621 against 373 ms at B = 16). 0: off
+    parallel_rollout_max_batch: int = 4
     #: Gauss-Newton: evaluate the gradient at the last accepted point (diagnostics only; ``False`` saves one of
     #: three cost passes of a one-iteration real-time step and reports grad_norm NaN for those problems)
     final_gradient: bool = True
