@@ -54,20 +54,20 @@ class GaussNewtonCurvature:
         """
         return self.gauss_newton_terms(flat, theta0, alpha0, alpha_dk, ref, with_gradient=False)[2]
 
-    def linearised_path(self, flat: Tensor, theta0: Tensor, alpha_dk: Tensor, theta: Tensor | None = None,
+    def linearised_path(self, flat: Tensor, theta0: Tensor, alpha_dk: Tensor,
+                        known: tuple[Tensor, Tensor] | None = None,
                         guess: Tensor | None = None) -> tuple[Tensor, Tensor, Tensor]:
         """The mean path, the balance profile and the state sensitivities at decisions ``flat`` (``B x D``):
         ``theta`` ``B x (H+2) x 2m``, ``alpha_d`` ``B x (H+2) x 2n``, ``S`` ``(H+2) x B x 2m x D``.
 
-        ``theta``: the mean path when already known (the accepted trial's rollout); ``None``: rolled out here,
-        from the prediction ``guess`` (``B x (H+2) x 2m``, see :meth:`~gpbal.control.mpc.GPMPC.rollout`) if given.
+        ``known``: ``(theta, alpha_d)`` when already computed (the accepted trial's rollout); ``None``: rolled out
+        here, from the prediction ``guess`` (``B x (H+2) x 2m``, see :meth:`~gpbal.control.mpc.GPMPC.rollout`) if
+        given.
         """
         B = flat.shape[0]
         dec = flat.reshape(B, -1, self.m)
-        if theta is None:
-            theta, _, ad = self.rollout(dec, theta0, alpha_dk, with_cov=False, guess=guess)
-        else:
-            ad = self.alpha_d_path(flat, alpha_dk)
+        theta, _, ad = self.rollout(dec, theta0, alpha_dk, with_cov=False, guess=guess) if known is None else (
+            known[0], None, known[1])
         return theta, ad, self._state_sensitivities(dec, theta, ad, self._alpha_d_sensitivity(dec.shape[1]))
 
     def gauss_newton_terms(self, flat: Tensor, theta0: Tensor, alpha0: Tensor, alpha_dk: Tensor, ref: Tensor,
@@ -159,7 +159,7 @@ class GaussNewtonCurvature:
         m, n = self.m, self.n
         B, H1 = dec.shape[:2]
         z = torch.cat([theta[:, :-1], ad[:, :-1], dec], dim=-1)  # B x (H+1) x (3m+2n): each step's inputs
-        J = self.model.mean_jacobian(z)[1].transpose(0, 1)  # (H+1) x B x m x (3m+2n)
+        J = self._mean_jacobian_at(z)[1].transpose(0, 1)  # (H+1) x B x m x (3m+2n)
         A = self.Fm + self.Gm @ J[..., : 2 * m]  # (H+1) x B x 2m x 2m
         C = self.Gm @ (J[..., 2 * m : 2 * m + 2 * n] @ S_ad[:H1, None])  # (H+1) x B x 2m x D
         own = C.view(H1, B, 2 * m, H1, m).diagonal(dim1=0, dim2=3)  # B x 2m x m x (H+1): block of dec(i) at step i

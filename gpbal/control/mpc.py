@@ -289,6 +289,7 @@ class GPMPC(GaussNewtonCurvature):
         self._gn_terms = (torch.compile(self.gauss_newton_terms, dynamic=False) if settings.compile
                           else self.gauss_newton_terms)
         self._cache: dict = {}  # decision-independent Gauss-Newton pieces, per horizon
+        self._last_jacobian: tuple | None = None  # (z, (mean, Jacobian)) of the last parallel-rollout query
 
     @property
     def n_dec(self) -> int:
@@ -342,7 +343,7 @@ class GPMPC(GaussNewtonCurvature):
             if guess is not None:
                 FT, GT_acc, GT_w = self._joint_step(dec.dtype)
                 ad = self.alpha_d_path(dec.reshape(dec.shape[0], -1), alpha_dk)  # (25b) is linear: exact already
-                path = newton_rollout(self.model.mean_jacobian, torch.cat([guess, ad], dim=-1), dec, FT, GT_acc,
+                path = newton_rollout(self._recorded_jacobian, torch.cat([guess, ad], dim=-1), dec, FT, GT_acc,
                                       dec[..., : self.n] @ GT_w, tol=PARALLEL_ROLLOUT_TOL, max_sweeps=4)
                 if path is not None:
                     return path[..., : 2 * self.m], None, path[..., 2 * self.m :]
@@ -385,6 +386,20 @@ class GPMPC(GaussNewtonCurvature):
         path = torch.stack(xs, 1)
         return path[..., : 2 * m], None, path[..., 2 * m :]
 
+    def _recorded_jacobian(self, z: Tensor) -> tuple[Tensor, Tensor]:
+        """``model.mean_jacobian(z)``, remembered: a parallel rollout's last query is at the path it returns, which
+        is where the linearisation at an accepted trial needs the Jacobians again (:meth:`_mean_jacobian_at`)."""
+        out = self.model.mean_jacobian(z)
+        self._last_jacobian = (z, out)
+        return out
+
+    def _mean_jacobian_at(self, z: Tensor) -> tuple[Tensor, Tensor]:
+        """``model.mean_jacobian(z)`` (``B x T x (3m+2n)``), from the last recorded query if it was at exactly ``z``."""
+        last = self._last_jacobian
+        if last is not None and last[0].shape == z.shape and bool((last[0] == z).all()):
+            return last[1]
+        return self.model.mean_jacobian(z)
+
     def _joint_step(self, dtype: torch.dtype) -> tuple[Tensor, Tensor, Tensor]:
         """``F^T`` (``s x s``), ``G_acc^T`` (``m x s``), ``G_w^T`` (``n x s``) of the joint state ``x = [theta,
         alpha_d]`` (``s = 2m+2n``): ``x(i+1) = x(i) F^T + theta2_dot(i) G_acc^T + w(i) G_w^T``."""
@@ -405,9 +420,9 @@ class GPMPC(GaussNewtonCurvature):
         return self.cost_and_path(flat, theta0, alpha0, alpha_dk, ref)[0]
 
     def cost_and_path(self, flat: Tensor, theta0: Tensor, alpha0: Tensor, alpha_dk: Tensor, ref: Tensor,
-                      guess: Tensor | None = None) -> tuple[Tensor, Tensor]:
-        """:meth:`cost` (``B``) and the predicted mean path it was computed on (``B x (H+2) x 2m``); ``guess``: a
-        prediction of that path (see :meth:`rollout`)."""
+                      guess: Tensor | None = None) -> tuple[Tensor, Tensor, Tensor]:
+        """:meth:`cost` (``B``) and the path it was computed on: mean ``B x (H+2) x 2m`` and balance profile
+        ``B x (H+2) x 2n``; ``guess``: a prediction of the mean path (see :meth:`rollout`)."""
         s, m = self.s, self.m
         B = flat.shape[0]
         dec = flat.reshape(B, -1, m)
@@ -420,14 +435,14 @@ class GPMPC(GaussNewtonCurvature):
             total = total + torch.einsum("ij,bji->b", self.P_terminal[: 2 * m, : 2 * m], sig_end)
         want_var = s.nu > 0 and not self.model.deterministic
         if self.u_bounds is None and not want_var:
-            return total, theta
+            return total, theta, ad
         z = self._plan_inputs(dec, theta[:, :-1], ad[:, :-1], theta0, alpha0, alpha_dk)
         if self.u_bounds is not None:
             u = self._implied_inputs(z, self.model.kappa_mean(z), dec)
             total = total + s.input_weight * excess(u, *self.u_bounds).pow(2).sum((1, 2))
         if want_var:
             total = total + s.nu * self.nu_penalty(z)
-        return total, theta
+        return total, theta, ad
 
     def _mean_path_cost(self, dec: Tensor, theta: Tensor, ad: Tensor, alpha_dk: Tensor, ref: Tensor,
                         R: Tensor | None) -> tuple[Tensor, Tensor]:
@@ -507,12 +522,13 @@ class GPMPC(GaussNewtonCurvature):
         linearised = self.s.solver == "gauss_newton" and self.s.gradient == "linearised"
         parallel = linearised and not self.s.compile and B <= self.s.parallel_rollout_max_batch
         memo = PathMemo(B, keep_sensitivities=parallel) if linearised else None
+        self._last_jacobian = None
 
         def objective(x: Tensor, rows: Tensor) -> Tensor:
             guess = memo.guess(x, rows) if parallel else None
-            total, theta = self._cost(x, theta0[rows], alpha0[rows], alpha_dk[rows], ref[rows], guess=guess)
+            total, theta, ad = self._cost(x, theta0[rows], alpha0[rows], alpha_dk[rows], ref[rows], guess=guess)
             if memo is not None and not torch.is_grad_enabled():
-                memo.store(x, rows, theta)
+                memo.store(x, rows, theta, ad)
             return total
 
         if self.s.solver == "gauss_newton":
@@ -523,8 +539,8 @@ class GPMPC(GaussNewtonCurvature):
                     guess = None
                     if known is None and parallel and path0 is not None:
                         guess = torch.cat([theta0[rows, None], path0[rows, 1:]], dim=1)  # the measured theta(k)
-                    path = self.linearised_path(x, theta0[rows], alpha_dk[rows], theta=known, guess=guess)
-                    memo.store(x, rows, path[0])
+                    path = self.linearised_path(x, theta0[rows], alpha_dk[rows], known=known, guess=guess)
+                    memo.store(x, rows, path[0], path[1])
                     memo.linearised(x, rows, path[0], path[2])
                     return self._gn_terms(x, theta0[rows], alpha0[rows], alpha_dk[rows], ref[rows], path=path)
             res = batched_gauss_newton(
@@ -542,7 +558,7 @@ class GPMPC(GaussNewtonCurvature):
         def predict() -> Tensor:  # mean only: the covariance is not recomputed for the plan
             known = None if memo is None else memo.lookup(res.x, torch.arange(B))
             if known is not None:  # the solver evaluated the returned decisions: their path is known
-                return known
+                return known[0]
             with torch.no_grad():
                 return self.rollout(dec, theta0, alpha_dk, with_cov=False)[0]
 

@@ -83,21 +83,23 @@ class PathMemo:
 
     def __init__(self, B: int, keep_sensitivities: bool) -> None:
         self.B, self.keep_sensitivities = B, keep_sensitivities
-        self.x = self.theta = None
+        self.x = self.theta = self.ad = None
         self.x_lin = self.theta_lin = self.S_lin = None
 
-    def store(self, x: Tensor, rows: Tensor, theta: Tensor) -> None:
-        """Record ``theta`` (``B' x (H+2) x 2m``) as the path of ``x`` (``B' x D``) for problems ``rows``."""
+    def store(self, x: Tensor, rows: Tensor, theta: Tensor, ad: Tensor) -> None:
+        """Record ``theta`` (``B' x (H+2) x 2m``) and ``ad`` (``B' x (H+2) x 2n``) as the path of ``x`` (``B' x D``)
+        for problems ``rows``."""
         if self.x is None:
             self.x = x.new_full((self.B, x.shape[1]), float("nan"))
             self.theta = theta.new_empty(self.B, *theta.shape[1:])
-        self.x[rows], self.theta[rows] = x, theta
+            self.ad = ad.new_empty(self.B, *ad.shape[1:])
+        self.x[rows], self.theta[rows], self.ad[rows] = x, theta, ad
 
-    def lookup(self, x: Tensor, rows: Tensor) -> Tensor | None:
-        """The stored paths of problems ``rows`` if all were last evaluated at exactly ``x``, else ``None``."""
+    def lookup(self, x: Tensor, rows: Tensor) -> tuple[Tensor, Tensor] | None:
+        """The stored paths ``(theta, ad)`` of problems ``rows`` if all were last evaluated at exactly ``x``."""
         if self.x is None or not bool((self.x[rows] == x).all()):
             return None
-        return self.theta[rows]
+        return self.theta[rows], self.ad[rows]
 
     def linearised(self, x: Tensor, rows: Tensor, theta: Tensor, S: Tensor) -> None:
         """Record the linearisation of problems ``rows`` at ``x``: path ``theta``, ``S`` ``(H+2) x B' x 2m x D``."""
