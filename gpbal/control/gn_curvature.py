@@ -66,8 +66,14 @@ class GaussNewtonCurvature:
         """
         B = flat.shape[0]
         dec = flat.reshape(B, -1, self.m)
-        theta, _, ad = self.rollout(dec, theta0, alpha_dk, with_cov=False, guess=guess) if known is None else (
-            known[0], None, known[1])
+        if known is None:
+            # a large batch is the GPs' arithmetic: query mean and Jacobian together, step by step, as the
+            # sensitivities need both; a small one is its number of operations: mean path first (in parallel from
+            # a guess), then all Jacobians in one batch
+            fused = guess is None and B > self.s.parallel_rollout_max_batch
+            theta, _, ad = self.rollout(dec, theta0, alpha_dk, with_cov=False, guess=guess, jacobian=fused)
+        else:
+            theta, ad = known
         return theta, ad, self._state_sensitivities(dec, theta, ad, self._alpha_d_sensitivity(dec.shape[1]))
 
     def gauss_newton_terms(self, flat: Tensor, theta0: Tensor, alpha0: Tensor, alpha_dk: Tensor, ref: Tensor,

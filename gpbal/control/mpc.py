@@ -329,12 +329,13 @@ class GPMPC(GaussNewtonCurvature):
 
     # ------------------------------------------------------------------------------------------- cost
     def rollout(self, dec: Tensor, theta0: Tensor, alpha_dk: Tensor, with_cov: bool,
-                guess: Tensor | None = None) -> tuple[Tensor, ...]:
+                guess: Tensor | None = None, jacobian: bool = False) -> tuple[Tensor, ...]:
         """Predict (25b), (27) under decisions ``dec`` (``B x (H+1) x m``).
 
         ``guess``: ``B x (H+2) x 2m`` prediction of the mean path (without ``with_cov``): the path is then solved
         for across the horizon at once (:func:`~gpbal.control.parallel_rollout.newton_rollout`), step by step
-        only if that does not converge.
+        only if that does not converge. ``jacobian``: a step-by-step mean rollout queries the model's Jacobian
+        with the mean and records them (:meth:`_mean_jacobian_at`), for a linearisation that needs both.
 
         Returns ``theta`` (``B x (H+2) x 2m``), ``sigma`` (``B x (H+2) x 2m x 2m``; ``None`` without ``with_cov``)
         and ``alpha_d`` (``B x (H+2) x 2n``).
@@ -347,7 +348,7 @@ class GPMPC(GaussNewtonCurvature):
                                       dec[..., : self.n] @ GT_w, tol=PARALLEL_ROLLOUT_TOL, max_sweeps=4)
                 if path is not None:
                     return path[..., : 2 * self.m], None, path[..., 2 * self.m :]
-            return self._mean_rollout(dec, theta0, alpha_dk)
+            return self._mean_rollout(dec, theta0, alpha_dk, jacobian)
         m, n = self.m, self.n
         B, H1 = dec.shape[0], dec.shape[1]
         mu, ad = theta0, alpha_dk
@@ -368,7 +369,8 @@ class GPMPC(GaussNewtonCurvature):
             ads.append(ad)
         return torch.stack(mus, 1), torch.stack(sigs, 1), torch.stack(ads, 1)
 
-    def _mean_rollout(self, dec: Tensor, theta0: Tensor, alpha_dk: Tensor) -> tuple[Tensor, None, Tensor]:
+    def _mean_rollout(self, dec: Tensor, theta0: Tensor, alpha_dk: Tensor,
+                      jacobian: bool = False) -> tuple[Tensor, None, Tensor]:
         """:meth:`rollout` of the mean (27a) and the profile (25b) only, as one joint state ``x = [theta, alpha_d]``
         (``B x (2m+2n)``) and ``x(i+1) = x(i) F^T + theta2_dot(i) G_acc^T + w(i) G_w^T``: the solver's trials and
         linearisations run it many times per control step, and at small ``B`` each step costs its number of
@@ -377,12 +379,20 @@ class GPMPC(GaussNewtonCurvature):
         FT, GT_acc, GT_w = self._joint_step(dec.dtype)
         drive = dec[..., :n] @ GT_w  # B x (H+1) x (2m+2n): what w(i) adds to x(i+1), for all steps at once
         x = torch.cat([theta0, alpha_dk], dim=1)
-        xs = [x]
+        xs, zs, accs, jacs = [x], [], [], []
         for i in range(dec.shape[1]):
-            # z(i) = (theta, alpha_d, w, u_f) is x(i) followed by dec(i)
-            acc = self.model.theta_accel_mean(torch.cat([x, dec[:, i]], dim=1))
+            z = torch.cat([x, dec[:, i]], dim=1)  # z(i) = (theta, alpha_d, w, u_f) is x(i) followed by dec(i)
+            if jacobian:
+                acc, J = self.model.mean_jacobian(z)
+                zs.append(z)
+                accs.append(acc)
+                jacs.append(J)
+            else:
+                acc = self.model.theta_accel_mean(z)
             x = torch.addmm(torch.addmm(drive[:, i], x, FT), acc, GT_acc)
             xs.append(x)
+        if jacobian:
+            self._last_jacobian = (torch.stack(zs, 1), (torch.stack(accs, 1), torch.stack(jacs, 1)))
         path = torch.stack(xs, 1)
         return path[..., : 2 * m], None, path[..., 2 * m :]
 

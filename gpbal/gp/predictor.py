@@ -222,15 +222,15 @@ class GPPredictor(nn.Module):
             jac = jac.reshape(*batch, self.num_outputs, self.num_inputs)
         return mean, jac, var
 
-    def _query_constants(self, want_jac: bool, want_var: bool) -> tuple[Tensor, Tensor, Tensor, bool]:
+    def _query_constants(self, want_jac: bool, want_var: bool) -> tuple[Tensor, Tensor, bool]:
         """The query-independent factors of :func:`~gpbal.gp.se_query.se_query_nograd`, built once per kind of
         query (cleared when the variance basis changes)."""
         lowrank = want_var and self.var_basis is not None
         key = (want_jac, lowrank, self.alpha.dtype)  # use_lowrank_variance clears them
         if key not in self._constants:
-            train_t, bias, cols = se_query_constants(self.train_scaled, self.train_sq, self.alpha, self.outputscale,
-                                                     self.var_basis if lowrank else None, want_jac)
-            self._constants[key] = (train_t, bias, cols, lowrank)
+            x_aug, cols = se_query_constants(self.train_scaled, self.train_sq, self.alpha, self.outputscale,
+                                             self.var_basis if lowrank else None, want_jac)
+            self._constants[key] = (x_aug, cols, lowrank)
         return self._constants[key]
 
     def use_lowrank_variance(self, max_rel_error: float = 1e-3, n_check: int = 2000, seed: int = 0) -> dict:

@@ -162,21 +162,17 @@ def se_query(
 
 
 def se_query_constants(train: Tensor, train_sq: Tensor, alpha: Tensor, outputscale: Tensor, basis: Tensor | None,
-                       want_jac: bool) -> tuple[Tensor, Tensor, Tensor]:
-    """``(train_t, bias, cols)``: the training side of the log-kernel product, ``log k = [s, |s|^2] @ train_t + bias``
-    with ``train_t = [X, -1/2]^T`` (``p x (d+1) x N``) and ``bias = log s_f - |X|^2 / 2`` (``p x 1 x N``), and the
-    columns ``[alpha, alpha X, W]`` (``p x N x (1 [+ d] [+ r])``) the kernel block is multiplied with. They depend on
-    the GP only, so a caller that queries many times (the MPC, hundreds of times per control step) builds them
-    once."""
-    half = train.new_full((*train.shape[:-1], 1), -0.5)
-    train_t = torch.cat([train, half], -1).mT.contiguous()
-    bias = (torch.log(outputscale).unsqueeze(-1) - 0.5 * train_sq).unsqueeze(-2).contiguous()
+                       want_jac: bool) -> tuple[Tensor, Tensor]:
+    """``(x_aug, cols)``: the training side of the log-kernel matmul (``p x N x (d+2)``) and the columns
+    ``[alpha, alpha X, W]`` (``p x N x (1 [+ d] [+ r])``) the kernel block is multiplied with. They depend on the
+    GP only, so a caller that queries many times (the MPC, hundreds of times per control step) builds them once."""
+    x_aug = _train_factor(train, train_sq, outputscale)
     cols = [alpha.unsqueeze(-1)]
     if want_jac:
         cols.append(alpha.unsqueeze(-1) * train)
     if basis is not None:
         cols.append(basis)
-    return train_t, bias, torch.cat(cols, -1).contiguous()
+    return x_aug.contiguous(), torch.cat(cols, -1).contiguous()
 
 
 #: largest kernel block (``p x Q x N`` entries) one no-graph query writes at once: 2e6 float64 (16 MB) stays in
@@ -185,8 +181,8 @@ def se_query_constants(train: Tensor, train_sq: Tensor, alpha: Tensor, outputsca
 MAX_BLOCK = 2_000_000
 
 
-def se_query_nograd(s: Tensor, train_t: Tensor, bias: Tensor, cols: Tensor, lowrank: bool, outputscale: Tensor,
-                    chol: Tensor, want_jac: bool, want_var: bool,
+def se_query_nograd(s: Tensor, x_aug: Tensor, cols: Tensor, lowrank: bool, outputscale: Tensor, chol: Tensor,
+                    want_jac: bool, want_var: bool,
                     workspace: dict | None = None) -> tuple[Tensor, Tensor | None, Tensor | None]:
     """:func:`se_query` without an autograd node, on the factors of :func:`se_query_constants` (built with
     ``want_jac`` and with the basis when ``lowrank``): the same formulas, the MPC's cost-only trial evaluations
@@ -197,7 +193,7 @@ def se_query_nograd(s: Tensor, train_t: Tensor, bias: Tensor, cols: Tensor, lowr
     buffer instead of a fresh allocation (a fresh 16 MB block is mapped and zeroed by the OS at every query, which
     made large queries 2-3x slower and their timing erratic). Nothing returned aliases the buffer.
     """
-    p, Q, N = s.shape[0], s.shape[1], train_t.shape[-1]
+    p, Q, N = s.shape[0], s.shape[1], x_aug.shape[1]
     rows = max(1, MAX_BLOCK // (p * N))
     buf = None
     if workspace is not None:
@@ -205,24 +201,22 @@ def se_query_nograd(s: Tensor, train_t: Tensor, bias: Tensor, cols: Tensor, lowr
         buf = workspace.get(s.dtype)
         if buf is None or buf.numel() < size:
             buf = workspace[s.dtype] = torch.empty(max(size, MAX_BLOCK), dtype=s.dtype, device=s.device)
-    args = (train_t, bias, cols, lowrank, outputscale, chol, want_jac, want_var, buf)
     if Q > rows:
-        parts = [_se_query_block(s[:, i : i + rows], *args) for i in range(0, Q, rows)]
+        parts = [_se_query_block(s[:, i : i + rows], x_aug, cols, lowrank, outputscale, chol, want_jac, want_var, buf)
+                 for i in range(0, Q, rows)]
         return tuple(None if part[0] is None else torch.cat(part, 1) for part in zip(*parts, strict=True))
-    return _se_query_block(s, *args)
+    return _se_query_block(s, x_aug, cols, lowrank, outputscale, chol, want_jac, want_var, buf)
 
 
-def _se_query_block(s: Tensor, train_t: Tensor, bias: Tensor, cols: Tensor, lowrank: bool, outputscale: Tensor,
-                    chol: Tensor, want_jac: bool, want_var: bool,
-                    buf: Tensor | None) -> tuple[Tensor, Tensor | None, Tensor | None]:
+def _se_query_block(s: Tensor, x_aug: Tensor, cols: Tensor, lowrank: bool, outputscale: Tensor, chol: Tensor,
+                    want_jac: bool, want_var: bool, buf: Tensor | None) -> tuple[Tensor, Tensor | None, Tensor | None]:
     """One block of :func:`se_query_nograd` (the kernel block written into ``buf`` when given)."""
     d = s.shape[-1]
-    q = torch.cat([s, (s * s).sum(-1, keepdim=True)], -1)  # p x Q x (d+1): [s, |s|^2]
     if buf is None:
-        k = torch.baddbmm(bias, q, train_t)
+        k = torch.bmm(_query_factor(s), x_aug.mT)
     else:
-        k = torch.baddbmm(bias, q, train_t, out=buf[: s.shape[0] * s.shape[1] * train_t.shape[-1]]
-                          .view(s.shape[0], s.shape[1], train_t.shape[-1]))
+        k = torch.bmm(_query_factor(s), x_aug.mT, out=buf[: s.shape[0] * s.shape[1] * x_aug.shape[1]]
+                      .view(s.shape[0], s.shape[1], x_aug.shape[1]))
     k = k.exp_()
     out = torch.bmm(k, cols)
     mu = out[..., 0]
