@@ -1,0 +1,91 @@
+"""The parallel-in-time mean rollout against the step-by-step one, and the solve's path memo."""
+
+from dataclasses import replace
+
+import torch
+
+from gpbal.control.mpc import GPMPC
+from gpbal.control.parallel_rollout import PathMemo, linear_recurrence
+from test_mpc import DT, _bikebot_like_model, settings
+
+
+def test_linear_recurrence_equals_the_loop() -> None:
+    g = torch.Generator().manual_seed(0)
+    for T in (1, 2, 5, 8, 13):
+        A = 0.5 * torch.randn(3, T, 4, 4, generator=g, dtype=torch.float64)
+        r = torch.randn(3, T, 4, generator=g, dtype=torch.float64)
+        d, ref = torch.zeros(3, 4, dtype=torch.float64), []
+        for i in range(T):
+            d = (A[:, i] @ d.unsqueeze(-1)).squeeze(-1) + r[:, i]
+            ref.append(d)
+        torch.testing.assert_close(linear_recurrence(A, r), torch.stack(ref, 1), rtol=1e-12, atol=1e-12)
+
+
+def _mpc(**kw) -> tuple[GPMPC, tuple]:
+    from gpbal.robots.bikebot import Bikebot
+
+    robot = Bikebot()
+    s = settings(horizon=12, q1=(100.0, 100.0, 10.0, 10.0), q3=(100.0, 100.0, 10.0, 10.0), solver="gauss_newton",
+                 gradient="linearised", max_iter=3, trust_radius=1.0, **kw)
+    mpc = GPMPC(_bikebot_like_model(), s, DT, terminal_frame=robot.error_frame, u_low=robot.u_low,
+                u_high=robot.u_high)
+    mpc.set_terminal(torch.tensor([0.0, 0.0, 1.5, 0.0, 0.0, 0.0, 0.0, 0.0]))
+    g = torch.Generator().manual_seed(3)
+    th = torch.cat([0.1 * torch.randn(2, 2, generator=g), 1.5 + 0.1 * torch.randn(2, 2, generator=g)], 1)
+    al = 0.05 * torch.randn(2, 2, generator=g)
+    t = torch.arange(14, dtype=torch.float64) * DT
+    ref = torch.stack([1.5 * t, 0 * t, 1.5 + 0 * t, 0 * t], -1).expand(2, -1, -1).contiguous()
+    dec0 = 0.3 * torch.randn(2, 13, 2, generator=g)
+    return mpc, (th, al, al + 0.01, ref, dec0)
+
+
+def test_newton_rollout_reaches_the_sequential_path_from_a_poor_guess() -> None:
+    """From a guess 0.05 off everywhere (not the linear prediction), Newton's method on the whole horizon lands on
+    the step-by-step rollout to rounding."""
+    mpc, (th, _, ad0, _, dec) = _mpc()
+    with torch.no_grad():
+        theta, _, ad = mpc.rollout(dec, th, ad0, with_cov=False)
+        guess = theta + 0.05
+        guess[:, 0] = th
+        theta_p, _, ad_p = mpc.rollout(dec, th, ad0, with_cov=False, guess=guess)
+    torch.testing.assert_close(theta_p, theta, rtol=1e-9, atol=1e-9)
+    torch.testing.assert_close(ad_p, ad, rtol=1e-12, atol=1e-12)
+
+
+def test_parallel_and_sequential_rollouts_give_the_same_solve() -> None:
+    """The Gauss-Newton solve with its trials rolled out in parallel takes the iterates, costs and evaluation
+    counts of the step-by-step solve; a warm path (path0) changes only where the first Newton iteration starts."""
+    mpc, prob = _mpc(parallel_rollout_max_batch=0)
+    with torch.no_grad():
+        seq = mpc.solve(*prob)
+        mpc.s = replace(mpc.s, parallel_rollout_max_batch=4)
+        par = mpc.solve(*prob)
+        warm = mpc.solve(*prob, path0=seq.theta + 0.01)
+    for plan in (par, warm):
+        torch.testing.assert_close(plan.result.x, seq.result.x, rtol=1e-6, atol=1e-7)
+        torch.testing.assert_close(plan.result.cost, seq.result.cost, rtol=1e-9, atol=1e-9)
+        assert plan.result.evaluations == seq.result.evaluations
+        # the plan's path comes from the solver's memo: it is the rollout of the returned decisions
+        with torch.no_grad():
+            ref = mpc.rollout(torch.cat([plan.w, plan.u_f], -1), prob[0], prob[2], with_cov=False)[0]
+        torch.testing.assert_close(plan.theta, ref, rtol=1e-9, atol=1e-9)
+
+
+def test_path_memo_answers_only_for_the_exact_decisions() -> None:
+    memo = PathMemo(3, keep_sensitivities=True)
+    x = torch.randn(3, 4, dtype=torch.float64)
+    theta, ad = torch.randn(3, 5, 2, dtype=torch.float64), torch.randn(3, 5, 2, dtype=torch.float64)
+    rows = torch.tensor([0, 2])
+    assert memo.lookup(x[rows], rows) is None
+    memo.store(x[rows], rows, theta[rows], ad[rows])
+    got = memo.lookup(x[rows], rows)
+    torch.testing.assert_close(got[0], theta[rows], rtol=0, atol=0)
+    assert memo.lookup(x[rows] + 1e-15, rows) is None  # one ulp off: no answer
+    assert memo.lookup(x[[1]], torch.tensor([1])) is None  # never stored
+    # linear prediction from a linearisation: theta_lin + S (x - x_lin)
+    S = torch.randn(5, 2, 2, 4, dtype=torch.float64)  # (H+2) x B' x 2m x D
+    memo.linearised(x[rows], rows, theta[rows], S)
+    dx = 0.1 * torch.randn(2, 4, dtype=torch.float64)
+    pred = memo.guess(x[rows] + dx, rows)
+    torch.testing.assert_close(pred, theta[rows] + torch.einsum("tbid,bd->bti", S, dx), rtol=1e-12, atol=1e-12)
+    assert memo.guess(x[[1]], torch.tensor([1])) is None
