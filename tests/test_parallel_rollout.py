@@ -3,10 +3,10 @@
 from dataclasses import replace
 
 import torch
+from test_mpc import DT, _bikebot_like_model, settings
 
 from gpbal.control.mpc import GPMPC
 from gpbal.control.parallel_rollout import PathMemo, linear_recurrence
-from test_mpc import DT, _bikebot_like_model, settings
 
 
 def test_linear_recurrence_equals_the_loop() -> None:
