@@ -229,3 +229,17 @@ def test_large_query_batches_go_in_blocks_with_the_same_numbers(monkeypatch) -> 
         blocks = pred.predict_with_jacobian(xq)
     for a, b in zip(whole, blocks, strict=True):
         torch.testing.assert_close(a, b, rtol=1e-13, atol=1e-13)
+
+
+@pytest.mark.parametrize("lowrank", [False, True])
+def test_variance_gradient_is_the_derivative_of_the_variance(lowrank: bool) -> None:
+    """The closed-form d var / dx (the MPC's nu term) equals autograd through the fused query."""
+    pred = make_gp(n=30, d=3, p=2).predictor()
+    if lowrank:
+        pred.use_lowrank_variance(max_rel_error=1e-6)
+    xq = (0.5 + torch.randn(5, 3, dtype=D64)).requires_grad_(True)
+    _, var = pred(xq)
+    rows = [torch.autograd.grad(var[:, j].sum(), xq, retain_graph=True)[0] for j in range(2)]
+    v, g = pred.variance_and_gradient(xq.detach())
+    torch.testing.assert_close(v, var.detach(), rtol=1e-12, atol=1e-14)
+    torch.testing.assert_close(g, torch.stack(rows, 1), rtol=1e-9, atol=1e-12)

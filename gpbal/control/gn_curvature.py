@@ -181,14 +181,15 @@ class GaussNewtonCurvature:
 
         With ``nu_horizon="step"`` the term is gp_alpha's variance at ``z(0) = (theta(k), alpha(k), v(k), u_f(k))``,
         where ``v(k) = w(k) - const``: its derivative in the decisions is its derivative in ``z(0)``'s last ``m``
-        columns, one small autograd pass at ``B`` points.
+        columns (the model's closed-form variance Jacobian; ``||Sigma_alpha||`` is the largest output's).
         """
         m = self.m
-        with torch.enable_grad():
-            tail = z[:, :1, -m:].detach().requires_grad_(True)
-            pen = self.nu_penalty(torch.cat([z[:, :1, :-m], tail], dim=-1))
-            (g,) = torch.autograd.grad(pen.sum(), tail)
-        return pen.detach(), g[:, 0]
+        var, jac = self.model.kappa_variance_jacobian(z[:, 0])  # B x n, B x n x d
+        if self.s.nu_scale == "prior":
+            prior = self.model.kappa_prior_variance()
+            var, jac = var / prior, jac / prior.unsqueeze(-1)
+        pen, j = var.max(dim=-1)
+        return pen, jac[torch.arange(z.shape[0]), j, -m:]
 
     def _input_jacobian(self, dec: Tensor, z: Tensor, S_all: Tensor, S_ad: Tensor) -> tuple[Tensor, Tensor]:
         """``(J_u, u)``: the implied inputs ``u = [u_d, u_f]`` along the plan (``B x (H+1) x m``, see :meth:`cost`)

@@ -59,6 +59,15 @@ class ControlModel(abc.ABC):
     def kappa(self, z: Tensor) -> tuple[Tensor, Tensor]:
         """Mean and variance (each ``... x n``) of ``kappa_alpha`` at ``z``."""
 
+    def kappa_variance_jacobian(self, z: Tensor) -> tuple[Tensor, Tensor]:
+        """Variance ``... x n`` of ``kappa_alpha`` at ``z`` and its Jacobian ``... x n x (3m+2n)`` (the MPC's nu
+        term). Default: autograd through :meth:`kappa`; GP models override it with the closed form."""
+        with torch.enable_grad():
+            zg = z.detach().requires_grad_(True)
+            var = self.kappa(zg)[1]
+            rows = [torch.autograd.grad(var[..., j].sum(), zg, retain_graph=j + 1 < self.n)[0] for j in range(self.n)]
+        return var.detach(), torch.stack(rows, -2)
+
     def decision_box(self) -> tuple[Tensor, Tensor] | None:
         """``(lo, hi)``, each ``m``: the range of the decisions ``[alpha2_dot, u_f]`` the model was learned on, or
         ``None`` when the model is valid everywhere (the oracle)."""
@@ -227,6 +236,15 @@ class GPControlModel(ControlModel):
     def kappa_mean_jacobian(self, z: Tensor, h: float = 1e-5) -> tuple[Tensor, Tensor]:
         mean, _, jac = self._jacobian(self.gp_alpha, self.idx_alpha, z, z.shape[-1], h, want_var=False, theta=False)
         return mean, jac
+
+    def kappa_variance_jacobian(self, z: Tensor) -> tuple[Tensor, Tensor]:
+        zf, t_z = (z, None) if self.frame is None else self.frame.to_frame_jacobian(z)
+        var, g = self.gp_alpha.variance_and_gradient(zf[..., self.idx_alpha])
+        if t_z is None:
+            jac = g.new_zeros(*g.shape[:-1], z.shape[-1])
+            jac[..., self.idx_alpha] = g
+            return var, jac
+        return var, g @ t_z[..., self.idx_alpha, :]
 
     def _theta_world(self, z: Tensor, mean: Tensor, var: Tensor) -> tuple[Tensor, Tensor]:
         if self.frame is None:

@@ -312,6 +312,30 @@ class GPPredictor(nn.Module):
         mean, jac, var = self._query(x, want_jac=True, want_var=True, include_noise=include_noise)
         return mean, var, jac
 
+    def variance_and_gradient(self, x: Tensor) -> tuple[Tensor, Tensor]:
+        """Latent variance (7b) ``... x p`` (raw units, clamped at 0) and its gradient in the query
+        ``... x p x d``, in closed form and without a graph.
+
+        With ``k_j = s_f exp(-|s - X_j|^2 / 2)`` in scaled units, ``var = s_f - k^T c`` where ``c = (K + s^2 I)^-1 k``
+        (or ``W W^T k`` for the low-rank variance), so ``d var / ds = 2 sum_j c_j k_j (s - X_j)``; zero where the
+        variance is clamped.
+        """
+        with torch.no_grad():
+            s, batch = self._scaled(x)
+            k = se_kernel(s, self.train_scaled, self.train_sq, self.outputscale)  # p x Q x N
+            if self.var_basis is not None:
+                u = k @ self.var_basis
+                ck = (u @ self.var_basis.mT) * k
+                latent = self.outputscale.unsqueeze(-1) - u.pow(2).sum(-1)
+            else:
+                ck = torch.cholesky_solve(k.mT, self.chol).mT * k
+                latent = self.outputscale.unsqueeze(-1) - ck.sum(-1)
+            g = 2.0 * (s * ck.sum(-1, keepdim=True) - ck @ self.train_scaled)  # p x Q x d, d latent / ds
+            scale2 = self.y_std.pow(2)
+            g = g * ((latent > 0).to(g.dtype) * scale2.unsqueeze(-1)).unsqueeze(-1) * self.query_scale.unsqueeze(1)
+            var = self._out(latent.clamp_min(0.0), batch) * scale2
+            return var, g.transpose(0, 1).reshape(*batch, self.num_outputs, self.num_inputs)
+
     def mean_and_jacobian(self, x: Tensor) -> tuple[Tensor, Tensor]:
         """Mean ``... x p`` and its Jacobian ``... x p x d`` (raw units), without the variance."""
         mean, jac, _ = self._query(x, want_jac=True, want_var=False)
