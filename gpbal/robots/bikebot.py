@@ -316,6 +316,8 @@ class Bikebot(Robot):
         return super().input_frame(name)
 
 
+#: ``[a, b] @ _QUARTER_TURN = [b, -a]``, and ``(c, s) @ _QUARTER_TURN^T = (-s, c)``
+_QUARTER_TURN = torch.tensor([[0.0, -1.0], [1.0, 0.0]], dtype=torch.float64)
 #: ``(cos psi, sin psi) @ _ROTATION_ENTRIES`` = the entries ``[c, -s, s, c]`` of ``R(psi)``, row by row
 _ROTATION_ENTRIES = torch.tensor([[1.0, 0.0, 0.0, 1.0], [0.0, -1.0, 1.0, 0.0]], dtype=torch.float64)
 
@@ -371,14 +373,15 @@ class HeadingFrame(InputFrame):
     # for the world output a_w = R(psi) a_f, d a_w / d psi = (-a_w1, a_w0). Only the velocity columns move psi.
     def to_frame_jacobian(self, z: Tensor, h: float = 1e-5) -> tuple[Tensor, Tensor]:
         rot, cs, v = self._heading(z)
-        zf = self._to_frame(z, rot)
+        q = z[..., :4].unflatten(-1, (2, 2)) @ rot  # rotated position and velocity, as rows
+        zf = torch.cat([q.flatten(-2), z[..., 4:]], dim=-1)
         d = z.shape[-1]
-        jac = torch.zeros(*z.shape, d, dtype=z.dtype, device=z.device)
+        jac = z.new_zeros(*z.shape, d)
+        jac.diagonal(dim1=-2, dim2=-1)[..., 4:] = 1.0
         jac[..., 0:2, 0:2] = rot.mT  # R(-psi)
         jac[..., 2:4, 2:4] = rot.mT
-        jac[..., 4:, 4:] = torch.eye(d - 4, dtype=z.dtype, device=z.device)
-        turn = torch.stack([zf[..., [1, 3]], -zf[..., [0, 2]]], -1).flatten(-2)  # d zf[0:4] / d psi
-        d_psi = cs.flip(-1) * cs.new_tensor([-1.0, 1.0]) / v  # d psi / d(X_dot, Y_dot) = (-s, c) / v
+        turn = (q @ _QUARTER_TURN.to(q.dtype)).flatten(-2)  # d zf[0:4] / d psi: (q'_1, -q'_0) per vector
+        d_psi = (cs @ _QUARTER_TURN.to(cs.dtype).mT) / v  # d psi / d(X_dot, Y_dot) = (-s, c) / v
         jac[..., 0:4, 2:4] += turn.unsqueeze(-1) * d_psi.unsqueeze(-2)
         return zf, jac
 
@@ -386,7 +389,7 @@ class HeadingFrame(InputFrame):
         rot, cs, v = self._heading(z)
         world = (mean.unsqueeze(-2) @ rot.mT).squeeze(-2)
         turn = torch.stack([-world[..., 1], world[..., 0]], -1)
-        d_psi = cs.flip(-1) * cs.new_tensor([-1.0, 1.0]) / v
+        d_psi = (cs @ _QUARTER_TURN.to(cs.dtype).mT) / v
         w_z = z.new_zeros(*world.shape, z.shape[-1])
         w_z[..., 2:4] = turn.unsqueeze(-1) * d_psi.unsqueeze(-2)
         return world, rot, w_z
