@@ -219,3 +219,17 @@ def test_each_robot_gets_its_measured_solver(robot, solver, gradient, trust_radi
     lbfgs = build(compose("evaluate", overrides=[f"robot={robot}", "controller=gpmpc", "controller/solver=lbfgs"])
                   .controller.mpc, "controller.mpc")
     assert (lbfgs.solver, lbfgs.gradient) == ("lbfgs", "autograd")
+
+
+def test_parallel_rollout_threshold_is_the_library_default_and_settable():
+    """controller=gpmpc builds MPCSettings' own parallel_rollout_max_batch; the command line can switch it off,
+    and a negative value is refused before any work, naming the key."""
+    from gpbal.control.mpc import MPCSettings
+
+    mpc = build(compose("evaluate", overrides=["robot=bikebot", "controller=gpmpc"]).controller.mpc, "controller.mpc")
+    assert mpc.parallel_rollout_max_batch == MPCSettings.parallel_rollout_max_batch
+    off = compose("evaluate", overrides=["controller=gpmpc", "controller.mpc.parallel_rollout_max_batch=0"])
+    assert build(off.controller.mpc, "controller.mpc").parallel_rollout_max_batch == 0
+    bad = compose("evaluate", overrides=["controller=gpmpc", "controller.mpc.parallel_rollout_max_batch=-1"])
+    with pytest.raises(Exception, match="parallel_rollout_max_batch"):
+        build(bad.controller.mpc, "controller.mpc")
