@@ -55,8 +55,7 @@ class LearningController(Controller):
         self.damping = None  # Gauss-Newton damping carried from step to step (settings.warm_damping)
         # the previous plan's mean path, shifted: where a parallel rollout starts (settings.parallel_rollout_max_batch)
         self.path = None
-        self.keep_path = (self.settings.solver == "gauss_newton" and self.settings.gradient == "linearised"
-                          and B <= self.settings.parallel_rollout_max_batch)
+        self.keep_path = self.mpc.rolls_out_in_parallel(B)
         self.offsets = torch.arange(H + 2, dtype=y0.dtype) * dt
 
     def step(self, t: float, y: Tensor) -> ControlOutput:

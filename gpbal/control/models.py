@@ -19,6 +19,16 @@ from torch import Tensor
 from gpbal.robots.base import DynamicsModel, InputFrame, Robot, central_difference, perturbed
 
 
+def _z_jacobian(jac_f: Tensor, idx: Tensor, t_z: Tensor | None, d: int) -> Tensor:
+    """``... x p x d``: a GP's Jacobian ``jac_f`` in its inputs ``zf[..., idx]`` (``... x p x len(idx)``) as a
+    Jacobian in ``z``, through the frame's ``t_z = d zf / d z`` (``... x d x d``; ``None``: no frame)."""
+    if t_z is None:
+        jac = jac_f.new_zeros(*jac_f.shape[:-1], d)
+        jac[..., idx] = jac_f
+        return jac
+    return jac_f @ t_z[..., idx, :]
+
+
 class ControlModel(abc.ABC):
     """``gp_theta`` (theta2_dot) and ``gp_alpha`` (kappa_alpha) on full inputs ``z``."""
 
@@ -240,11 +250,7 @@ class GPControlModel(ControlModel):
     def kappa_variance_jacobian(self, z: Tensor) -> tuple[Tensor, Tensor]:
         zf, t_z = (z, None) if self.frame is None else self.frame.to_frame_jacobian(z)
         var, g = self.gp_alpha.variance_and_gradient(zf[..., self.idx_alpha])
-        if t_z is None:
-            jac = g.new_zeros(*g.shape[:-1], z.shape[-1])
-            jac[..., self.idx_alpha] = g
-            return var, jac
-        return var, g @ t_z[..., self.idx_alpha, :]
+        return var, _z_jacobian(g, self.idx_alpha, t_z, z.shape[-1])
 
     def _theta_world(self, z: Tensor, mean: Tensor, var: Tensor) -> tuple[Tensor, Tensor]:
         if self.frame is None:
@@ -265,11 +271,7 @@ class GPControlModel(ControlModel):
             mean_f, var_f, jac_f = gp.predict_with_jacobian(zf[..., idx])
         else:
             (mean_f, jac_f), var_f = gp.mean_and_jacobian(zf[..., idx]), None
-        if t_z is None:
-            jac = jac_f.new_zeros(*jac_f.shape[:-1], z.shape[-1])
-            jac[..., idx] = jac_f
-        else:
-            jac = jac_f @ t_z[..., idx, :]  # ... x p x d: d mu_f(T(z)) / d z
+        jac = _z_jacobian(jac_f, idx, t_z, z.shape[-1])  # ... x p x d: d mu_f(T(z)) / d z
         mean, cov = mean_f, None
         if theta and self.frame is not None:
             mean, w_m, w_z = self.frame.theta_from_frame_jacobian(z, mean_f, h)

@@ -291,6 +291,13 @@ class GPMPC(GaussNewtonCurvature):
         self._cache: dict = {}  # decision-independent Gauss-Newton pieces, per horizon
         self._last_jacobian: tuple | None = None  # (z, (mean, Jacobian)) of the last parallel-rollout query
 
+    def rolls_out_in_parallel(self, B: int) -> bool:
+        """Whether a solve of ``B`` problems rolls its mean paths out in parallel in time
+        (``settings.parallel_rollout_max_batch``; linearised Gauss-Newton, not compiled)."""
+        s = self.s
+        return (s.solver == "gauss_newton" and s.gradient == "linearised" and not s.compile
+                and B <= s.parallel_rollout_max_batch)
+
     @property
     def n_dec(self) -> int:
         """Decision variables per step: ``w`` (n) then ``u_f`` (m - n)."""
@@ -530,7 +537,7 @@ class GPMPC(GaussNewtonCurvature):
             raise RuntimeError("GPMPC.set_terminal must be called before solve")
         B = theta0.shape[0]
         linearised = self.s.solver == "gauss_newton" and self.s.gradient == "linearised"
-        parallel = linearised and not self.s.compile and B <= self.s.parallel_rollout_max_batch
+        parallel = self.rolls_out_in_parallel(B)
         memo = PathMemo(B, keep_sensitivities=parallel) if linearised else None
         self._last_jacobian = None
 
@@ -550,7 +557,8 @@ class GPMPC(GaussNewtonCurvature):
                     if known is None and parallel and path0 is not None:
                         guess = torch.cat([theta0[rows, None], path0[rows, 1:]], dim=1)  # the measured theta(k)
                     path = self.linearised_path(x, theta0[rows], alpha_dk[rows], known=known, guess=guess)
-                    memo.store(x, rows, path[0], path[1])
+                    if known is None:
+                        memo.store(x, rows, path[0], path[1])
                     memo.linearised(x, rows, path[0], path[2])
                     return self._gn_terms(x, theta0[rows], alpha0[rows], alpha_dk[rows], ref[rows], path=path)
             res = batched_gauss_newton(

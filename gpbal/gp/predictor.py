@@ -333,7 +333,7 @@ class GPPredictor(nn.Module):
             g = 2.0 * (s * ck.sum(-1, keepdim=True) - ck @ self.train_scaled)  # p x Q x d, d latent / ds
             scale2 = self.y_std.pow(2)
             g = g * ((latent > 0).to(g.dtype) * scale2.unsqueeze(-1)).unsqueeze(-1) * self.query_scale.unsqueeze(1)
-            var = self._out(latent.clamp_min(0.0), batch) * scale2
+            var = self._out(self._latent_to_var(latent, include_noise=False), batch) * scale2
             return var, g.transpose(0, 1).reshape(*batch, self.num_outputs, self.num_inputs)
 
     def mean_and_jacobian(self, x: Tensor) -> tuple[Tensor, Tensor]:

@@ -348,6 +348,11 @@ class HeadingFrame(InputFrame):
         return (cs @ _ROTATION_ENTRIES.to(cs.dtype)).unflatten(-1, (2, 2)), cs, v
 
     @staticmethod
+    def _d_psi(cs: Tensor, v: Tensor) -> Tensor:
+        """``d psi / d(X_dot, Y_dot) = (-s, c) / v`` (``... x 2``) from the unit heading ``cs`` and speed ``v``."""
+        return (cs @ _QUARTER_TURN.to(cs.dtype).mT) / v
+
+    @staticmethod
     def _to_frame(z: Tensor, rot: Tensor) -> Tensor:
         return torch.cat([(z[..., :4].unflatten(-1, (2, 2)) @ rot).flatten(-2), z[..., 4:]], dim=-1)
 
@@ -381,15 +386,13 @@ class HeadingFrame(InputFrame):
         jac[..., 0:2, 0:2] = rot.mT  # R(-psi)
         jac[..., 2:4, 2:4] = rot.mT
         turn = (q @ _QUARTER_TURN.to(q.dtype)).flatten(-2)  # d zf[0:4] / d psi: (q'_1, -q'_0) per vector
-        d_psi = (cs @ _QUARTER_TURN.to(cs.dtype).mT) / v  # d psi / d(X_dot, Y_dot) = (-s, c) / v
-        jac[..., 0:4, 2:4] += turn.unsqueeze(-1) * d_psi.unsqueeze(-2)
+        jac[..., 0:4, 2:4] += turn.unsqueeze(-1) * self._d_psi(cs, v).unsqueeze(-2)
         return zf, jac
 
     def theta_from_frame_jacobian(self, z: Tensor, mean: Tensor, h: float = 1e-5) -> tuple[Tensor, Tensor, Tensor]:
         rot, cs, v = self._heading(z)
         world = (mean.unsqueeze(-2) @ rot.mT).squeeze(-2)
         turn = torch.stack([-world[..., 1], world[..., 0]], -1)
-        d_psi = (cs @ _QUARTER_TURN.to(cs.dtype).mT) / v
         w_z = z.new_zeros(*world.shape, z.shape[-1])
-        w_z[..., 2:4] = turn.unsqueeze(-1) * d_psi.unsqueeze(-2)
+        w_z[..., 2:4] = turn.unsqueeze(-1) * self._d_psi(cs, v).unsqueeze(-2)
         return world, rot, w_z
