@@ -101,11 +101,11 @@ def test_sim_eval_and_variance_defaults_match_the_functions():
     root = EvaluateConfig().seed  # eval.seeds null: one initial-condition draw, the root seed's
     assert (ev.n_runs, list(ev.seeds or [root])) == (defaults_of(initial_states)["n_runs"],
                                                      list(defaults_of(initial_states)["seeds"]))
+    keys = ("variance", "variance_tol", "mean", "mean_tol")
     for fn in (GPControlModel.from_checkpoint, GPControlModel.from_gps):
-        assert (learning.variance, learning.variance_tol) == (defaults_of(fn)["variance"],
-                                                              defaults_of(fn)["variance_tol"])
+        assert tuple(getattr(learning, k) for k in keys) == tuple(defaults_of(fn)[k] for k in keys)
     cfg = compose("evaluate", overrides=["controller=gpmpc"])
-    assert (cfg.controller.variance, cfg.controller.variance_tol) == (learning.variance, learning.variance_tol)
+    assert tuple(cfg.controller[k] for k in keys) == tuple(getattr(learning, k) for k in keys)
 
 
 @pytest.mark.xfail(strict=True, reason="conf/controller/gpmpc.yaml still sets solver values (max_iter) that "

@@ -139,13 +139,20 @@ class LearningConfig:
     #: rank chosen so the relative error stays below variance_tol on the data region)
     variance: str = "lowrank"
     variance_tol: float = 1e-3
+    #: GP mean (and its Jacobian) on the control path: exact (all N training inputs per query) or reduced (r of
+    #: them, Nystrom projection of the exact mean, r chosen so the error stays below mean_tol output standard
+    #: deviations on the data region; bikebot r = 16 / 128, Furuta 128 / 256 of 800, docs/design.md)
+    mean: str = "reduced"
+    mean_tol: float = 1e-5
 
     def __post_init__(self) -> None:
         if self.model not in ("gp", "oracle"):
             raise ValueError(f"controller.model={self.model!r} unknown; choose 'gp' or 'oracle'")
         if self.variance not in ("exact", "lowrank"):
             raise ValueError(f"controller.variance={self.variance!r} unknown; choose 'exact' or 'lowrank'")
-        _positive("controller", variance_tol=self.variance_tol)
+        if self.mean not in ("exact", "reduced"):
+            raise ValueError(f"controller.mean={self.mean!r} unknown; choose 'exact' or 'reduced'")
+        _positive("controller", variance_tol=self.variance_tol, mean_tol=self.mean_tol)
 
 
 @dataclass

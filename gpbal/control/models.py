@@ -155,7 +155,7 @@ class GPControlModel(ControlModel):
 
     @classmethod
     def from_gps(cls, gps: dict, robot: Robot, frame: str | None = None, variance: str = "lowrank",
-                 variance_tol: float = 1e-3) -> GPControlModel:
+                 variance_tol: float = 1e-3, mean: str = "reduced", mean_tol: float = 1e-5) -> GPControlModel:
         """The control model of a trained ``{"gp_alpha", "gp_theta"}`` pair for ``robot``.
 
         Args:
@@ -166,9 +166,15 @@ class GPControlModel(ControlModel):
             variance: ``"lowrank"`` (top eigenpairs of K, rank chosen for ``variance_tol`` relative error on
                 the data region; measured as accurate in closed loop and 2.6x faster) or ``"exact"``.
             variance_tol: relative error the low-rank variance must stay below.
+            mean: ``"reduced"`` (the mean and its Jacobian from the fewest training inputs that keep it within
+                ``mean_tol`` of the exact mean, :meth:`~gpbal.gp.predictor.GPPredictor.use_reduced_mean`) or
+                ``"exact"``.
+            mean_tol: largest error of the reduced mean on the data region, in output standard deviations.
         """
         if variance not in ("exact", "lowrank"):
             raise ValueError(f"variance={variance!r} unknown; choose 'exact' or 'lowrank'")
+        if mean not in ("exact", "reduced"):
+            raise ValueError(f"mean={mean!r} unknown; choose 'exact' or 'reduced'")
         missing = [k for k in ("gp_alpha", "gp_theta") if k not in gps]
         if missing:
             raise ValueError(f"gps lacks {missing} (has {sorted(gps)})")
@@ -178,26 +184,34 @@ class GPControlModel(ControlModel):
                     frame=robot.input_frame(frame))
         model.trained = dict(gps)
         model.source = {"frame": frame, "n_train": int(gps["gp_alpha"].train_x.shape[0]), "variance": variance,
+                        "mean": mean,
                         # which inputs each kernel uses and its hyper-parameters: the mode a fit landed in
                         "gp_modes": {k: gp.input_modes() for k, gp in gps.items()},
                         "gp_hypers": {k: gp.kernel_params() for k, gp in gps.items()}}
         if variance == "lowrank":
             model.source["lowrank"] = {k: gps[k].predictor().use_lowrank_variance(variance_tol) for k in gps}
+        if mean == "reduced":
+            model.source["reduced_mean"] = {k: gps[k].predictor().use_reduced_mean(mean_tol) for k in gps}
+        else:  # the predictors are the TrainedGPs' own: undo a reduction an earlier model made
+            for gp in gps.values():
+                gp.predictor().use_exact_mean()
         return model
 
     @classmethod
-    def from_checkpoint(cls, path: str, robot: Robot, variance: str = "lowrank",
-                        variance_tol: float = 1e-3) -> GPControlModel:
+    def from_checkpoint(cls, path: str, robot: Robot, variance: str = "lowrank", variance_tol: float = 1e-3,
+                        mean: str = "reduced", mean_tol: float = 1e-5) -> GPControlModel:
         """The control model of a checkpoint written by ``gpbal-train`` (or ``train.py``) for ``robot``.
 
-        The file is read once; the GPs' frame comes from the checkpoint's config. ``variance`` and
-        ``variance_tol`` as :meth:`from_gps`. ``model.source`` records the checkpoint and its data hash.
+        The file is read once; the GPs' frame comes from the checkpoint's config. ``variance``,
+        ``variance_tol``, ``mean`` and ``mean_tol`` as :meth:`from_gps`. ``model.source`` records the checkpoint
+        and its data hash.
         """
         from gpbal.gp.checkpoint import read_checkpoint
 
         ckpt = read_checkpoint(path, robot=robot.name)
         frame = (ckpt.config.get("gp") or {}).get("frame") or "none"
-        model = cls.from_gps(ckpt.gps, robot, frame=frame, variance=variance, variance_tol=variance_tol)
+        model = cls.from_gps(ckpt.gps, robot, frame=frame, variance=variance, variance_tol=variance_tol, mean=mean,
+                             mean_tol=mean_tol)
         model.source = {"checkpoint": ckpt.path, "data_hash": ckpt.data_hash, **model.source}
         return model
 

@@ -18,6 +18,7 @@ from __future__ import annotations
 import torch
 from torch import Tensor, nn
 
+from gpbal.gp.reduced_mean import reduced_mean
 from gpbal.gp.se_query import se_kernel, se_query, se_query_constants, se_query_nograd, se_reduced
 
 __all__ = ["GPPredictor", "cholesky_with_jitter"]
@@ -102,6 +103,10 @@ class GPPredictor(nn.Module):
         self.register_buffer("alpha", alpha.contiguous())  # p x N
         self.register_buffer("chol", chol.contiguous())  # p x N x N
         self.register_buffer("var_basis", None)  # p x N x r when the low-rank variance is on
+        # p x r x d, p x r, p x r when the reduced mean is on (use_reduced_mean): the mean's centres and weights
+        self.register_buffer("mean_centres", None)
+        self.register_buffer("mean_centres_sq", None)
+        self.register_buffer("mean_weights", None)
         self.register_buffer("outputscale", outputscale.reshape(p))
         self.register_buffer("noise", noise.reshape(p))
         self.register_buffer("lengthscale", lengthscale)  # standardised units
@@ -205,14 +210,14 @@ class GPPredictor(nn.Module):
     def _query(self, x: Tensor, want_jac: bool, want_var: bool,
                include_noise: bool = False) -> tuple[Tensor, Tensor | None, Tensor | None]:
         """Raw-unit mean ``... x p``, Jacobian ``... x p x d`` and variance ``... x p`` (None when not wanted)
-        through the fused query of :mod:`gpbal.gp.se_query` (hand-derived backward)."""
+        through the fused query of :mod:`gpbal.gp.se_query` (hand-derived backward); with the reduced mean on, the
+        mean and Jacobian come from its centres and the variance (if wanted) from a second, full query."""
         s, batch = self._scaled(x)
-        if torch.is_grad_enabled() and s.requires_grad:
-            mu, jac, latent = se_query(s, self.train_scaled, self.train_sq, self.alpha, self.outputscale, self.chol,
-                                        self.var_basis, want_jac, want_var)
-        else:  # nothing to differentiate: the same formulas on cached factors, no autograd node (a third of the ops)
-            mu, jac, latent = se_query_nograd(s, *self._query_constants(want_jac, want_var), self.outputscale,
-                                              self.chol, want_jac, want_var, workspace=self._workspace)
+        grad = torch.is_grad_enabled() and s.requires_grad
+        reduced = self.mean_weights is not None
+        mu, jac, latent = self._fused(s, want_jac, want_var and not reduced, grad, reduced)
+        if want_var and reduced:
+            latent = self._fused(s, False, True, grad, False)[2]
         mean = torch.addcmul(self.y_mean, self._out(mu, batch), self.y_std)
         var = None
         if want_var:
@@ -222,16 +227,66 @@ class GPPredictor(nn.Module):
             jac = jac.reshape(*batch, self.num_outputs, self.num_inputs)
         return mean, jac, var
 
-    def _query_constants(self, want_jac: bool, want_var: bool) -> tuple[Tensor, Tensor, bool]:
+    def _fused(self, s: Tensor, want_jac: bool, want_var: bool, grad: bool,
+               reduced: bool) -> tuple[Tensor, Tensor | None, Tensor | None]:
+        """Standardised ``mu``, ``dmu/ds``, latent variance of scaled queries ``s`` (``p x Q x d``) on the training
+        inputs, or on the reduced mean's centres (``reduced``, no variance)."""
+        if grad:
+            if reduced:
+                return se_query(s, self.mean_centres, self.mean_centres_sq, self.mean_weights, self.outputscale,
+                                self.chol, None, want_jac, False)
+            return se_query(s, self.train_scaled, self.train_sq, self.alpha, self.outputscale, self.chol,
+                            self.var_basis, want_jac, want_var)
+        # nothing to differentiate: the same formulas on cached factors, no autograd node (a third of the ops)
+        return se_query_nograd(s, *self._query_constants(want_jac, want_var, reduced), self.outputscale, self.chol,
+                               want_jac, want_var, workspace=self._workspace)
+
+    def _query_constants(self, want_jac: bool, want_var: bool, reduced: bool = False) -> tuple[Tensor, Tensor, bool]:
         """The query-independent factors of :func:`~gpbal.gp.se_query.se_query_nograd`, built once per kind of
-        query (cleared when the variance basis changes)."""
-        lowrank = want_var and self.var_basis is not None
-        key = (want_jac, lowrank, self.alpha.dtype)  # use_lowrank_variance clears them
+        query (cleared when the variance basis or the reduced mean changes)."""
+        lowrank = want_var and self.var_basis is not None and not reduced
+        key = (want_jac, lowrank, reduced, self.alpha.dtype)
         if key not in self._constants:
-            x_aug, cols = se_query_constants(self.train_scaled, self.train_sq, self.alpha, self.outputscale,
-                                             self.var_basis if lowrank else None, want_jac)
+            if reduced:
+                x_aug, cols = se_query_constants(self.mean_centres, self.mean_centres_sq, self.mean_weights,
+                                                 self.outputscale, None, want_jac)
+            else:
+                x_aug, cols = se_query_constants(self.train_scaled, self.train_sq, self.alpha, self.outputscale,
+                                                 self.var_basis if lowrank else None, want_jac)
             self._constants[key] = (x_aug, cols, lowrank)
         return self._constants[key]
+
+    def use_reduced_mean(self, max_error: float = 1e-5, n_check: int = 2000, seed: int = 0) -> dict:
+        """Serve the mean and its Jacobian from ``r`` of the ``N`` training inputs (:mod:`gpbal.gp.reduced_mean`):
+        ``mu(x) ~= k(x, Z) K_ZZ^-1 K_ZX alpha``, ``r`` the smallest power-of-two multiple of 8 whose largest error
+        against the exact mean is below ``max_error`` (standardised output units) on the training inputs and
+        ``n_check`` points uniform in their bounding box. The variance is untouched. A GP that needs ``r = N``
+        keeps the exact mean.
+
+        Returns ``{"rank", "max_error", "max_jacobian_error"}`` as measured (rank N: exact).
+        """
+        with torch.no_grad():
+            self.use_exact_mean()
+            s, _ = self._scaled(self._check_points(n_check, seed))
+            red = reduced_mean(self.train_kernel(), self.train_scaled, self.alpha, self.outputscale, self.lengthscale, s,
+                               max_error)
+            if red is None:
+                return {"rank": int(self.alpha.shape[-1]), "max_error": 0.0, "max_jacobian_error": 0.0}
+            self.mean_centres, self.mean_centres_sq, self.mean_weights = red.centres, red.centres_sq, red.weights
+        return {"rank": red.rank, "max_error": red.max_error, "max_jacobian_error": red.max_jacobian_error}
+
+    def use_exact_mean(self) -> None:
+        """Serve the mean from all training inputs again (undo :meth:`use_reduced_mean`)."""
+        self.mean_centres = self.mean_centres_sq = self.mean_weights = None
+        self._constants.clear()
+
+    def _check_points(self, n_check: int, seed: int) -> Tensor:
+        """``(N + n_check) x d`` raw points: the training inputs and ``n_check`` uniform in their bounding box."""
+        x_train = self.train_inputs_raw()
+        g = torch.Generator().manual_seed(seed)
+        lo, hi = x_train.min(0).values, x_train.max(0).values
+        return torch.cat([x_train, lo + (hi - lo) * torch.rand(n_check, x_train.shape[1], generator=g,
+                                                              dtype=x_train.dtype)])
 
     def use_lowrank_variance(self, max_rel_error: float = 1e-3, n_check: int = 2000, seed: int = 0) -> dict:
         """Switch the variance to a low-rank form, ``var(x) = k** - ||W^T k_x||^2``.
@@ -251,12 +306,7 @@ class GPPredictor(nn.Module):
             K = self.train_kernel()
             lam, U = torch.linalg.eigh(K)  # ascending
             lam, U = lam.flip(-1), U.flip(-1)
-            x_train = self.train_inputs_raw()
-            g = torch.Generator().manual_seed(seed)
-            lo, hi = x_train.min(0).values, x_train.max(0).values
-            pts = torch.cat([x_train, lo + (hi - lo) * torch.rand(n_check, x_train.shape[1], generator=g,
-                                                                  dtype=x_train.dtype)])
-            _, k, _ = self._kernel(pts)
+            _, k, _ = self._kernel(self._check_points(n_check, seed))
             exact = self._variance(k, include_noise=False)
             N, rank, err = lam.shape[-1], 8, float("inf")
             while True:

@@ -94,10 +94,10 @@ def reference_config(cfg: DictConfig) -> DictConfig:
     return ref
 
 
-def load_control_model(path: str, robot: Robot, variance: str = "lowrank",
-                       variance_tol: float = 1e-3) -> tuple[ControlModel, dict]:
+def load_control_model(path: str, robot: Robot, variance: str = "lowrank", variance_tol: float = 1e-3,
+                       mean: str = "reduced", mean_tol: float = 1e-5) -> tuple[ControlModel, dict]:
     """``(model, model.source)`` of :meth:`GPControlModel.from_checkpoint` (the benchmarks' entry point)."""
-    model = GPControlModel.from_checkpoint(path, robot, variance, variance_tol)
+    model = GPControlModel.from_checkpoint(path, robot, variance, variance_tol, mean, mean_tol)
     return model, dict(model.source)
 
 
@@ -123,10 +123,13 @@ def build_controller(cfg: DictConfig, robot: Robot) -> tuple[Controller, dict]:
         model, info = OracleControlModel(robot.plant), {"model": "oracle (plant's analytic model)"}
     else:
         model = GPControlModel.from_checkpoint(resolve_checkpoint(cfg, robot), robot, cfg.controller.variance,
-                                               cfg.controller.variance_tol)
+                                               cfg.controller.variance_tol, cfg.controller.mean,
+                                               cfg.controller.mean_tol)
         info = dict(model.source)
         if "lowrank" in info:
             log.info("low-rank GP variance: %s", info["lowrank"])
+        if "reduced_mean" in info:
+            log.info("reduced GP mean: %s", info["reduced_mean"])
     robust = None
     if cfg.controller.robust.enabled:
         from gpbal.theory.robust import robust_term_for
