@@ -47,6 +47,7 @@ from vector_env import cpu_model  # noqa: E402
 from gpbal.control.learning import LearningController  # noqa: E402
 from gpbal.control.mpc import MPCSettings  # noqa: E402
 from gpbal.robots.furuta import Furuta  # noqa: E402
+from gpbal.runtime import retain_freed_memory  # noqa: E402
 from gpbal.sim.engine import simulate  # noqa: E402
 from gpbal.sim.initial import initial_states  # noqa: E402
 from gpbal.trajectories import CompositeSine  # noqa: E402
@@ -185,12 +186,16 @@ def main() -> None:
     parser.add_argument("--checkpoint", type=Path, default=None,
                         help="a Furuta gp.ckpt (train.py / evaluate.py's cache): benchmark the GPs evaluate.py runs, "
                              "with their fitted hyper-parameters, instead of the fixed-hyper-parameter pool GPs")
+    parser.add_argument("--no-retain-memory", action="store_true",
+                        help="leave glibc's allocator as it is (evaluate.py: eval.retain_memory=false)")
     parser.add_argument("--out", type=Path, default=None, help="also write the JSON here")
     args = parser.parse_args(argv)
     torch.set_default_dtype(torch.float64)
     torch.set_num_threads(args.threads)
+    retained = False if args.no_retain_memory else retain_freed_memory()
     out = {"benchmark": "control_latency", "cpu_model": cpu_model(), "cpu_count": os.cpu_count(),
-           "torch_threads": torch.get_num_threads(), "torch": torch.__version__, "n_train": args.n_train,
+           "torch_threads": torch.get_num_threads(), "retain_memory": retained, "torch": torch.__version__,
+           "n_train": args.n_train,
            "load_average_start": load_average(), **git_state(), "results": []}
     if overrides is not None:
         run_composed(args, overrides, out)

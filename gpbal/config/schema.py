@@ -195,6 +195,9 @@ class EvalSettings:
     #: torch intra-op threads for the closed loop; 1 by default: the closed loop's ops are small, and on 2 busy
     #: cores they ran 10-25x slower with 2 threads
     threads: int = 1
+    #: keep freed memory in the process heap (glibc; gpbal.runtime): large batches stop paying page faults for
+    #: every fresh tensor (bikebot B = 1024: 359 -> 555 robot-steps/s); the resident size stays at its peak
+    retain_memory: bool = True
     #: a finished point (its results.json exists in the run directory) is not run again: re-running a sweep
     #: with the same hydra.sweep.dir resumes it
     skip_existing: bool = True

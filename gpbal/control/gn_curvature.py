@@ -23,6 +23,21 @@ def signed_excess(u: Tensor, lo: Tensor, hi: Tensor) -> Tensor:
     return (u - hi).clamp_min(0.0) - (lo - u).clamp_min(0.0)
 
 
+def small_matmul(a: Tensor, b: Tensor) -> Tensor:
+    """``a @ b`` for ``... x p x k`` by ``... x k x D`` (batch dimensions broadcast) with a small inner ``k``.
+
+    A small product is one matmul (one operation is what it costs); a large one is ``k`` broadcast multiply-adds:
+    a batched GEMM of 28,672 ``1 x 4`` by ``4 x 56`` matrices (the bikebot's horizon at B = 1024) took 2x as long,
+    and a broadcast operand of a matmul is materialised first.
+    """
+    if a.shape[:-2].numel() * a.shape[-2] * b.shape[-1] < 2**16 and b.shape[:-2].numel() * b.shape[-1] < 2**16:
+        return a @ b
+    out = a[..., 0, None] * b[..., None, 0, :]
+    for c in range(1, a.shape[-1]):
+        out.addcmul_(a[..., c, None], b[..., None, c, :])
+    return out
+
+
 class GaussNewtonCurvature:
     """``gauss_newton_matrix`` and its decision-independent pieces (cached per horizon in ``self._cache``)."""
 
@@ -104,55 +119,71 @@ class GaussNewtonCurvature:
         H1, D = dec.shape[1], flat.shape[1]
         S_ad = self._alpha_d_sensitivity(H1)
         theta, ad_all, S_all = self.linearised_path(flat, theta0, alpha_dk) if path is None else path
-        S_stage = S_all[1:-1].transpose(0, 1)  # B x H x 2m x D (states 1..H; state 0 is fixed)
-        J_stage = (S_stage * torch.sqrt(torch.diagonal(self.Q1))[:, None]).reshape(B, -1, D)
+        # Q1 is diagonal: J = sqrt(Q1) S serves the matrix (J^T J) and the stage gradient (J^T sqrt(Q1) e) alike
+        sqrt_q = torch.sqrt(torch.diagonal(self.Q1))
+        J_stage = (S_all[1:-1].transpose(0, 1) * sqrt_q[:, None]).reshape(B, -1, D)  # B x (H 2m) x D, states 1..H
         Hm = torch.einsum("bkd,bke->bde", J_stage, J_stage)  # 1.6x faster than J^T @ J at B = 1024
         S_end = S_all[-1]
         R = self.terminal_frame(ref[:, -1]) if self.terminal_frame is not None else None
         if R is not None:
             S_end = R @ S_end
         S_z = torch.cat([S_end, S_ad[-1].expand(B, -1, -1)], dim=1)
-        Hm = Hm + S_z.mT @ self.P_terminal @ S_z + self._constant_curvature(H1)
+        # the B x D x D matrix is accumulated in place: at B = 1024 each fresh one is a 25 MB pass
+        Hm.baddbmm_(S_z.mT @ self.P_terminal, S_z).add_(self._constant_curvature(H1))
         # Active soft bounds on |alpha_d1| (states 0..H+1 of the plan; state 0 has no sensitivity).
         ad1 = ad_all[..., :n]
         ad_excess = (ad1.abs() - s.alpha_d_max).clamp_min(0.0)
         S1 = S_ad[:, :n]  # (H+2) x n x D
-        Hm = Hm + s.alpha_d_weight * torch.einsum("bti,tid,tie->bde", (ad_excess > 0).to(flat.dtype), S1, S1)
+        ad_active = ad_excess > 0
+        if bool(ad_active.any()):
+            Hm.add_((ad_active.to(flat.dtype).reshape(B, -1) @ self._bound_outer(H1)).view(B, D, D),
+                    alpha=s.alpha_d_weight)
         if self.dec_bounds is not None:
             dec_res = signed_excess(dec, *self.dec_bounds)
-            Hm = Hm + s.input_weight * torch.diag_embed((dec_res != 0).to(flat.dtype).reshape(B, D))
+            Hm.diagonal(dim1=-2, dim2=-1).add_((dec_res != 0).to(flat.dtype).reshape(B, D), alpha=s.input_weight)
         want_nu = with_gradient and s.nu > 0 and not self.model.deterministic
         z = None
         if self.u_bounds is not None or want_nu:
             z = self._plan_inputs(dec, theta[:, :-1], ad_all[:, :-1], theta0, alpha0, alpha_dk)
-        J_u = u_res = None
+        u_terms = None
         if self.u_bounds is not None:
-            J_u, u = self._input_jacobian(dec, z, S_all, S_ad)  # B x H1 x m x D, B x H1 x m
-            u_res = signed_excess(u, *self.u_bounds)
-            J_u = J_u * (u_res != 0).to(flat.dtype).unsqueeze(-1)
-            J_uf = J_u.reshape(B, -1, D)
-            Hm = Hm + s.input_weight * (J_uf.mT @ J_uf)  # one bmm: 2.7x faster than the 4-index einsum at B = 1024
-        Hm = 2.0 * Hm
+            u_terms = self._input_bound_terms(dec, z, S_all, S_ad)
+            if u_terms is not None:
+                rows, J_u, u_res = u_terms
+                J_uf = J_u.reshape(rows.numel(), -1, D)
+                Hm.index_add_(0, rows, J_uf.mT @ J_uf, alpha=s.input_weight)
+        Hm.mul_(2.0)
         if not with_gradient:
             return None, None, Hm
         # value r^T W r (the cost's own mean-path terms) and gradient 2 J^T W r of the same residuals
         value, z_end = self._mean_path_cost(dec, theta, ad_all, alpha_dk, ref, R)
-        e = theta - ref
-        grad = (torch.einsum("btid,bti->bd", S_stage, e[:, 1:-1] @ self.Q1)
-                + torch.einsum("tid,bti->bd", S_ad[1:-1], ad_all[:, 1:-1] @ self.Qa)
-                + (dec * self.r_dec).reshape(B, D) + (S_z.mT @ (z_end @ self.P_terminal).unsqueeze(-1)).squeeze(-1)
-                + s.alpha_d_weight * torch.einsum("tid,bti->bd", S1, torch.sign(ad1) * ad_excess))
+        e_stage = (theta[:, 1:-1] - ref[:, 1:-1]) * sqrt_q
+        grad = torch.bmm(J_stage.mT, e_stage.reshape(B, -1, 1)).squeeze(-1)
+        grad += torch.einsum("tid,bti->bd", S_ad[1:-1], ad_all[:, 1:-1] @ self.Qa)
+        grad += (dec * self.r_dec).reshape(B, D) + (S_z.mT @ (z_end @ self.P_terminal).unsqueeze(-1)).squeeze(-1)
+        if bool(ad_active.any()):
+            grad += s.alpha_d_weight * torch.einsum("tid,bti->bd", S1, torch.sign(ad1) * ad_excess)
         if self.dec_bounds is not None:
-            grad = grad + s.input_weight * dec_res.reshape(B, D)
-        if J_u is not None:
-            value = value + s.input_weight * u_res.pow(2).sum((1, 2))
-            grad = grad + s.input_weight * torch.einsum("btid,bti->bd", J_u, u_res)
+            grad += s.input_weight * dec_res.reshape(B, D)
+        if u_terms is not None:
+            rows, J_u, u_res = u_terms
+            value = value.index_add(0, rows, s.input_weight * u_res.pow(2).sum((1, 2)))
+            grad.index_add_(0, rows, torch.einsum("btid,bti->bd", J_u, u_res), alpha=s.input_weight)
         grad = 2.0 * grad
         if want_nu:
             nu_value, nu_grad = self._nu_term_gradient(z)
             value = value + s.nu * nu_value
             grad[:, :m] += s.nu * nu_grad
         return value, grad, Hm
+
+    def _bound_outer(self, H1: int) -> Tensor:
+        """``(H+2) n x D^2``: ``S_ad(i)_j^T S_ad(i)_j`` per state and balance coordinate, so the active soft bounds'
+        matrix is one ``B x (H+2) n`` mask times this table."""
+        key = ("bound_outer", H1)
+        if key not in self._cache:
+            S1 = self._alpha_d_sensitivity(H1)[:, : self.n]
+            self._cache[key] = torch.einsum("tid,tie->tide", S1, S1).reshape(S1.shape[0] * self.n, -1)
+        return self._cache[key]
 
     def _state_sensitivities(self, dec: Tensor, theta: Tensor, ad: Tensor, S_ad: Tensor) -> Tensor:
         """``(H+2) x B x 2m x D``: ``d theta(i) / d dec`` along the mean path ``theta`` (``B x (H+2) x 2m``) with
@@ -167,7 +198,7 @@ class GaussNewtonCurvature:
         z = torch.cat([theta[:, :-1], ad[:, :-1], dec], dim=-1)  # B x (H+1) x (3m+2n): each step's inputs
         J = self._mean_jacobian_at(z)[1].transpose(0, 1)  # (H+1) x B x m x (3m+2n)
         A = self.Fm + self.Gm @ J[..., : 2 * m]  # (H+1) x B x 2m x 2m
-        C = self.Gm @ (J[..., 2 * m : 2 * m + 2 * n] @ S_ad[:H1, None])  # (H+1) x B x 2m x D
+        C = small_matmul(self.Gm @ J[..., 2 * m : 2 * m + 2 * n], S_ad[:H1, None])  # (H+1) x B x 2m x D
         own = C.view(H1, B, 2 * m, H1, m).diagonal(dim1=0, dim2=3)  # B x 2m x m x (H+1): block of dec(i) at step i
         own += (self.Gm @ J[..., 2 * m + 2 * n :]).permute(1, 2, 3, 0)
         S = dec.new_empty(H1 + 1, B, 2 * m, H1 * m)
@@ -191,25 +222,44 @@ class GaussNewtonCurvature:
         pen, j = var.max(dim=-1)
         return pen, jac[torch.arange(z.shape[0]), j, -m:]
 
-    def _input_jacobian(self, dec: Tensor, z: Tensor, S_all: Tensor, S_ad: Tensor) -> tuple[Tensor, Tensor]:
-        """``(J_u, u)``: the implied inputs ``u = [u_d, u_f]`` along the plan (``B x (H+1) x m``, see :meth:`cost`)
-        and their sensitivities to the decisions (``B x (H+1) x m x D``), at decisions ``dec`` (``B x (H+1) x m``)
-        with plan inputs ``z`` (:meth:`_plan_inputs`) and the state sensitivities ``S_all`` of the linearised rollout
-        (``(H+2) x B x 2m x D``, :meth:`_state_sensitivities`).
+    def _input_bound_terms(self, dec: Tensor, z: Tensor, S_all: Tensor,
+                           S_ad: Tensor) -> tuple[Tensor, Tensor, Tensor] | None:
+        """The active input bounds' residuals and sensitivities, for the problems that have any: ``(rows B',
+        J_u B' x (H+1) x m x D, u_res B' x (H+1) x m)`` (``J_u`` zero where the bound is inactive), or ``None``.
+
+        The implied inputs come from the mean alone; the Jacobian query and ``J_u`` (a ``B x (H+1) m x D`` tensor)
+        only for the problems whose plan leaves the bounds somewhere, which in closed loop is few of them.
+        """
+        u = self._implied_inputs(z, self.model.kappa_mean(z), dec)
+        u_res = signed_excess(u, *self.u_bounds)
+        active = u_res != 0
+        rows = active.flatten(1).any(1).nonzero().squeeze(1)
+        if not rows.numel():
+            return None
+        if rows.numel() < dec.shape[0]:
+            dec, z, S_all, u_res, active = dec[rows], z[rows], S_all[:, rows], u_res[rows], active[rows]
+        return rows, self._input_jacobian(dec, z, S_all, S_ad) * active.unsqueeze(-1).to(dec.dtype), u_res
+
+    def _input_jacobian(self, dec: Tensor, z: Tensor, S_all: Tensor, S_ad: Tensor) -> Tensor:
+        """``J_u`` (``B x (H+1) x m x D``): the sensitivities of the implied inputs ``u = [u_d, u_f]`` along the plan
+        (see :meth:`cost`) to the decisions ``dec`` (``B x (H+1) x m``), with plan inputs ``z`` (:meth:`_plan_inputs`)
+        and the state sensitivities ``S_all`` of the linearised rollout (``(H+2) x B x 2m x D``,
+        :meth:`_state_sensitivities`).
 
         ``u_d(i) = v(i) + kappa(theta(i), alpha(i), v(i), u_f(i))`` with ``dv(i) / dw(i) = 1`` and ``alpha(i) =
         alpha_d(i)`` (``alpha(0)`` is measured, and ``S_ad[0] = 0``): all steps in three batched products.
         """
         m, n = self.m, self.n
         B, H1 = dec.shape[:2]
-        kap, Jk = self.model.kappa_mean_jacobian(z)  # B x H1 x n, B x H1 x n x d
-        J_ud = Jk[..., : 2 * m] @ S_all[:H1].transpose(0, 1) + Jk[..., 2 * m : 2 * m + 2 * n] @ S_ad[:H1]
+        Jk = self.model.kappa_mean_jacobian(z)[1]  # B x H1 x n x d
+        J_ud = (small_matmul(Jk[..., : 2 * m], S_all[:H1].transpose(0, 1))
+                + small_matmul(Jk[..., 2 * m : 2 * m + 2 * n], S_ad[:H1]))
         J_u = torch.cat([J_ud, dec.new_zeros(B, H1, m - n, H1 * m)], dim=2)  # B x H1 x m x D
         own = J_u.view(B, H1, m, H1, m).diagonal(dim1=1, dim2=3)  # B x m x m x H1: d u(i) / d dec(i)
         d_own = torch.cat([Jk[..., 2 * m + 2 * n :] + torch.eye(n, m, dtype=dec.dtype),
                            torch.eye(m, dtype=dec.dtype)[n:].expand(B, H1, m - n, m)], dim=2)  # B x H1 x m x m
         own += d_own.permute(0, 2, 3, 1)
-        return J_u, self._implied_inputs(z, kap, dec)
+        return J_u
 
     def _constant_curvature(self, H1: int) -> Tensor:
         """``D x D``: the decision-independent part, ``sum_i S_ad(i)^T Q_alpha S_ad(i) + R``."""

@@ -54,15 +54,26 @@ def _relinearise(linearise: Linearisation, x: Tensor, mask: Tensor, compact: boo
 
 
 def _direction(Hm: Tensor, diag: Tensor, lam: Tensor, g: Tensor) -> Tensor:
-    """``-(H + lam diag(H))^-1 g`` per row (``B' x D``); rows whose factorisation fails take ``-g / diag``."""
+    """``-(H + lam diag(H))^-1 g`` per row (``B' x D``); rows whose factorisation fails take ``-g / diag``.
+
+    Only the lower triangle of ``Hm`` is read (the Cholesky factorisation's), so ``Hm`` need not be symmetrised.
+    """
     damped = Hm.clone()  # H + lam diag(H) without a B x D x D diag_embed (at B = 1024 each is 25 MB)
     damped.diagonal(dim1=-2, dim2=-1).add_(lam[:, None] * diag)
     chol, info = torch.linalg.cholesky_ex(damped)
-    d = -g / diag
     ok = info == 0
+    if bool(ok.all()):
+        return -torch.cholesky_solve(g.unsqueeze(-1), chol).squeeze(-1)
+    d = -g / diag
     if bool(ok.any()):
         d[ok] = -torch.cholesky_solve(g[ok].unsqueeze(-1), chol[ok]).squeeze(-1)
     return d
+
+
+def _rows_of(t: Tensor, sel: Tensor, every: bool) -> Tensor:
+    """``t[sel]``, or ``t`` itself when ``every`` row is selected (a boolean index copies, 25 MB for a B = 1024
+    matrix batch)."""
+    return t if every else t[sel]
 
 
 def batched_gauss_newton(
@@ -152,11 +163,11 @@ def batched_gauss_newton(
         if not rows.numel():
             break
         if H_all is not None:
-            Hm = H_all[rows]
+            Hm = H_all if rows.numel() == B else H_all[rows]
         else:
             with torch.no_grad():
                 Hm = curvature(x[rows], rows) if compact else curvature(x, torch.arange(B))[rows]
-        Hm = 0.5 * (Hm + Hm.mT)
+        # no symmetrisation: the factorisation reads the lower triangle only (and the diagonal is the same)
         diag = Hm.diagonal(dim1=-2, dim2=-1)
         diag = diag.clamp_min(1e-12 * diag.mean(-1, keepdim=True).clamp_min(1e-300))  # Marquardt scale, never 0
         g_rows = g[rows]
@@ -168,18 +179,20 @@ def batched_gauss_newton(
             if not bool(sel.any()):
                 break
             lam_rows = lam[rows][sel]
-            d_sel = _direction(Hm[sel], diag[sel], lam_rows, g_rows[sel])
+            every = bool(sel.all())
+            H_sel, diag_sel, g_sel = (_rows_of(t, sel, every) for t in (Hm, diag, g_rows))
+            d_sel = _direction(H_sel, diag_sel, lam_rows, g_sel)
             if math.isfinite(trust_radius):
                 d_sel = d_sel * (trust_radius / d_sel.abs().amax(1, keepdim=True).clamp_min(1e-300)).clamp_max(1.0)
-            slope = (g_rows[sel] * d_sel).sum(1)
+            slope = (g_sel * d_sel).sum(1)
             idx = rows[sel]
             if first:
                 # Newton decrement: the model's predicted decrease; tiny means converged, no evaluation needed.
                 # It is the undamped model's: a damped (short) step predicts a small decrease far from the optimum.
                 slope0 = slope
                 if bool((lam_rows > damping).any()):
-                    d0 = _direction(Hm[sel], diag[sel], torch.full_like(lam_rows, damping), g_rows[sel])
-                    slope0 = (g_rows[sel] * d0).sum(1)
+                    d0 = _direction(H_sel, diag_sel, torch.full_like(lam_rows, damping), g_sel)
+                    slope0 = (g_sel * d0).sum(1)
                 done_early = -0.5 * slope0 <= ftol * (1 + f[idx].abs())
                 converged[idx[done_early]] = True
                 active[idx[done_early]] = False

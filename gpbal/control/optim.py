@@ -77,6 +77,8 @@ def evaluate_rows(evaluate, x: Tensor, mask: Tensor, compact: bool, current: tup
     if not compact:
         return (*evaluate(x, torch.arange(x.shape[0])), x.shape[0])
     rows = mask.nonzero().squeeze(1)
+    if rows.numel() == mask.numel():  # every problem: the outputs are the new values (no B x D x D copy-in)
+        return (*evaluate(x, rows), int(rows.numel()))
     if rows.numel():
         for held, new in zip(current, evaluate(x[rows], rows), strict=True):
             held[rows] = new

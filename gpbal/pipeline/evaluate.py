@@ -18,6 +18,7 @@ from gpbal.metrics import aggregate, per_run_metrics
 from gpbal.pipeline.common import build, build_robot, build_tracker, prepare
 from gpbal.pipeline.controllers import build_controller
 from gpbal.pipeline.resume import mark_complete, run_config, should_skip, write_run_config
+from gpbal.runtime import retain_freed_memory
 from gpbal.plots import rollout_figures
 from gpbal.sim.engine import simulate
 from gpbal.sim.health import mark_numerical_failures
@@ -66,6 +67,8 @@ def run_evaluate(cfg: DictConfig, out_dir: str) -> dict:
         with open(done) as fh:
             return json.load(fh)
     torch.set_num_threads(obj.eval.threads)
+    if obj.eval.retain_memory:
+        log.info("freed memory kept in the heap: %s", retain_freed_memory())
     robot = build_robot(cfg)
     trajectory = build(cfg.trajectory, "trajectory")
     trajectory.check_robot(robot.name, robot.m)
