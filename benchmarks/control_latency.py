@@ -178,7 +178,7 @@ def main() -> None:
     parser.add_argument("--check-rows", type=int, default=0,
                         help="B > 64: check the first K robots of every --check-every-th step (0: no check)")
     parser.add_argument("--compile", action="store_true", help="torch.compile the cost (fixed shapes)")
-    parser.add_argument("--no-final-gradient", action="store_true",
+    parser.add_argument("--no-final-gradient", action="store_true",  # with --config: the config's setting otherwise
                         help="Gauss-Newton: skip the diagnostic gradient after the last iteration")
     parser.add_argument("--trust-radius", type=float, default=None,
                         help="Gauss-Newton trust radius (0: off; default: the configured one)")
@@ -243,7 +243,7 @@ def run_composed(args: argparse.Namespace, overrides: list[str], out: dict) -> N
     for solver in args.solver:
         for max_iter in args.max_iter:
             settings = replace(built.settings, solver=solver, max_iter=max_iter, compile=args.compile,
-                               final_gradient=not args.no_final_gradient,
+                               final_gradient=built.settings.final_gradient and not args.no_final_gradient,
                                trust_radius=(built.settings.trust_radius if args.trust_radius is None
                                              else args.trust_radius))
             for B in args.batches:

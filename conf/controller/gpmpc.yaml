@@ -24,7 +24,8 @@ mpc:
   solver: ${robot.mpc.solver}      # lbfgs | gauss_newton, per robot (conf/robot/*.yaml)
   gradient: ${robot.mpc.gradient}  # gauss_newton: autograd (the full cost (33)) | linearised (one pass per
                                    # iteration, no autograd; leaves out the tr(Q Sigma) terms), per robot
-  final_gradient: true  # gauss_newton: false skips the diagnostic gradient after the last iteration (real time)
+  final_gradient: false  # gauss_newton: no diagnostic gradient after the last iteration (the plan is the same;
+                         # mpc_grad_norm then covers the steps that stopped early); bikebot B = 1024 step -15 %
   trust_radius: ${robot.mpc.trust_radius}  # gauss_newton: cap on any decision's change per iteration
                                            # (rad/s^2, m/s^2; 0: off), per robot
   warm_damping: true  # gauss_newton: start each step's Levenberg-Marquardt damping where the last one ended

@@ -44,7 +44,12 @@ def controller_diagnostics(ro) -> dict:
         if key not in ro.info:
             continue
         v = ro.info[key].reshape(*valid.shape, -1).max(-1)[valid]
-        out[key] = {"mean": float(v.mean()), "median": float(np.median(v)), "p95": float(np.percentile(v, 95))}
+        finite = np.isfinite(v)  # grad_norm is NaN where the solver spent its budget (final_gradient=false)
+        stats = {"mean": None, "median": None, "p95": None}
+        if finite.any():
+            f = v[finite]
+            stats = {"mean": float(f.mean()), "median": float(np.median(f)), "p95": float(np.percentile(f, 95))}
+        out[key] = stats if finite.all() else {**stats, "finite_fraction": float(finite.mean())}
     st = ro.info["solve_time_s"][:, :, ...].reshape(*valid.shape, -1)[0, :, 0]
     out["solve_time_ms"] = {"mean": 1e3 * float(st.mean()), "median": 1e3 * float(np.median(st)),
                             "p95": 1e3 * float(np.percentile(st, 95))}
