@@ -476,7 +476,8 @@ def test_linearised_gauss_newton_takes_the_autograd_solvers_steps():
     out = {}
     for grad in ("autograd", "linearised"):
         s = settings(horizon=6, q1=(100.0, 100.0, 10.0, 10.0), q3=(100.0, 100.0, 10.0, 10.0), nu=1.0,
-                     covariance=False, gradient=grad, solver="gauss_newton", max_iter=4, input_bound=0.5)
+                     covariance=False, gradient=grad, solver="gauss_newton", max_iter=4, input_bound=0.5,
+                     damping_trials=1)  # one damping per trial call: the autograd solver's evaluation count
         mpc = GPMPC(model, s, DT, terminal_frame=robot.error_frame, u_low=robot.u_low, u_high=robot.u_high)
         mpc.set_terminal(torch.tensor([0.0, 0.0, 1.5, 0.0, 0.0, 0.0, 0.0, 0.0]))
         g = torch.Generator().manual_seed(5)

@@ -58,13 +58,16 @@ def test_parallel_and_sequential_rollouts_give_the_same_solve() -> None:
     mpc, prob = _mpc(parallel_rollout_max_batch=0)
     with torch.no_grad():
         seq = mpc.solve(*prob)
-        mpc.s = replace(mpc.s, parallel_rollout_max_batch=4)
+        mpc.s = replace(mpc.s, parallel_rollout_max_batch=4, damping_trials=1)
         par = mpc.solve(*prob)
         warm = mpc.solve(*prob, path0=seq.theta + 0.01)
-    for plan in (par, warm):
+        mpc.s = replace(mpc.s, damping_trials=3)  # several dampings per trial call: more rows, the same steps
+        together = mpc.solve(*prob)
+    for plan in (par, warm, together):
         torch.testing.assert_close(plan.result.x, seq.result.x, rtol=1e-6, atol=1e-7)
         torch.testing.assert_close(plan.result.cost, seq.result.cost, rtol=1e-9, atol=1e-9)
-        assert plan.result.evaluations == seq.result.evaluations
+        assert plan.result.rejected == seq.result.rejected
+        assert plan.result.evaluations == seq.result.evaluations or plan is together
         # the plan's path comes from the solver's memo: it is the rollout of the returned decisions
         with torch.no_grad():
             ref = mpc.rollout(torch.cat([plan.w, plan.u_f], -1), prob[0], prob[2], with_cov=False)[0]
@@ -89,3 +92,17 @@ def test_path_memo_answers_only_for_the_exact_decisions() -> None:
     pred = memo.guess(x[rows] + dx, rows)
     torch.testing.assert_close(pred, theta[rows] + torch.einsum("tbid,bd->bti", S, dx), rtol=1e-12, atol=1e-12)
     assert memo.guess(x[[1]], torch.tensor([1])) is None
+
+
+def test_path_memo_keeps_a_path_per_trial_of_a_problem() -> None:
+    # one trial call holds problem 0 twice and problem 2 twice (trial-major); either trial may be accepted
+    memo = PathMemo(3, keep_sensitivities=False, slots=2)
+    rows = torch.tensor([0, 2, 0, 2])
+    x = torch.randn(4, 4, dtype=torch.float64)
+    theta, ad = torch.randn(4, 5, 2, dtype=torch.float64), torch.randn(4, 5, 2, dtype=torch.float64)
+    memo.store(x, rows, theta, ad)
+    for picks in ([0, 1], [2, 3], [0, 3], [2, 1]):
+        got = memo.lookup(x[picks], rows[picks])
+        torch.testing.assert_close(got[0], theta[picks], rtol=0, atol=0)
+        torch.testing.assert_close(got[1], ad[picks], rtol=0, atol=0)
+    assert memo.lookup(x[[0]] + 1e-15, torch.tensor([0])) is None

@@ -124,3 +124,31 @@ def test_a_stalled_problems_damping_does_not_freeze_the_next_solve():
                                damping0=torch.tensor([1e8]))
     assert int(res.iterations[0]) == 1 and not bool(res.converged[0])
     assert torch.allclose(res.x, x_star + e / 2, atol=1e-12)
+
+
+@pytest.mark.parametrize("trials", [2, 3, 5])
+def test_dampings_tried_together_take_the_one_at_a_time_steps(trials):
+    # the quartic's overshoot needs several rejected trials per iteration: trying the next dampings of the
+    # rule in one call must accept, per problem, the step the one-at-a-time rule accepts
+    fun, curvature, x_star = _quartic(B=3)
+    x0 = x_star + torch.tensor([[3.0], [0.3], [1.5]])
+    seq = batched_gauss_newton(fun, curvature, x0, max_iter=4)
+    calls = []
+
+    def counted(x, rows):
+        if not torch.is_grad_enabled():  # a trial call (the gradient evaluations are one row per problem)
+            calls.append(len(rows))
+        return fun(x, rows)
+
+    together = batched_gauss_newton(counted, curvature, x0, max_iter=4, trials=trials)
+    assert seq.rejected >= 3
+    assert torch.equal(together.x, seq.x) and torch.equal(together.cost, seq.cost)
+    assert torch.equal(together.damping, seq.damping) and together.rejected == seq.rejected
+    assert together.evaluations >= seq.evaluations  # the trials after the accepted one are evaluated too
+    assert calls and all(n % trials == 0 for n in calls)  # every trial call holds each problem's trials
+
+
+def test_several_trials_need_compact_evaluation():
+    fun, curvature, x_star = _quartic()
+    with pytest.raises(ValueError, match="trials"):
+        batched_gauss_newton(fun, curvature, x_star + 1.0, trials=2, compact=False)

@@ -133,6 +133,10 @@ class MPCSettings:
     #: batches, where the model's arithmetic and not the number of calls is the cost, stay sequential (bikebot
     #: circle, one warm-started solve: 218 against 248 ms at B = 4, 621 against 373 ms at B = 16). 0: off
     parallel_rollout_max_batch: int = 4
+    #: Gauss-Newton with a parallel rollout (``parallel_rollout_max_batch``): dampings one line-search step tries
+    #: together (``lam`` and the rejection rule's next ones, :func:`gpbal.control.newton.batched_gauss_newton`'s
+    #: ``trials``), so a rejected step costs extra rows of one call, not another call; larger batches try one
+    damping_trials: int = 2
     #: Gauss-Newton: evaluate the gradient at the last accepted point (diagnostics only; ``False`` saves one of
     #: three cost passes of a one-iteration real-time step and reports grad_norm NaN for those problems)
     final_gradient: bool = True
@@ -186,6 +190,8 @@ class MPCSettings:
         for name in ("alpha_d_max", "eps", "k_p", "k_d"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"controller.{name} must be > 0, got {getattr(self, name)}")
+        if not isinstance(self.damping_trials, int) or self.damping_trials < 1:
+            raise ValueError(f"controller.mpc.damping_trials must be an integer >= 1, got {self.damping_trials!r}")
         if not isinstance(self.parallel_rollout_max_batch, int) or self.parallel_rollout_max_batch < 0:
             raise ValueError(f"controller.parallel_rollout_max_batch must be an integer >= 0 (0: off), "
                              f"got {self.parallel_rollout_max_batch!r}")
@@ -411,10 +417,18 @@ class GPMPC(GaussNewtonCurvature):
         return out
 
     def _mean_jacobian_at(self, z: Tensor) -> tuple[Tensor, Tensor]:
-        """``model.mean_jacobian(z)`` (``B x T x (3m+2n)``), from the last recorded query if it was at exactly ``z``."""
+        """``model.mean_jacobian(z)`` (``B x T x (3m+2n)``), from the last recorded query if it was at exactly ``z``
+        (or, for a small batch, if every row of ``z`` was one of its rows: trials of several dampings)."""
         last = self._last_jacobian
-        if last is not None and last[0].shape == z.shape and bool((last[0] == z).all()):
-            return last[1]
+        if last is not None:
+            if last[0].shape == z.shape and bool((last[0] == z).all()):
+                return last[1]
+            small = last[0].shape[0] <= self.s.damping_trials * self.s.parallel_rollout_max_batch
+            if small and last[0].shape[1:] == z.shape[1:]:
+                match = (last[0][None] == z[:, None]).flatten(2).all(-1)  # B x B_last
+                if bool(match.any(1).all()):
+                    j = match.long().argmax(1)
+                    return last[1][0][j], last[1][1][j]
         return self.model.mean_jacobian(z)
 
     def _joint_step(self, dtype: torch.dtype) -> tuple[Tensor, Tensor, Tensor]:
@@ -538,7 +552,8 @@ class GPMPC(GaussNewtonCurvature):
         B = theta0.shape[0]
         linearised = self.s.solver == "gauss_newton" and self.s.gradient == "linearised"
         parallel = self.rolls_out_in_parallel(B)
-        memo = PathMemo(B, keep_sensitivities=parallel) if linearised else None
+        trials = self.s.damping_trials if parallel else 1
+        memo = PathMemo(B, keep_sensitivities=parallel, slots=trials) if linearised else None
         self._last_jacobian = None
 
         def objective(x: Tensor, rows: Tensor) -> Tensor:
@@ -566,7 +581,7 @@ class GPMPC(GaussNewtonCurvature):
                 dec0.reshape(B, -1), max_iter=self.s.max_iter, gtol=self.s.gtol, ftol=self.s.ftol,
                 compact=not self.s.compile, final_gradient=self.s.final_gradient,
                 trust_radius=self.s.trust_radius if self.s.trust_radius > 0 else math.inf,
-                damping0=damping0 if self.s.warm_damping else None, linearise=linearise)
+                damping0=damping0 if self.s.warm_damping else None, linearise=linearise, trials=trials)
         else:
             res = batched_lbfgs(objective, dec0.reshape(B, -1), max_iter=self.s.max_iter, history=self.s.history,
                                 gtol=self.s.gtol, ftol=self.s.ftol, gamma0=gamma0,

@@ -70,6 +70,11 @@ def _direction(Hm: Tensor, diag: Tensor, lam: Tensor, g: Tensor) -> Tensor:
     return d
 
 
+def _raised(lam: Tensor) -> Tensor:
+    """The damping after a rejected trial: ``10 lam``, from at least ``1e-3``."""
+    return torch.where(lam < 1e-4, torch.full_like(lam, 1e-3), 10 * lam)
+
+
 def _rows_of(t: Tensor, sel: Tensor, every: bool) -> Tensor:
     """``t[sel]``, or ``t`` itself when ``every`` row is selected (a boolean index copies, 25 MB for a B = 1024
     matrix batch)."""
@@ -91,6 +96,7 @@ def batched_gauss_newton(
     trust_radius: float = math.inf,
     damping0: Tensor | None = None,
     linearise: Linearisation | None = None,
+    trials: int = 1,
 ) -> SolveResult:
     """Minimise ``B`` independent objectives with Gauss-Newton steps, damped per problem (Levenberg-Marquardt)
     until they pass the Armijo test.
@@ -129,6 +135,12 @@ def batched_gauss_newton(
             same objective in one pass (the MPC's linearised rollout): it replaces the autograd cost + gradient
             and the separate ``curvature`` call at every accepted point; ``fun`` still serves the trials (under
             ``no_grad``).
+        trials: dampings tried together per line-search step (``lam``, then the rejection rule's next ones):
+            ``fun`` gets each problem's rows ``trials`` times (trial-major), and a problem takes the first trial
+            that passes, i.e. the step the one-at-a-time rule would take. Where a batch's cost is its number of
+            operations (a handful of problems) the extra rows are nearly free and a rejected trial no longer costs
+            a round; at large batches they are arithmetic, so 1. Needs ``compact``. ``max_linesearch`` still
+            bounds the trials per iteration (in rounds of ``trials``).
 
     Returns:
         :class:`~gpbal.control.optim.SolveResult`; ``evaluations`` counts the rows of cost + gradient calls
@@ -138,6 +150,8 @@ def batched_gauss_newton(
         raise ValueError(f"x0 must be B x D, got shape {tuple(x0.shape)}")
     if not trust_radius > 0:
         raise ValueError(f"trust_radius must be > 0 (inf: off), got {trust_radius}")
+    if not isinstance(trials, int) or trials < 1 or (trials > 1 and not compact):
+        raise ValueError(f"trials must be an integer >= 1 (> 1 only with compact=True), got {trials}")
     B, D = x0.shape
     x = x0.detach().clone()
     H_all = None  # B x D x D curvature at x, kept from the linearisation when there is one
@@ -174,22 +188,31 @@ def batched_gauss_newton(
         pending = active.clone()
         x_new, f_new = x.clone(), f.clone()
         first = True
-        for _ in range(max_linesearch):
+        for _ in range(math.ceil(max_linesearch / trials)):
             sel = pending[rows]  # rows of Hm still looking for a step
             if not bool(sel.any()):
                 break
             lam_rows = lam[rows][sel]
             every = bool(sel.all())
             H_sel, diag_sel, g_sel = (_rows_of(t, sel, every) for t in (Hm, diag, g_rows))
-            d_sel = _direction(H_sel, diag_sel, lam_rows, g_sel)
+            lam_try = lam_rows.unsqueeze(0)  # trials x B': the dampings tried together, in the rule's order
+            if trials > 1:
+                ladder = [lam_rows]
+                for _ in range(trials - 1):
+                    ladder.append(_raised(ladder[-1]))
+                lam_try = torch.stack(ladder)
+                d_sel = _direction(H_sel.repeat(trials, 1, 1), diag_sel.repeat(trials, 1), lam_try.reshape(-1),
+                                   g_sel.repeat(trials, 1)).view(trials, -1, D)
+            else:
+                d_sel = _direction(H_sel, diag_sel, lam_rows, g_sel).unsqueeze(0)
             if math.isfinite(trust_radius):
-                d_sel = d_sel * (trust_radius / d_sel.abs().amax(1, keepdim=True).clamp_min(1e-300)).clamp_max(1.0)
-            slope = (g_sel * d_sel).sum(1)
+                d_sel = d_sel * (trust_radius / d_sel.abs().amax(-1, keepdim=True).clamp_min(1e-300)).clamp_max(1.0)
+            slope = (g_sel * d_sel).sum(-1)  # trials x B'
             idx = rows[sel]
             if first:
                 # Newton decrement: the model's predicted decrease; tiny means converged, no evaluation needed.
                 # It is the undamped model's: a damped (short) step predicts a small decrease far from the optimum.
-                slope0 = slope
+                slope0 = slope[0]
                 if bool((lam_rows > damping).any()):
                     d0 = _direction(H_sel, diag_sel, torch.full_like(lam_rows, damping), g_sel)
                     slope0 = (g_sel * d0).sum(1)
@@ -198,27 +221,33 @@ def batched_gauss_newton(
                 active[idx[done_early]] = False
                 pending[idx[done_early]] = False
                 keep = ~done_early
-                idx, d_sel, slope, lam_rows = idx[keep], d_sel[keep], slope[keep], lam_rows[keep]
+                idx, d_sel, slope, lam_try = idx[keep], d_sel[:, keep], slope[:, keep], lam_try[:, keep]
                 first = False
                 if not idx.numel():
                     break
-            x_try = x[idx] + d_sel
+            x_try = (x[idx] + d_sel).reshape(-1, D)  # trial-major: row t * B' + b is problem idx[b]'s trial t
             if compact:
-                f_try = _costs(fun, x_try, idx)
+                f_try = _costs(fun, x_try, idx.repeat(trials)).view(trials, -1)
             else:
                 x_full = x.clone()
                 x_full[idx] = x_try
-                f_try = _costs(fun, x_full, torch.arange(B))[idx]
-            evaluations += int(idx.numel()) if compact else B
-            ok = torch.isfinite(f_try) & (f_try <= f[idx] + c1 * slope)
-            x_new[idx[ok]], f_new[idx[ok]] = x_try[ok], f_try[ok]
+                f_try = _costs(fun, x_full, torch.arange(B))[idx].unsqueeze(0)
+            evaluations += trials * int(idx.numel()) if compact else B
+            passed = torch.isfinite(f_try) & (f_try <= f[idx] + c1 * slope)
+            ok = passed.any(0)
+            if trials > 1:  # the first passing trial is the one the one-at-a-time rule would have accepted
+                pick = passed.long().argmax(0)
+                cols = torch.arange(idx.numel())
+                x_acc, f_acc, lam_acc = x_try.view(trials, -1, D)[pick, cols], f_try[pick, cols], lam_try[pick, cols]
+            else:
+                pick, x_acc, f_acc, lam_acc = torch.zeros_like(idx), x_try, f_try[0], lam_try[0]
+            x_new[idx[ok]], f_new[idx[ok]] = x_acc[ok], f_acc[ok]
             pending[idx[ok]] = False
-            rejected += int((~ok).sum())
+            rejected += int(torch.where(ok, pick, trials).sum())  # the trials before the accepted one
             # Levenberg-Marquardt: a rejected step raises the damping (the step shrinks and turns towards
             # -g / diag); an accepted one lowers it for the next iteration.
-            lam[idx[ok]] = (lam[idx[ok]] / 3).clamp_min(damping)
-            lam[idx[~ok]] = torch.where(lam[idx[~ok]] < 1e-4, torch.full_like(lam[idx[~ok]], 1e-3),
-                                        10 * lam[idx[~ok]])
+            lam[idx[ok]] = (lam_acc[ok] / 3).clamp_min(damping)
+            lam[idx[~ok]] = _raised(lam_try[-1][~ok])
         moved = active & ~pending
         stalled = active & pending
         small_decrease = moved & ((f - f_new) <= ftol * (1 + f.abs()))

@@ -67,7 +67,7 @@ def newton_rollout(accel_jacobian: Callable[[Tensor], tuple[Tensor, Tensor]], gu
 
 
 class PathMemo:
-    """What one batched solve knows of each problem's paths: the mean path of the decisions it was last evaluated
+    """What one batched solve knows of each problem's paths: the mean paths of the decisions it was last evaluated
     at, and the linearisation (point, path, sensitivities) of its current iterate.
 
     The Gauss-Newton solver linearises at the point a trial was just accepted at; the trial's cost came from the
@@ -79,27 +79,44 @@ class PathMemo:
         B: problems in the solve.
         keep_sensitivities: remember the linearisations' ``S`` (``B x (H+2) x 2m x D``; only needed, and only
             kept, when trials roll out in parallel).
+        slots: paths kept per problem: the solver's ``trials`` (one evaluation then holds each problem up to
+            that many times, and any one of them may be the accepted point).
     """
 
-    def __init__(self, B: int, keep_sensitivities: bool) -> None:
-        self.B, self.keep_sensitivities = B, keep_sensitivities
+    def __init__(self, B: int, keep_sensitivities: bool, slots: int = 1) -> None:
+        self.B, self.keep_sensitivities, self.slots = B, keep_sensitivities, slots
         self.x = self.theta = self.ad = None
         self.x_lin = self.theta_lin = self.S_lin = None
 
+    def _slot(self, rows: Tensor) -> Tensor:
+        """``B'``: each entry's occurrence among the earlier entries of ``rows`` (its slot; 0 when unique)."""
+        if self.slots == 1:
+            return torch.zeros_like(rows)
+        return (rows[:, None] == rows[None, :]).tril(-1).sum(1)
+
     def store(self, x: Tensor, rows: Tensor, theta: Tensor, ad: Tensor) -> None:
         """Record ``theta`` (``B' x (H+2) x 2m``) and ``ad`` (``B' x (H+2) x 2n``) as the path of ``x`` (``B' x D``)
-        for problems ``rows``."""
+        for problems ``rows`` (a problem listed ``k`` times fills its first ``k`` slots)."""
         if self.x is None:
-            self.x = x.new_full((self.B, x.shape[1]), float("nan"))
-            self.theta = theta.new_empty(self.B, *theta.shape[1:])
-            self.ad = ad.new_empty(self.B, *ad.shape[1:])
-        self.x[rows], self.theta[rows], self.ad[rows] = x, theta, ad
+            self.x = x.new_full((self.slots, self.B, x.shape[1]), float("nan"))
+            self.theta = theta.new_empty(self.slots, self.B, *theta.shape[1:])
+            self.ad = ad.new_empty(self.slots, self.B, *ad.shape[1:])
+        slot = self._slot(rows)
+        self.x[slot, rows], self.theta[slot, rows], self.ad[slot, rows] = x, theta, ad
 
     def lookup(self, x: Tensor, rows: Tensor) -> tuple[Tensor, Tensor] | None:
-        """The stored paths ``(theta, ad)`` of problems ``rows`` if all were last evaluated at exactly ``x``."""
-        if self.x is None or not bool((self.x[rows] == x).all()):
+        """The stored paths ``(theta, ad)`` of problems ``rows`` if every one was last evaluated at exactly ``x``."""
+        if self.x is None:
             return None
-        return self.theta[rows], self.ad[rows]
+        if self.slots == 1:
+            if not bool((self.x[0, rows] == x).all()):
+                return None
+            return self.theta[0, rows], self.ad[0, rows]
+        match = (self.x[:, rows] == x).all(-1)  # slots x B'
+        if not bool(match.any(0).all()):
+            return None
+        slot = match.long().argmax(0)
+        return self.theta[slot, rows], self.ad[slot, rows]
 
     def linearised(self, x: Tensor, rows: Tensor, theta: Tensor, S: Tensor) -> None:
         """Record the linearisation of problems ``rows`` at ``x``: path ``theta``, ``S`` ``(H+2) x B' x 2m x D``."""
