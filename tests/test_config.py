@@ -221,15 +221,16 @@ def test_each_robot_gets_its_measured_solver(robot, solver, gradient, trust_radi
     assert (lbfgs.solver, lbfgs.gradient) == ("lbfgs", "autograd")
 
 
-def test_parallel_rollout_threshold_is_the_library_default_and_settable():
-    """controller=gpmpc builds MPCSettings' own parallel_rollout_max_batch; the command line can switch it off,
-    and a negative value is refused before any work, naming the key."""
+@pytest.mark.parametrize(("key", "other", "bad"), [("parallel_rollout_max_batch", 0, -1), ("damping_trials", 1, 0)])
+def test_small_batch_solver_settings_are_the_library_defaults_and_settable(key, other, bad):
+    """controller=gpmpc builds MPCSettings' own parallel_rollout_max_batch and damping_trials; the command line
+    sets them, and a bad value is refused before any work, naming the key."""
     from gpbal.control.mpc import MPCSettings
 
     mpc = build(compose("evaluate", overrides=["robot=bikebot", "controller=gpmpc"]).controller.mpc, "controller.mpc")
-    assert mpc.parallel_rollout_max_batch == MPCSettings.parallel_rollout_max_batch
-    off = compose("evaluate", overrides=["controller=gpmpc", "controller.mpc.parallel_rollout_max_batch=0"])
-    assert build(off.controller.mpc, "controller.mpc").parallel_rollout_max_batch == 0
-    bad = compose("evaluate", overrides=["controller=gpmpc", "controller.mpc.parallel_rollout_max_batch=-1"])
-    with pytest.raises(Exception, match="parallel_rollout_max_batch"):
-        build(bad.controller.mpc, "controller.mpc")
+    assert getattr(mpc, key) == getattr(MPCSettings, key)
+    cfg = compose("evaluate", overrides=["controller=gpmpc", f"controller.mpc.{key}={other}"])
+    assert getattr(build(cfg.controller.mpc, "controller.mpc"), key) == other
+    cfg = compose("evaluate", overrides=["controller=gpmpc", f"controller.mpc.{key}={bad}"])
+    with pytest.raises(Exception, match=key):
+        build(cfg.controller.mpc, "controller.mpc")
