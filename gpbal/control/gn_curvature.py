@@ -12,6 +12,8 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
+from gpbal.batched import small_matmul
+
 
 def excess(u: Tensor, lo: Tensor, hi: Tensor) -> Tensor:
     """``... x m``: how far ``u`` lies outside ``[lo, hi]`` (each ``m``), 0 inside (the soft bounds' residual)."""
@@ -21,21 +23,6 @@ def excess(u: Tensor, lo: Tensor, hi: Tensor) -> Tensor:
 def signed_excess(u: Tensor, lo: Tensor, hi: Tensor) -> Tensor:
     """:func:`excess` with the sign of the side it lies on: ``d excess^2 / du = 2 signed_excess``."""
     return (u - hi).clamp_min(0.0) - (lo - u).clamp_min(0.0)
-
-
-def small_matmul(a: Tensor, b: Tensor) -> Tensor:
-    """``a @ b`` for ``... x p x k`` by ``... x k x D`` (batch dimensions broadcast) with a small inner ``k``.
-
-    A small product is one matmul (one operation is what it costs); a large one is ``k`` broadcast multiply-adds:
-    a batched GEMM of 28,672 ``1 x 4`` by ``4 x 56`` matrices (the bikebot's horizon at B = 1024) took 2x as long,
-    and a broadcast operand of a matmul is materialised first.
-    """
-    if a.shape[:-2].numel() * a.shape[-2] * b.shape[-1] < 2**16 and b.shape[:-2].numel() * b.shape[-1] < 2**16:
-        return a @ b
-    out = a[..., 0, None] * b[..., None, 0, :]
-    for c in range(1, a.shape[-1]):
-        out.addcmul_(a[..., c, None], b[..., None, c, :])
-    return out
 
 
 class GaussNewtonCurvature:
@@ -197,10 +184,10 @@ class GaussNewtonCurvature:
         B, H1 = dec.shape[:2]
         z = torch.cat([theta[:, :-1], ad[:, :-1], dec], dim=-1)  # B x (H+1) x (3m+2n): each step's inputs
         J = self._mean_jacobian_at(z)[1].transpose(0, 1)  # (H+1) x B x m x (3m+2n)
-        A = self.Fm + self.Gm @ J[..., : 2 * m]  # (H+1) x B x 2m x 2m
-        C = small_matmul(self.Gm @ J[..., 2 * m : 2 * m + 2 * n], S_ad[:H1, None])  # (H+1) x B x 2m x D
+        A = self.Fm + small_matmul(self.Gm, J[..., : 2 * m])  # (H+1) x B x 2m x 2m
+        C = small_matmul(small_matmul(self.Gm, J[..., 2 * m : 2 * m + 2 * n]), S_ad[:H1, None])  # (H+1) x B x 2m x D
         own = C.view(H1, B, 2 * m, H1, m).diagonal(dim1=0, dim2=3)  # B x 2m x m x (H+1): block of dec(i) at step i
-        own += (self.Gm @ J[..., 2 * m + 2 * n :]).permute(1, 2, 3, 0)
+        own += small_matmul(self.Gm, J[..., 2 * m + 2 * n :]).permute(1, 2, 3, 0)
         S = dec.new_empty(H1 + 1, B, 2 * m, H1 * m)
         S[0] = 0.0
         for i in range(H1):

@@ -16,6 +16,7 @@ import abc
 import torch
 from torch import Tensor
 
+from gpbal.batched import small_matmul
 from gpbal.robots.base import DynamicsModel, InputFrame, Robot, central_difference, perturbed
 
 
@@ -26,7 +27,7 @@ def _z_jacobian(jac_f: Tensor, idx: Tensor, t_z: Tensor | None, d: int) -> Tenso
         jac = jac_f.new_zeros(*jac_f.shape[:-1], d)
         jac[..., idx] = jac_f
         return jac
-    return jac_f @ t_z[..., idx, :]
+    return small_matmul(jac_f, t_z[..., idx, :])
 
 
 class ControlModel(abc.ABC):
@@ -289,7 +290,7 @@ class GPControlModel(ControlModel):
         mean, cov = mean_f, None
         if theta and self.frame is not None:
             mean, w_m, w_z = self.frame.theta_from_frame_jacobian(z, mean_f, h)
-            jac = w_m @ jac + w_z
+            jac = small_matmul(w_m, jac) + w_z
         if want_var:
             cov = self._theta_world(z, mean_f, var_f)[1] if theta else var_f
         return mean, cov, jac[..., :k]
