@@ -106,3 +106,16 @@ def test_path_memo_keeps_a_path_per_trial_of_a_problem() -> None:
         torch.testing.assert_close(got[0], theta[picks], rtol=0, atol=0)
         torch.testing.assert_close(got[1], ad[picks], rtol=0, atol=0)
     assert memo.lookup(x[[0]] + 1e-15, torch.tensor([0])) is None
+
+
+def test_path_memo_returns_kappa_only_where_every_evaluation_computed_it() -> None:
+    memo = PathMemo(2, keep_sensitivities=False)
+    x = torch.randn(2, 4, dtype=torch.float64)
+    theta, ad = torch.randn(2, 5, 2, dtype=torch.float64), torch.randn(2, 5, 2, dtype=torch.float64)
+    kappa = torch.randn(2, 4, 1, dtype=torch.float64)
+    rows = torch.arange(2)
+    memo.store(x, rows, theta, ad, kappa)
+    torch.testing.assert_close(memo.lookup(x, rows)[2], kappa, rtol=0, atol=0)
+    memo.store(x[[1]], rows[[1]], theta[[1]], ad[[1]])  # re-evaluated without kappa (a linearisation's rollout)
+    assert memo.lookup(x, rows)[2] is None
+    torch.testing.assert_close(memo.lookup(x[[0]], rows[[0]])[2], kappa[[0]], rtol=0, atol=0)

@@ -79,8 +79,8 @@ class GaussNewtonCurvature:
         return theta, ad, self._state_sensitivities(dec, theta, ad, self._alpha_d_sensitivity(dec.shape[1]))
 
     def gauss_newton_terms(self, flat: Tensor, theta0: Tensor, alpha0: Tensor, alpha_dk: Tensor, ref: Tensor,
-                           with_gradient: bool = True, path: tuple[Tensor, Tensor, Tensor] | None = None
-                           ) -> tuple[Tensor | None, Tensor | None, Tensor]:
+                           with_gradient: bool = True, path: tuple[Tensor, Tensor, Tensor] | None = None,
+                           kappa: Tensor | None = None) -> tuple[Tensor | None, Tensor | None, Tensor]:
         """Cost, exact gradient and Gauss-Newton matrix of the mean-path cost (plus ``nu ||Sigma_alpha(k)||``)
         from one linearised rollout, without autograd through the horizon.
 
@@ -96,6 +96,8 @@ class GaussNewtonCurvature:
                 ref: ``B x (H+2) x 2m``.
             with_gradient: ``False``: the matrix only (value and gradient ``None``).
             path: :meth:`linearised_path` at ``flat`` when already computed; ``None``: computed here.
+            kappa: gp_alpha's mean along the plan's inputs (``B x (H+1) x n``) when already computed (the trial
+                that evaluated ``flat``); ``None``: queried here.
 
         Returns:
             ``(cost B, gradient B x D, matrix B x D x D)``.
@@ -134,7 +136,7 @@ class GaussNewtonCurvature:
             z = self._plan_inputs(dec, theta[:, :-1], ad_all[:, :-1], theta0, alpha0, alpha_dk)
         u_terms = None
         if self.u_bounds is not None:
-            u_terms = self._input_bound_terms(dec, z, S_all, S_ad)
+            u_terms = self._input_bound_terms(dec, z, S_all, S_ad, kappa)
             if u_terms is not None:
                 rows, J_u, u_res = u_terms
                 J_uf = J_u.reshape(rows.numel(), -1, D)
@@ -209,15 +211,16 @@ class GaussNewtonCurvature:
         pen, j = var.max(dim=-1)
         return pen, jac[torch.arange(z.shape[0]), j, -m:]
 
-    def _input_bound_terms(self, dec: Tensor, z: Tensor, S_all: Tensor,
-                           S_ad: Tensor) -> tuple[Tensor, Tensor, Tensor] | None:
+    def _input_bound_terms(self, dec: Tensor, z: Tensor, S_all: Tensor, S_ad: Tensor,
+                           kappa: Tensor | None = None) -> tuple[Tensor, Tensor, Tensor] | None:
         """The active input bounds' residuals and sensitivities, for the problems that have any: ``(rows B',
         J_u B' x (H+1) x m x D, u_res B' x (H+1) x m)`` (``J_u`` zero where the bound is inactive), or ``None``.
 
         The implied inputs come from the mean alone; the Jacobian query and ``J_u`` (a ``B x (H+1) m x D`` tensor)
         only for the problems whose plan leaves the bounds somewhere, which in closed loop is few of them.
+        ``kappa``: gp_alpha's mean at ``z`` when known (the accepted trial's).
         """
-        u = self._implied_inputs(z, self.model.kappa_mean(z), dec)
+        u = self._implied_inputs(z, self.model.kappa_mean(z) if kappa is None else kappa, dec)
         u_res = signed_excess(u, *self.u_bounds)
         active = u_res != 0
         rows = active.flatten(1).any(1).nonzero().squeeze(1)

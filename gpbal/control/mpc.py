@@ -451,9 +451,10 @@ class GPMPC(GaussNewtonCurvature):
         return self.cost_and_path(flat, theta0, alpha0, alpha_dk, ref)[0]
 
     def cost_and_path(self, flat: Tensor, theta0: Tensor, alpha0: Tensor, alpha_dk: Tensor, ref: Tensor,
-                      guess: Tensor | None = None) -> tuple[Tensor, Tensor, Tensor]:
-        """:meth:`cost` (``B``) and the path it was computed on: mean ``B x (H+2) x 2m`` and balance profile
-        ``B x (H+2) x 2n``; ``guess``: a prediction of the mean path (see :meth:`rollout`)."""
+                      guess: Tensor | None = None) -> tuple[Tensor, Tensor, Tensor, Tensor | None]:
+        """:meth:`cost` (``B``) and the path it was computed on: mean ``B x (H+2) x 2m``, balance profile
+        ``B x (H+2) x 2n`` and gp_alpha's mean along the plan's inputs ``B x (H+1) x n`` (``None`` without input
+        bounds); ``guess``: a prediction of the mean path (see :meth:`rollout`)."""
         s, m = self.s, self.m
         B = flat.shape[0]
         dec = flat.reshape(B, -1, m)
@@ -466,14 +467,16 @@ class GPMPC(GaussNewtonCurvature):
             total = total + torch.einsum("ij,bji->b", self.P_terminal[: 2 * m, : 2 * m], sig_end)
         want_var = s.nu > 0 and not self.model.deterministic
         if self.u_bounds is None and not want_var:
-            return total, theta, ad
+            return total, theta, ad, None
         z = self._plan_inputs(dec, theta[:, :-1], ad[:, :-1], theta0, alpha0, alpha_dk)
+        kappa = None
         if self.u_bounds is not None:
-            u = self._implied_inputs(z, self.model.kappa_mean(z), dec)
+            kappa = self.model.kappa_mean(z)
+            u = self._implied_inputs(z, kappa, dec)
             total = total + s.input_weight * excess(u, *self.u_bounds).pow(2).sum((1, 2))
         if want_var:
             total = total + s.nu * self.nu_penalty(z)
-        return total, theta, ad
+        return total, theta, ad, kappa
 
     def _mean_path_cost(self, dec: Tensor, theta: Tensor, ad: Tensor, alpha_dk: Tensor, ref: Tensor,
                         R: Tensor | None) -> tuple[Tensor, Tensor]:
@@ -558,9 +561,10 @@ class GPMPC(GaussNewtonCurvature):
 
         def objective(x: Tensor, rows: Tensor) -> Tensor:
             guess = memo.guess(x, rows) if parallel else None
-            total, theta, ad = self._cost(x, theta0[rows], alpha0[rows], alpha_dk[rows], ref[rows], guess=guess)
+            total, theta, ad, kappa = self._cost(x, theta0[rows], alpha0[rows], alpha_dk[rows], ref[rows],
+                                                 guess=guess)
             if memo is not None and not torch.is_grad_enabled():
-                memo.store(x, rows, theta, ad)
+                memo.store(x, rows, theta, ad, kappa)
             return total
 
         if self.s.solver == "gauss_newton":
@@ -571,11 +575,13 @@ class GPMPC(GaussNewtonCurvature):
                     guess = None
                     if known is None and parallel and path0 is not None:
                         guess = torch.cat([theta0[rows, None], path0[rows, 1:]], dim=1)  # the measured theta(k)
-                    path = self.linearised_path(x, theta0[rows], alpha_dk[rows], known=known, guess=guess)
+                    path = self.linearised_path(x, theta0[rows], alpha_dk[rows],
+                                                known=None if known is None else known[:2], guess=guess)
                     if known is None:
                         memo.store(x, rows, path[0], path[1])
                     memo.linearised(x, rows, path[0], path[2])
-                    return self._gn_terms(x, theta0[rows], alpha0[rows], alpha_dk[rows], ref[rows], path=path)
+                    return self._gn_terms(x, theta0[rows], alpha0[rows], alpha_dk[rows], ref[rows], path=path,
+                                          kappa=None if known is None else known[2])
             res = batched_gauss_newton(
                 objective, lambda x, rows: self._gn_matrix(x, theta0[rows], alpha0[rows], alpha_dk[rows], ref[rows]),
                 dec0.reshape(B, -1), max_iter=self.s.max_iter, gtol=self.s.gtol, ftol=self.s.ftol,

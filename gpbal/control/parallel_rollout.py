@@ -85,7 +85,7 @@ class PathMemo:
 
     def __init__(self, B: int, keep_sensitivities: bool, slots: int = 1) -> None:
         self.B, self.keep_sensitivities, self.slots = B, keep_sensitivities, slots
-        self.x = self.theta = self.ad = None
+        self.x = self.theta = self.ad = self.kappa = self.has_kappa = None
         self.x_lin = self.theta_lin = self.S_lin = None
 
     def _slot(self, rows: Tensor) -> Tensor:
@@ -94,29 +94,39 @@ class PathMemo:
             return torch.zeros_like(rows)
         return (rows[:, None] == rows[None, :]).tril(-1).sum(1)
 
-    def store(self, x: Tensor, rows: Tensor, theta: Tensor, ad: Tensor) -> None:
+    def store(self, x: Tensor, rows: Tensor, theta: Tensor, ad: Tensor, kappa: Tensor | None = None) -> None:
         """Record ``theta`` (``B' x (H+2) x 2m``) and ``ad`` (``B' x (H+2) x 2n``) as the path of ``x`` (``B' x D``)
-        for problems ``rows`` (a problem listed ``k`` times fills its first ``k`` slots)."""
+        for problems ``rows`` (a problem listed ``k`` times fills its first ``k`` slots), and ``kappa`` (``B' x
+        (H+1) x n``, gp_alpha's mean along the plan's inputs) when the evaluation computed it."""
         if self.x is None:
             self.x = x.new_full((self.slots, self.B, x.shape[1]), float("nan"))
             self.theta = theta.new_empty(self.slots, self.B, *theta.shape[1:])
             self.ad = ad.new_empty(self.slots, self.B, *ad.shape[1:])
+            self.has_kappa = torch.zeros(self.slots, self.B, dtype=torch.bool)
         slot = self._slot(rows)
         self.x[slot, rows], self.theta[slot, rows], self.ad[slot, rows] = x, theta, ad
+        self.has_kappa[slot, rows] = kappa is not None
+        if kappa is not None:
+            if self.kappa is None:
+                self.kappa = kappa.new_empty(self.slots, self.B, *kappa.shape[1:])
+            self.kappa[slot, rows] = kappa
 
-    def lookup(self, x: Tensor, rows: Tensor) -> tuple[Tensor, Tensor] | None:
-        """The stored paths ``(theta, ad)`` of problems ``rows`` if every one was last evaluated at exactly ``x``."""
+    def lookup(self, x: Tensor, rows: Tensor) -> tuple[Tensor, Tensor, Tensor | None] | None:
+        """The stored ``(theta, ad, kappa)`` of problems ``rows`` if every one was last evaluated at exactly ``x``
+        (``kappa`` ``None`` unless every one of those evaluations computed it)."""
         if self.x is None:
             return None
         if self.slots == 1:
             if not bool((self.x[0, rows] == x).all()):
                 return None
-            return self.theta[0, rows], self.ad[0, rows]
-        match = (self.x[:, rows] == x).all(-1)  # slots x B'
-        if not bool(match.any(0).all()):
-            return None
-        slot = match.long().argmax(0)
-        return self.theta[slot, rows], self.ad[slot, rows]
+            slot = torch.zeros_like(rows)
+        else:
+            match = (self.x[:, rows] == x).all(-1)  # slots x B'
+            if not bool(match.any(0).all()):
+                return None
+            slot = match.long().argmax(0)
+        kappa = self.kappa[slot, rows] if self.kappa is not None and bool(self.has_kappa[slot, rows].all()) else None
+        return self.theta[slot, rows], self.ad[slot, rows], kappa
 
     def linearised(self, x: Tensor, rows: Tensor, theta: Tensor, S: Tensor) -> None:
         """Record the linearisation of problems ``rows`` at ``x``: path ``theta``, ``S`` ``(H+2) x B' x 2m x D``."""
