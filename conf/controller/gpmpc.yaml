@@ -31,7 +31,7 @@ mpc:
   warm_damping: true  # gauss_newton: start each step's Levenberg-Marquardt damping where the last one ended
   parallel_rollout_max_batch: 4  # linearised gauss_newton: batches up to this size roll the mean path out by
                                  # Newton's method across the horizon (MPCSettings; measured crossover; 0: off)
-  damping_trials: 2  # such batches try this many Levenberg-Marquardt dampings per trial call (MPCSettings)
+  damping_trials: 3  # such batches try this many Levenberg-Marquardt dampings per trial call (MPCSettings)
   data_bound: 0.0    # >0: soft bound of w, u_f to this multiple of the GP training box (0: off)
   max_iter: ${robot.mpc.max_iter}
   k_p: ${robot.mpc.k_p}   # inverse dynamics (17); Furuta: the paper's k_p = k_d = 5, eps = 0.1

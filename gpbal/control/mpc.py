@@ -135,8 +135,10 @@ class MPCSettings:
     parallel_rollout_max_batch: int = 4
     #: Gauss-Newton with a parallel rollout (``parallel_rollout_max_batch``): dampings one line-search step tries
     #: together (``lam`` and the rejection rule's next ones, :func:`gpbal.control.newton.batched_gauss_newton`'s
-    #: ``trials``), so a rejected step costs extra rows of one call, not another call; larger batches try one
-    damping_trials: int = 2
+    #: ``trials``), so a rejected step costs extra rows of one call, not another call; larger batches try one.
+    #: Bikebot B = 1 circle, median control step over repeated 100-step runs: 1: 44-48 ms, 2: 38-48, 3: 33-48
+    #: (three of four runs 33-36), 4: 43-46
+    damping_trials: int = 3
     #: Gauss-Newton: evaluate the gradient at the last accepted point (diagnostics only; ``False`` saves one of
     #: three cost passes of a one-iteration real-time step and reports grad_norm NaN for those problems)
     final_gradient: bool = True
