@@ -145,7 +145,7 @@ def test_dampings_tried_together_take_the_one_at_a_time_steps(trials):
     assert torch.equal(together.x, seq.x) and torch.equal(together.cost, seq.cost)
     assert torch.equal(together.damping, seq.damping) and together.rejected == seq.rejected
     assert together.evaluations >= seq.evaluations  # the trials after the accepted one are evaluated too
-    assert calls and all(n % trials == 0 for n in calls)  # every trial call holds each problem's trials
+    assert max(calls) == trials * 3  # a call holding every problem's trials (after the first rejections)
 
 
 def test_several_trials_need_compact_evaluation():

@@ -137,7 +137,9 @@ def batched_gauss_newton(
             ``no_grad``).
         trials: dampings tried together per line-search step (``lam``, then the rejection rule's next ones):
             ``fun`` gets each problem's rows ``trials`` times (trial-major), and a problem takes the first trial
-            that passes, i.e. the step the one-at-a-time rule would take. Where a batch's cost is its number of
+            that passes, i.e. the step the one-at-a-time rule would take. An iteration's first step tries one
+            damping while every problem in play is at the floor ``damping`` (its last step was accepted
+            undamped, so the Gauss-Newton step alone is the likely one). Where a batch's cost is its number of
             operations (a handful of problems) the extra rows are nearly free and a rejected trial no longer costs
             a round; at large batches they are arithmetic, so 1. Needs ``compact``. ``max_linesearch`` still
             bounds the trials per iteration (in rounds of ``trials``).
@@ -188,26 +190,32 @@ def batched_gauss_newton(
         pending = active.clone()
         x_new, f_new = x.clone(), f.clone()
         first = True
-        for _ in range(math.ceil(max_linesearch / trials)):
+        tried = 0  # trials per problem so far in this iteration (max_linesearch bounds them)
+        while tried < max_linesearch:
             sel = pending[rows]  # rows of Hm still looking for a step
             if not bool(sel.any()):
                 break
             lam_rows = lam[rows][sel]
             every = bool(sel.all())
             H_sel, diag_sel, g_sel = (_rows_of(t, sel, every) for t in (Hm, diag, g_rows))
-            lam_try = lam_rows.unsqueeze(0)  # trials x B': the dampings tried together, in the rule's order
-            if trials > 1:
+            # several dampings at once where one may be rejected: after a rejection, or when a problem's damping is
+            # above the floor (its last step needed it); an undamped problem tries its Gauss-Newton step alone
+            k = trials if trials > 1 and (tried or bool((lam_rows > damping).any())) else 1
+            k = min(k, max_linesearch - tried)
+            tried += k
+            lam_try = lam_rows.unsqueeze(0)  # k x B': the dampings tried together, in the rule's order
+            if k > 1:
                 ladder = [lam_rows]
-                for _ in range(trials - 1):
+                for _ in range(k - 1):
                     ladder.append(_raised(ladder[-1]))
                 lam_try = torch.stack(ladder)
-                d_sel = _direction(H_sel.repeat(trials, 1, 1), diag_sel.repeat(trials, 1), lam_try.reshape(-1),
-                                   g_sel.repeat(trials, 1)).view(trials, -1, D)
+                d_sel = _direction(H_sel.repeat(k, 1, 1), diag_sel.repeat(k, 1), lam_try.reshape(-1),
+                                   g_sel.repeat(k, 1)).view(k, -1, D)
             else:
                 d_sel = _direction(H_sel, diag_sel, lam_rows, g_sel).unsqueeze(0)
             if math.isfinite(trust_radius):
                 d_sel = d_sel * (trust_radius / d_sel.abs().amax(-1, keepdim=True).clamp_min(1e-300)).clamp_max(1.0)
-            slope = (g_sel * d_sel).sum(-1)  # trials x B'
+            slope = (g_sel * d_sel).sum(-1)  # k x B'
             idx = rows[sel]
             if first:
                 # Newton decrement: the model's predicted decrease; tiny means converged, no evaluation needed.
@@ -227,23 +235,23 @@ def batched_gauss_newton(
                     break
             x_try = (x[idx] + d_sel).reshape(-1, D)  # trial-major: row t * B' + b is problem idx[b]'s trial t
             if compact:
-                f_try = _costs(fun, x_try, idx.repeat(trials)).view(trials, -1)
+                f_try = _costs(fun, x_try, idx.repeat(k)).view(k, -1)
             else:
                 x_full = x.clone()
                 x_full[idx] = x_try
                 f_try = _costs(fun, x_full, torch.arange(B))[idx].unsqueeze(0)
-            evaluations += trials * int(idx.numel()) if compact else B
+            evaluations += k * int(idx.numel()) if compact else B
             passed = torch.isfinite(f_try) & (f_try <= f[idx] + c1 * slope)
             ok = passed.any(0)
-            if trials > 1:  # the first passing trial is the one the one-at-a-time rule would have accepted
+            if k > 1:  # the first passing trial is the one the one-at-a-time rule would have accepted
                 pick = passed.long().argmax(0)
                 cols = torch.arange(idx.numel())
-                x_acc, f_acc, lam_acc = x_try.view(trials, -1, D)[pick, cols], f_try[pick, cols], lam_try[pick, cols]
+                x_acc, f_acc, lam_acc = x_try.view(k, -1, D)[pick, cols], f_try[pick, cols], lam_try[pick, cols]
             else:
                 pick, x_acc, f_acc, lam_acc = torch.zeros_like(idx), x_try, f_try[0], lam_try[0]
             x_new[idx[ok]], f_new[idx[ok]] = x_acc[ok], f_acc[ok]
             pending[idx[ok]] = False
-            rejected += int(torch.where(ok, pick, trials).sum())  # the trials before the accepted one
+            rejected += int(torch.where(ok, pick, k).sum())  # the trials before the accepted one
             # Levenberg-Marquardt: a rejected step raises the damping (the step shrinks and turns towards
             # -g / diag); an accepted one lowers it for the next iteration.
             lam[idx[ok]] = (lam_acc[ok] / 3).clamp_min(damping)
