@@ -26,7 +26,7 @@ from torch import Tensor
 
 from gpbal.gp.se_query import se_kernel
 
-__all__ = ["ReducedMean", "reduced_mean"]
+__all__ = ["RESIDUAL_FLOOR", "ReducedMean", "greedy_pivots", "reduced_mean"]
 
 
 @dataclass
