@@ -5,7 +5,7 @@ dec(i))``, so it is ``H+1`` model calls one after another. At small batches each
 operations, not its arithmetic (a bikebot step is ~45 operations for an 800-point kernel row), and a Gauss-Newton
 control step rolls out ~9 times. Written as one nonlinear system in all the states, the recurrence can be solved
 by Newton's method instead: every iteration queries the model (mean and Jacobian) at all ``H+1`` steps in one
-batch and solves the linearised recurrence with a parallel prefix scan (``log2 H`` levels), and from the
+batch and solves the linearised recurrence in one triangular solve (:func:`linear_recurrence`), and from the
 linearisation's own prediction of the trial path (``theta + S d``, error ``O(|d|^2)``) two iterations reach
 ~1e-12 (quadratic convergence). This is the DEER idea (Lim et al., "Parallelizing non-linear sequential models
 over the sequence length", ICLR 2024) on the MPC's rollout. It pays the model ~3x the arithmetic of the
@@ -22,21 +22,21 @@ from torch import Tensor
 
 
 def linear_recurrence(A: Tensor, r: Tensor) -> Tensor:
-    """``d(1..T)`` (``B x T x s``) of ``d(i+1) = A(i) d(i) + r(i)``, ``d(0) = 0``, by a Hillis-Steele prefix scan.
+    """``d(1..T)`` (``B x T x s``) of ``d(i+1) = A(i) d(i) + r(i)``, ``d(0) = 0``, by one triangular solve.
+
+    Stacked, the recurrence is the block-bidiagonal system ``y(i) - A(i) y(i-1) = r(i)`` in ``y(i) = d(i+1)``:
+    one unit lower-triangular ``Ts x Ts`` solve per problem (LAPACK's forward substitution). At the MPC's sizes
+    (T = 28, s = 8, at most a few problems) that is a handful of operations where a Hillis-Steele prefix scan took
+    ~55 (``log2 T`` levels of products and concatenations): 57 against 253 us at B = 1.
 
     Args:
         A: ``B x T x s x s``; r: ``B x T x s``.
     """
-    T = A.shape[1]
-    M, c = A, r
-    off = 1
-    while off < T:
-        # element i then maps d(i+1-2 off) to d(i+1): compose it with the map ending ``off`` steps earlier
-        c = torch.cat([c[:, :off], c[:, off:] + (M[:, off:] @ c[:, :-off].unsqueeze(-1)).squeeze(-1)], 1)
-        if 2 * off < T:
-            M = torch.cat([M[:, :off], M[:, off:] @ M[:, :-off]], 1)
-        off *= 2
-    return c
+    B, T, s = r.shape
+    M = r.new_zeros(B, T * s, T * s)
+    # block (i, i-1) of the system is -A(i): the block sub-diagonal as a strided view of M
+    M.view(B, T, s, T, s).diagonal(offset=-1, dim1=1, dim2=3).copy_(-A[:, 1:].permute(0, 2, 3, 1))
+    return torch.linalg.solve_triangular(M, r.reshape(B, T * s, 1), upper=False, unitriangular=True).view(B, T, s)
 
 
 def newton_rollout(accel_jacobian: Callable[[Tensor], tuple[Tensor, Tensor]], guess: Tensor, dec: Tensor,
