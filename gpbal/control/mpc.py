@@ -216,8 +216,9 @@ def _use_inductor_cache(path: str) -> None:
         os.environ["TORCHINDUCTOR_CACHE_DIR"] = os.path.abspath(path)
 
 
-#: largest defect (state units: m, m/s, rad, rad/s) a parallel rollout may leave: the sequential rollout's own
-#: rounding is ~1e-13 here, and two Newton iterations from the linear prediction reach ~1e-12 (bikebot circle)
+#: largest defect a parallel rollout may leave, relative to ``1 + max |state|`` of the path: two Newton iterations
+#: from the linear prediction reach ~1e-12 on the bikebot circle, and the Furuta's defect stalls near 1e-10 (its
+#: rounding floor at its state magnitudes)
 PARALLEL_ROLLOUT_TOL = 1e-10
 
 

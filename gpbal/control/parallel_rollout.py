@@ -48,7 +48,9 @@ def newton_rollout(accel_jacobian: Callable[[Tensor], tuple[Tensor, Tensor]], gu
         accel_jacobian: ``z`` (``B x T x (s + k)``) -> mean ``B x T x a`` and its Jacobian ``B x T x a x (s + k)``.
         guess: ``B x (T+1) x s`` starting path; ``guess[:, 0]`` is the initial state, kept.
         dec: ``B x T x k`` decisions; FT: ``s x s``; GT_acc: ``a x s``; drive: ``B x T x s``.
-        tol: largest accepted defect ``|x(i+1) - step(x(i))|`` (the states' own units).
+        tol: largest accepted defect ``|x(i+1) - step(x(i))|``, relative to ``1 + max |x|`` over the path: the
+            defect's rounding floor scales with the states (the Furuta's paths stalled at 9e-11 after three
+            sweeps, so an absolute 1e-10 sent 7 % of its rollouts to the step-by-step fallback).
         max_sweeps: model queries allowed (each gives the defect and, if needed, the next Newton correction).
 
     Returns:
@@ -59,7 +61,7 @@ def newton_rollout(accel_jacobian: Callable[[Tensor], tuple[Tensor, Tensor]], gu
     for _ in range(max_sweeps):
         acc, J = accel_jacobian(torch.cat([X[:, :-1], dec], dim=-1))
         defect = torch.baddbmm(drive, X[:, :-1], FT.expand(X.shape[0], -1, -1)) + acc @ GT_acc - X[:, 1:]
-        if not bool(defect.abs().amax() > tol):
+        if not bool(defect.abs().amax() > tol * (1.0 + X.abs().amax())):
             return X
         A = FT.T + GT_acc.T @ J[..., :s]  # B x T x s x s: d step(x(i)) / d x(i)
         X = torch.cat([X[:, :1], X[:, 1:] + linear_recurrence(A, defect)], dim=1)
