@@ -124,7 +124,8 @@ class GaussNewtonCurvature:
         ad_excess = (ad1.abs() - s.alpha_d_max).clamp_min(0.0)
         S1 = S_ad[:, :n]  # (H+2) x n x D
         ad_active = ad_excess > 0
-        if bool(ad_active.any()):
+        any_ad = bool(ad_active.any())
+        if any_ad:
             Hm.add_((ad_active.to(flat.dtype).reshape(B, -1) @ self._bound_outer(H1)).view(B, D, D),
                     alpha=s.alpha_d_weight)
         if self.dec_bounds is not None:
@@ -150,7 +151,7 @@ class GaussNewtonCurvature:
         grad = torch.bmm(J_stage.mT, e_stage.reshape(B, -1, 1)).squeeze(-1)
         grad += torch.einsum("tid,bti->bd", S_ad[1:-1], ad_all[:, 1:-1] @ self.Qa)
         grad += (dec * self.r_dec).reshape(B, D) + (S_z.mT @ (z_end @ self.P_terminal).unsqueeze(-1)).squeeze(-1)
-        if bool(ad_active.any()):
+        if any_ad:
             grad += s.alpha_d_weight * torch.einsum("tid,bti->bd", S1, torch.sign(ad1) * ad_excess)
         if self.dec_bounds is not None:
             grad += s.input_weight * dec_res.reshape(B, D)

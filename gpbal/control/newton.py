@@ -200,7 +200,8 @@ def batched_gauss_newton(
             H_sel, diag_sel, g_sel = (_rows_of(t, sel, every) for t in (Hm, diag, g_rows))
             # several dampings at once where one may be rejected: after a rejection, or when a problem's damping is
             # above the floor (its last step needed it); an undamped problem tries its Gauss-Newton step alone
-            k = trials if trials > 1 and (tried or bool((lam_rows > damping).any())) else 1
+            damped = (trials > 1 or first) and bool((lam_rows > damping).any())  # a problem above the floor
+            k = trials if trials > 1 and (tried or damped) else 1
             k = min(k, max_linesearch - tried)
             tried += k
             lam_try = lam_rows.unsqueeze(0)  # k x B': the dampings tried together, in the rule's order
@@ -221,7 +222,7 @@ def batched_gauss_newton(
                 # Newton decrement: the model's predicted decrease; tiny means converged, no evaluation needed.
                 # It is the undamped model's: a damped (short) step predicts a small decrease far from the optimum.
                 slope0 = slope[0]
-                if bool((lam_rows > damping).any()):
+                if damped:
                     d0 = _direction(H_sel, diag_sel, torch.full_like(lam_rows, damping), g_sel)
                     slope0 = (g_sel * d0).sum(1)
                 done_early = -0.5 * slope0 <= ftol * (1 + f[idx].abs())

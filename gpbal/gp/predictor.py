@@ -232,14 +232,18 @@ class GPPredictor(nn.Module):
         """Standardised ``mu``, ``dmu/ds``, latent variance of scaled queries ``s`` (``p x Q x d``) on the training
         inputs, or on the reduced mean's centres (``reduced``, no variance)."""
         if grad:
-            if reduced:
-                return se_query(s, self.mean_centres, self.mean_centres_sq, self.mean_weights, self.outputscale,
-                                self.chol, None, want_jac, False)
-            return se_query(s, self.train_scaled, self.train_sq, self.alpha, self.outputscale, self.chol,
-                            self.var_basis, want_jac, want_var)
+            return se_query(s, *self._mean_basis(reduced), self.outputscale, self.chol,
+                            None if reduced else self.var_basis, want_jac, want_var and not reduced)
         # nothing to differentiate: the same formulas on cached factors, no autograd node (a third of the ops)
         return se_query_nograd(s, *self._query_constants(want_jac, want_var, reduced), self.outputscale, self.chol,
                                want_jac, want_var, workspace=self._workspace)
+
+    def _mean_basis(self, reduced: bool) -> tuple[Tensor, Tensor, Tensor]:
+        """``(points p x r x d, squared norms p x r, weights p x r)`` the mean is a kernel sum over: the reduced
+        mean's centres, or all training inputs with ``alpha``."""
+        if reduced:
+            return self.mean_centres, self.mean_centres_sq, self.mean_weights
+        return self.train_scaled, self.train_sq, self.alpha
 
     def _query_constants(self, want_jac: bool, want_var: bool, reduced: bool = False) -> tuple[Tensor, Tensor, bool]:
         """The query-independent factors of :func:`~gpbal.gp.se_query.se_query_nograd`, built once per kind of
@@ -247,12 +251,8 @@ class GPPredictor(nn.Module):
         lowrank = want_var and self.var_basis is not None and not reduced
         key = (want_jac, lowrank, reduced, self.alpha.dtype)
         if key not in self._constants:
-            if reduced:
-                x_aug, cols = se_query_constants(self.mean_centres, self.mean_centres_sq, self.mean_weights,
-                                                 self.outputscale, None, want_jac)
-            else:
-                x_aug, cols = se_query_constants(self.train_scaled, self.train_sq, self.alpha, self.outputscale,
-                                                 self.var_basis if lowrank else None, want_jac)
+            x_aug, cols = se_query_constants(*self._mean_basis(reduced), self.outputscale,
+                                             self.var_basis if lowrank else None, want_jac)
             self._constants[key] = (x_aug, cols, lowrank)
         return self._constants[key]
 
