@@ -2,6 +2,7 @@
 
 from dataclasses import replace
 
+import pytest
 import torch
 from test_mpc import DT, _bikebot_like_model, settings
 
@@ -19,6 +20,29 @@ def test_linear_recurrence_equals_the_loop() -> None:
             d = (A[:, i] @ d.unsqueeze(-1)).squeeze(-1) + r[:, i]
             ref.append(d)
         torch.testing.assert_close(linear_recurrence(A, r), torch.stack(ref, 1), rtol=1e-12, atol=1e-12)
+
+
+def test_linear_recurrence_with_several_right_hand_sides_solves_each_column() -> None:
+    g = torch.Generator().manual_seed(1)
+    A = 0.5 * torch.randn(2, 9, 4, 4, generator=g, dtype=torch.float64)
+    r = torch.randn(2, 9, 4, 5, generator=g, dtype=torch.float64)
+    both = linear_recurrence(A, r)
+    for j in range(5):
+        torch.testing.assert_close(both[..., j], linear_recurrence(A, r[..., j]), rtol=1e-12, atol=1e-12)
+    with pytest.raises(ValueError, match="A must be 2 x 9 x 4 x 4"):
+        linear_recurrence(A[:, :-1], r)
+
+
+def test_small_batch_sensitivities_by_one_solve_equal_the_step_recurrence() -> None:
+    mpc, (th, _, ad, _, dec0) = _mpc()
+    flat = dec0.reshape(2, -1)
+    with torch.no_grad():
+        solved = mpc.linearised_path(flat, th, ad)
+        mpc.s = replace(mpc.s, parallel_rollout_max_batch=0)
+        stepped = mpc.linearised_path(flat, th, ad)
+    assert solved[2].abs().max() > 1e-3  # the decisions move the path
+    for a, b in zip(solved, stepped):
+        torch.testing.assert_close(a, b, rtol=1e-12, atol=1e-13)
 
 
 def _mpc(**kw) -> tuple[GPMPC, tuple]:

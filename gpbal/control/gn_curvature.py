@@ -13,6 +13,7 @@ import torch
 from torch import Tensor
 
 from gpbal.batched import small_matmul
+from gpbal.control.parallel_rollout import linear_recurrence
 
 
 def excess(u: Tensor, lo: Tensor, hi: Tensor) -> Tensor:
@@ -181,7 +182,8 @@ class GaussNewtonCurvature:
 
         ``dmu(i+1) = (F + G J_theta(i)) dmu(i) + G (J_alpha(i) S_ad(i) + J_dec(i) E_i)``: the path is known, so the
         model's Jacobians at all ``H+1`` steps come from one batched query (a step-by-step query paid ~300 small
-        operations per horizon step at B = 1), and only the ``2m x D`` recursion runs step by step.
+        operations per horizon step at B = 1), and only the ``2m x D`` recursion remains: step by step, or for a
+        batch that rolls out in parallel (``parallel_rollout_max_batch``) one triangular solve.
         """
         m, n = self.m, self.n
         B, H1 = dec.shape[:2]
@@ -193,6 +195,11 @@ class GaussNewtonCurvature:
         own += small_matmul(self.Gm, J[..., 2 * m + 2 * n :]).permute(1, 2, 3, 0)
         S = dec.new_empty(H1 + 1, B, 2 * m, H1 * m)
         S[0] = 0.0
+        if B <= self.s.parallel_rollout_max_batch:
+            # a small batch pays the H+1 steps' operations, not their arithmetic: one triangular solve for all
+            # steps (~10 operations against ~5 per step; 3 linearisations per bikebot control step at B = 1)
+            S[1:] = linear_recurrence(A.transpose(0, 1), C.transpose(0, 1)).transpose(0, 1)
+            return S
         for i in range(H1):
             torch.baddbmm(C[i], A[i], S[i], out=S[i + 1])
         return S

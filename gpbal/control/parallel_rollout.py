@@ -22,21 +22,27 @@ from torch import Tensor
 
 
 def linear_recurrence(A: Tensor, r: Tensor) -> Tensor:
-    """``d(1..T)`` (``B x T x s``) of ``d(i+1) = A(i) d(i) + r(i)``, ``d(0) = 0``, by one triangular solve.
+    """``d(1..T)`` (``B x T x s``, or ``B x T x s x k``) of ``d(i+1) = A(i) d(i) + r(i)``, ``d(0) = 0``, by one
+    triangular solve.
 
     Stacked, the recurrence is the block-bidiagonal system ``y(i) - A(i) y(i-1) = r(i)`` in ``y(i) = d(i+1)``:
-    one unit lower-triangular ``Ts x Ts`` solve per problem (LAPACK's forward substitution). At the MPC's sizes
-    (T = 28, s = 8, at most a few problems) that is a handful of operations where a Hillis-Steele prefix scan took
-    ~55 (``log2 T`` levels of products and concatenations): 57 against 253 us at B = 1.
+    one unit lower-triangular ``Ts x Ts`` solve per problem (LAPACK's forward substitution), for one right-hand
+    side (a path's Newton correction) or ``k`` (the MPC's state sensitivities to its ``k`` decisions). At the
+    MPC's sizes (T = 28, s = 8, at most a few problems) that is a handful of operations where a Hillis-Steele
+    prefix scan took ~55 (``log2 T`` levels of products and concatenations): 57 against 253 us at B = 1. It does
+    ``T`` times the arithmetic of the step-by-step recurrence, so it serves small batches only.
 
     Args:
-        A: ``B x T x s x s``; r: ``B x T x s``.
+        A: ``B x T x s x s``; r: ``B x T x s`` or ``B x T x s x k``.
     """
-    B, T, s = r.shape
+    B, T, s = r.shape[:3]
+    if A.shape != (B, T, s, s):
+        raise ValueError(f"A must be {B} x {T} x {s} x {s} for r of shape {tuple(r.shape)}, got {tuple(A.shape)}")
     M = r.new_zeros(B, T * s, T * s)
     # block (i, i-1) of the system is -A(i): the block sub-diagonal as a strided view of M
     M.view(B, T, s, T, s).diagonal(offset=-1, dim1=1, dim2=3).copy_(-A[:, 1:].permute(0, 2, 3, 1))
-    return torch.linalg.solve_triangular(M, r.reshape(B, T * s, 1), upper=False, unitriangular=True).view(B, T, s)
+    y = torch.linalg.solve_triangular(M, r.reshape(B, T * s, -1), upper=False, unitriangular=True)
+    return y.view(r.shape)
 
 
 def newton_rollout(accel_jacobian: Callable[[Tensor], tuple[Tensor, Tensor]], guess: Tensor, dec: Tensor,
