@@ -413,6 +413,32 @@ def test_heading_frame_closed_form_jacobians_equal_differences():
         torch.testing.assert_close(a, b, rtol=1e-7, atol=1e-8)
 
 
+@pytest.mark.parametrize("outputs", [1, 2])
+def test_heading_frame_pull_back_equals_the_chain_rule_through_its_jacobians(outputs):
+    """HeadingFrame.pull_back (per-pair rotations, no dense frame Jacobian) against InputFrame's chain rule
+    through the frame's two closed-form Jacobians; with a mean (theta2_dot) also the world output."""
+    from gpbal.robots.base import InputFrame
+    from gpbal.robots.bikebot import HeadingFrame
+
+    frame = HeadingFrame()
+    g = torch.Generator().manual_seed(5)
+    z = torch.randn(4, 3, 8, generator=g, dtype=torch.float64)
+    z[..., 2] += 1.5
+    jac_f = torch.randn(4, 3, outputs, 8, generator=g, dtype=torch.float64)
+    means = [None] + ([torch.randn(4, 3, 2, generator=g, dtype=torch.float64)] if outputs == 2 else [])
+    translation_free = jac_f.clone()
+    translation_free[..., :2] = 0.0  # GPs that leave the positions out (the configured inputs)
+    for mean in means:
+        for jac_in, columns in ((jac_f, None), (translation_free, (2, 3, 4, 5, 6, 7))):
+            world, jac = frame.pull_back(z, jac_in, mean, columns=columns)
+            world_ref, jac_ref = InputFrame.pull_back(frame, z, jac_in, mean)
+            torch.testing.assert_close(jac, jac_ref, rtol=1e-12, atol=1e-12)
+            if mean is None:
+                assert world is None and world_ref is None
+            else:
+                torch.testing.assert_close(world, world_ref, rtol=1e-12, atol=1e-12)
+
+
 def _bikebot_like_model():
     from gpbal.robots.bikebot import HeadingFrame
 

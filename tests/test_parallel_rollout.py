@@ -41,7 +41,7 @@ def test_small_batch_sensitivities_by_one_solve_equal_the_step_recurrence() -> N
         mpc.s = replace(mpc.s, parallel_rollout_max_batch=0)
         stepped = mpc.linearised_path(flat, th, ad)
     assert solved[2].abs().max() > 1e-3  # the decisions move the path
-    for a, b in zip(solved, stepped):
+    for a, b in zip(solved, stepped, strict=True):
         torch.testing.assert_close(a, b, rtol=1e-12, atol=1e-13)
 
 

@@ -16,18 +16,15 @@ import abc
 import torch
 from torch import Tensor
 
-from gpbal.batched import small_matmul
 from gpbal.robots.base import DynamicsModel, InputFrame, Robot, central_difference, perturbed
 
 
-def _z_jacobian(jac_f: Tensor, idx: Tensor, t_z: Tensor | None, d: int) -> Tensor:
-    """``... x p x d``: a GP's Jacobian ``jac_f`` in its inputs ``zf[..., idx]`` (``... x p x len(idx)``) as a
-    Jacobian in ``z``, through the frame's ``t_z = d zf / d z`` (``... x d x d``; ``None``: no frame)."""
-    if t_z is None:
-        jac = jac_f.new_zeros(*jac_f.shape[:-1], d)
-        jac[..., idx] = jac_f
-        return jac
-    return small_matmul(jac_f, t_z[..., idx, :])
+def _z_jacobian(jac_f: Tensor, idx: Tensor, d: int) -> Tensor:
+    """``... x p x d``: a GP's Jacobian ``jac_f`` in its inputs ``z[..., idx]`` (``... x p x len(idx)``) as a
+    Jacobian in all ``d`` columns (zero in the columns the GP does not use)."""
+    jac = jac_f.new_zeros(*jac_f.shape[:-1], d)
+    jac[..., idx] = jac_f
+    return jac
 
 
 class ControlModel(abc.ABC):
@@ -149,6 +146,8 @@ class GPControlModel(ControlModel):
         self.m, self.n, self.z_names = m, n, list(z_names)
         self.idx_theta = torch.tensor([z_names.index(c) for c in gp_theta.input_names])
         self.idx_alpha = torch.tensor([z_names.index(c) for c in gp_alpha.input_names])
+        #: the same as Python tuples (a frame's pull-back skips the terms of columns a GP does not use)
+        self.cols_theta, self.cols_alpha = tuple(self.idx_theta.tolist()), tuple(self.idx_alpha.tolist())
         #: the :class:`~gpbal.gp.trained.TrainedGP` pair behind the predictors (``from_gps``/``from_checkpoint``)
         self.trained: dict | None = None
         #: what the model was built from: checkpoint, data hash, frame, N, variance (and low-rank ranks)
@@ -263,9 +262,9 @@ class GPControlModel(ControlModel):
         return mean, jac
 
     def kappa_variance_jacobian(self, z: Tensor) -> tuple[Tensor, Tensor]:
-        zf, t_z = (z, None) if self.frame is None else self.frame.to_frame_jacobian(z)
-        var, g = self.gp_alpha.variance_and_gradient(zf[..., self.idx_alpha])
-        return var, _z_jacobian(g, self.idx_alpha, t_z, z.shape[-1])
+        var, g = self.gp_alpha.variance_and_gradient(self._frame(z)[..., self.idx_alpha])
+        jac = _z_jacobian(g, self.idx_alpha, z.shape[-1])
+        return var, jac if self.frame is None else self.frame.pull_back(z, jac, columns=self.cols_alpha)[1]
 
     def _theta_world(self, z: Tensor, mean: Tensor, var: Tensor) -> tuple[Tensor, Tensor]:
         if self.frame is None:
@@ -277,20 +276,22 @@ class GPControlModel(ControlModel):
         """``gp``'s world-frame mean, covariance (``None`` unless ``want_var``) and ``d mean / d z[..., :k]``.
 
         ``theta``: the output is theta2_dot (rotated back to the world by the frame, covariance ``... x m x m``);
-        otherwise it is frame-invariant (kappa_alpha). The chain rule runs through the frame's own Jacobians
-        (closed form where the frame has one, :meth:`InputFrame.to_frame_jacobian`) with the GP's closed-form
-        Jacobian in the middle, so the GP is queried once.
+        otherwise it is frame-invariant (kappa_alpha). The GP's closed-form Jacobian in the frame's inputs is
+        pulled back to ``z`` by the frame (:meth:`InputFrame.pull_back`, closed form where the frame has one), so
+        the GP is queried once.
         """
-        zf, t_z = (z, None) if self.frame is None else self.frame.to_frame_jacobian(z, h)
+        zf = self._frame(z)
         if want_var:
             mean_f, var_f, jac_f = gp.predict_with_jacobian(zf[..., idx])
         else:
             (mean_f, jac_f), var_f = gp.mean_and_jacobian(zf[..., idx]), None
-        jac = _z_jacobian(jac_f, idx, t_z, z.shape[-1])  # ... x p x d: d mu_f(T(z)) / d z
+        jac = _z_jacobian(jac_f, idx, z.shape[-1])  # ... x p x d: d mu_f / d zf
         mean, cov = mean_f, None
-        if theta and self.frame is not None:
-            mean, w_m, w_z = self.frame.theta_from_frame_jacobian(z, mean_f, h)
-            jac = small_matmul(w_m, jac) + w_z
+        if self.frame is not None:
+            world, jac = self.frame.pull_back(z, jac, mean_f if theta else None, h,
+                                              columns=self.cols_theta if theta else self.cols_alpha)
+            if theta:
+                mean = world
         if want_var:
             cov = self._theta_world(z, mean_f, var_f)[1] if theta else var_f
         return mean, cov, jac[..., :k]

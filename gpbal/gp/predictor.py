@@ -268,8 +268,8 @@ class GPPredictor(nn.Module):
         with torch.no_grad():
             self.use_exact_mean()
             s, _ = self._scaled(self._check_points(n_check, seed))
-            red = reduced_mean(self.train_kernel(), self.train_scaled, self.alpha, self.outputscale, self.lengthscale, s,
-                               max_error)
+            red = reduced_mean(self.train_kernel(), self.train_scaled, self.alpha, self.outputscale, self.lengthscale,
+                               s, max_error)
             if red is None:
                 return {"rank": int(self.alpha.shape[-1]), "max_error": 0.0, "max_jacobian_error": 0.0}
             self.mean_centres, self.mean_centres_sq, self.mean_weights = red.centres, red.centres_sq, red.weights

@@ -18,8 +18,8 @@ from gpbal.metrics import aggregate, per_run_metrics
 from gpbal.pipeline.common import build, build_robot, build_tracker, prepare
 from gpbal.pipeline.controllers import build_controller
 from gpbal.pipeline.resume import mark_complete, run_config, should_skip, write_run_config
-from gpbal.runtime import retain_freed_memory
 from gpbal.plots import rollout_figures
+from gpbal.runtime import retain_freed_memory
 from gpbal.sim.engine import simulate
 from gpbal.sim.health import mark_numerical_failures
 from gpbal.sim.initial import initial_states

@@ -18,11 +18,13 @@ from __future__ import annotations
 import abc
 import dataclasses
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import torch
 from torch import Tensor
+
+from gpbal.batched import small_matmul
 
 
 class DynamicsModel(abc.ABC):
@@ -145,6 +147,27 @@ class InputFrame(abc.ABC):
         ms = torch.cat([mean[None], mean.expand(2 * d, *mean.shape), perturbed(mean, m, h)])
         world = self.theta_from_frame(zs, ms, torch.zeros_like(ms))[0]
         return world[0], central_difference(world[2 * d + 1 :], m, h), central_difference(world[1 : 2 * d + 1], d, h)
+
+    def pull_back(self, z: Tensor, jac_f: Tensor, mean_f: Tensor | None = None, h: float = 1e-5,
+                  columns: Sequence[int] | None = None) -> tuple[Tensor | None, Tensor]:
+        """The Jacobian in the world inputs ``z`` (``... x d``) of a model learned in the frame, from its Jacobian
+        ``jac_f`` in the frame's inputs (``... x p x d``, ``d y_f / d to_frame(z)``).
+
+        ``mean_f``: ``None`` for an output the frame leaves alone (kappa_alpha): returns ``(None, jac_f T)``
+        with ``T = d to_frame / d z``. Given (the frame's theta2_dot mean, ``... x m``): the output is mapped
+        back to the world, and this returns its world mean and ``d world / d z`` (``... x m x d``).
+        ``columns``: the frame inputs ``jac_f`` can be non-zero in (the model's inputs; ``None``: any), which a
+        frame may use to skip the others' terms.
+
+        Default: the chain rule through :meth:`to_frame_jacobian` and :meth:`theta_from_frame_jacobian`; a
+        frame whose Jacobians have structure (rotations) overrides it with fewer operations (the Gauss-Newton
+        MPC calls it at every model query of its rollouts).
+        """
+        jac = small_matmul(jac_f, self.to_frame_jacobian(z, h)[1])
+        if mean_f is None:
+            return None, jac
+        world, w_m, w_z = self.theta_from_frame_jacobian(z, mean_f, h)
+        return world, small_matmul(w_m, jac) + w_z
 
 
 @dataclass

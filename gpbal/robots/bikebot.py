@@ -44,12 +44,13 @@ reference.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
 
 import torch
 from torch import Tensor
 
+from gpbal.batched import small_matmul
 from gpbal.robots.base import DynamicsModel, EICGains, InputFrame, Robot, StateSpec, robot_parameters
 
 G = 9.81
@@ -396,3 +397,30 @@ class HeadingFrame(InputFrame):
         w_z = z.new_zeros(*world.shape, z.shape[-1])
         w_z[..., 2:4] = turn.unsqueeze(-1) * self._d_psi(cs, v).unsqueeze(-2)
         return world, rot, w_z
+
+    def pull_back(self, z: Tensor, jac_f: Tensor, mean_f: Tensor | None = None, h: float = 1e-5,
+                  columns: Sequence[int] | None = None) -> tuple[Tensor | None, Tensor]:
+        # Without the dense d x d frame Jacobian. The frame's velocity is (v, 0) whatever the heading, so
+        # d zf[2:4] / d(X_dot, Y_dot) = [[c, s], [0, 0]]: the velocity columns are jac_f's v column times (c, s).
+        # A rotated position turns with psi (d zf[0:2] / d psi = (q'_1, -q'_0)), and a world output R(psi) y_f
+        # rotates jac_f's rows and turns with psi too. A query of GPs that leave the positions out (translation
+        # invariant, as configured) is ~12 operations for kappa_alpha and ~25 for theta2_dot, against ~40 and
+        # ~75 through the two Jacobians.
+        rot, cs, v = self._heading(z)
+        world = None
+        if mean_f is not None:
+            world = (mean_f.unsqueeze(-2) @ rot.mT).squeeze(-2)
+            jac_f = small_matmul(rot, jac_f)  # (R G) T = R (G T): rows to the world first
+        vel = jac_f[..., 2:3] * cs.unsqueeze(-2)  # ... x p x 2
+        turn_out = None if world is None else torch.stack([-world[..., 1], world[..., 0]], -1).unsqueeze(-1)
+        if columns is None or 0 in columns or 1 in columns:
+            q = z[..., :2].unsqueeze(-2) @ rot  # the rotated position, as a row
+            turn = (q @ _QUARTER_TURN.to(q.dtype)).mT  # ... x 2 x 1: d zf[0:2] / d psi
+            pos = small_matmul(jac_f[..., :2], rot.mT)
+            along = small_matmul(jac_f[..., :2], turn)  # ... x p x 1
+            turn_out = along if turn_out is None else turn_out + along
+        else:
+            pos = jac_f.new_zeros(*jac_f.shape[:-1], 2)
+        if turn_out is not None:
+            vel = vel + turn_out * self._d_psi(cs, v).unsqueeze(-2)
+        return world, torch.cat([pos, vel, jac_f[..., 4:]], dim=-1)
