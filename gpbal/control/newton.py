@@ -214,6 +214,7 @@ def batched_gauss_newton(
                                    g_sel.repeat(k, 1)).view(k, -1, D)
             else:
                 d_sel = _direction(H_sel, diag_sel, lam_rows, g_sel).unsqueeze(0)
+            d_free = d_sel  # before the trust radius: the undamped one is the Newton decrement's step
             if math.isfinite(trust_radius):
                 d_sel = d_sel * (trust_radius / d_sel.abs().amax(-1, keepdim=True).clamp_min(1e-300)).clamp_max(1.0)
             slope = (g_sel * d_sel).sum(-1)  # k x B'
@@ -223,8 +224,14 @@ def batched_gauss_newton(
                 # It is the undamped model's: a damped (short) step predicts a small decrease far from the optimum.
                 slope0 = slope[0]
                 if damped:
-                    d0 = _direction(H_sel, diag_sel, torch.full_like(lam_rows, damping), g_sel)
-                    slope0 = (g_sel * d0).sum(1)
+                    # the undamped step of the problems above the floor only; the others' is d_free[0] (the same
+                    # factorisation, row by row): at B = 1024 a full extra one was ~50 ms per iteration
+                    up = lam_rows > damping
+                    every_up = bool(up.all())
+                    d0 = _direction(*(_rows_of(t, up, every_up) for t in (H_sel, diag_sel)),
+                                    torch.full((int(up.sum()),), damping, dtype=x.dtype), _rows_of(g_sel, up, every_up))
+                    slope0 = (g_sel * d_free[0]).sum(1)
+                    slope0[up] = (_rows_of(g_sel, up, every_up) * d0).sum(1)
                 done_early = -0.5 * slope0 <= ftol * (1 + f[idx].abs())
                 converged[idx[done_early]] = True
                 active[idx[done_early]] = False
