@@ -40,7 +40,7 @@ import torch
 
 # this checkout's gpbal, not whichever one the venv has installed (git_state reports this checkout)
 sys.path[:0] = [str(Path(__file__).resolve().parents[1]), str(Path(__file__).resolve().parent)]
-from flops import count_flops, load_average, machine_peaks  # noqa: E402
+from flops import count_flops, dispatch_overhead, load_average, machine_peaks  # noqa: E402
 from mpc_solve import build_model, emit, git_state  # noqa: E402
 from vector_env import cpu_model  # noqa: E402
 
@@ -207,6 +207,7 @@ def main() -> None:
     # the fp64 GEMM peak at this thread count, measured in this run (every row; B >= 256 rows report a fraction)
     out["peak"] = machine_peaks((args.threads,))
     peak = out["peak"][f"float64_t{args.threads}"]["gflops_median"]
+    out["dispatch_overhead"] = {"start": dispatch_overhead()}
     for variance in args.variance:
         if args.checkpoint is not None:
             from gpbal.pipeline.controllers import load_control_model
@@ -228,6 +229,7 @@ def main() -> None:
                     out["results"].append(row)
                     print(json.dumps(row), flush=True, file=sys.stderr)
     out["load_average_end"] = load_average()
+    out["dispatch_overhead"]["end"] = dispatch_overhead()
     emit(out, args.out)
 
 
@@ -240,6 +242,8 @@ def run_composed(args: argparse.Namespace, overrides: list[str], out: dict) -> N
     # against it, and every row can be compared across hosts through it
     out["peak"] = machine_peaks((args.threads,))
     peak = out.get("peak", {}).get(f"float64_t{args.threads}", {}).get("gflops_median")
+    # B = 1 rows cost their number of tensor operations: read them against the time of one, before and after
+    out["dispatch_overhead"] = {"start": dispatch_overhead()}
     for solver in args.solver:
         for max_iter in args.max_iter:
             settings = replace(built.settings, solver=solver, max_iter=max_iter, compile=args.compile,
@@ -254,6 +258,7 @@ def run_composed(args: argparse.Namespace, overrides: list[str], out: dict) -> N
                 out["results"].append(row)
                 print(json.dumps(row), flush=True, file=sys.stderr)
     out["load_average_end"] = load_average()
+    out["dispatch_overhead"]["end"] = dispatch_overhead()
     emit(out, args.out)
 
 

@@ -294,6 +294,28 @@ def machine_peaks(threads: tuple[int, ...], n: int = 2048, repeats: int = 7) -> 
     return out
 
 
+def dispatch_overhead(ops: int = 2000, bursts: int = 15) -> dict[str, float]:
+    """Wall time of one small tensor operation (``us``): a ``4 x 4`` float64 matmul and an in-place scale, in
+    ``bursts`` runs of ``ops`` each, one thread. Small-batch control steps (B = 1) cost their number of tensor
+    operations, so their latency scales with this, not with the GEMM peak; it moves 2x within minutes on a
+    shared host (4.7-10.8 us measured), so benchmarks record it beside their B = 1 figures."""
+    a = torch.randn(4, 4, dtype=torch.float64)
+    per_op = []
+    old = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        for _ in range(bursts):
+            x = a
+            t0 = time.perf_counter()
+            for _ in range(ops // 2):
+                x = (x @ a).mul_(0.1)
+            per_op.append((time.perf_counter() - t0) / ops * 1e6)
+    finally:
+        torch.set_num_threads(old)
+    return {"us_median": round(statistics.median(per_op), 3), "us_min": round(min(per_op), 3),
+            "us_max": round(max(per_op), 3), "bursts": bursts, "ops_per_burst": ops}
+
+
 def load_average() -> list[float]:
     """1, 5 and 15 minute load averages (``os.getloadavg``), for the JSON: other jobs share the cores."""
     import os
