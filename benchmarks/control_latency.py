@@ -40,7 +40,7 @@ import torch
 
 # this checkout's gpbal, not whichever one the venv has installed (git_state reports this checkout)
 sys.path[:0] = [str(Path(__file__).resolve().parents[1]), str(Path(__file__).resolve().parent)]
-from flops import count_flops, dispatch_overhead, load_average, machine_peaks  # noqa: E402
+from flops import OpCounter, count_flops, dispatch_overhead, load_average, machine_peaks  # noqa: E402
 from mpc_solve import build_model, emit, git_state  # noqa: E402
 from vector_env import cpu_model  # noqa: E402
 
@@ -68,6 +68,39 @@ class RecordingController(LearningController):
             return plan
 
         self.mpc.solve = recording_solve
+
+
+class CountingController(LearningController):
+    """The learning controller, counting the tensor operations of its MPC solves after the first ``warmup``."""
+
+    warmup = 5
+
+    def reset(self, robot, trajectory, y0, dt) -> None:
+        super().reset(robot, trajectory, y0, dt)
+        self.ops, self.counted, self.calls = 0, 0, 0
+        solve = self.mpc.solve
+
+        def counting_solve(*args, **kwargs):
+            self.calls += 1
+            if self.calls <= self.warmup:
+                return solve(*args, **kwargs)
+            with OpCounter() as counter:
+                plan = solve(*args, **kwargs)
+            self.ops += counter.ops
+            self.counted += 1
+            return plan
+
+        self.mpc.solve = counting_solve
+
+
+def solve_operations(robot, model, settings: MPCSettings, B: int, traj, x0_std, dt: float, steps: int = 30) -> dict:
+    """Tensor operations (aten dispatches, views included) per MPC solve over ``steps`` closed-loop steps after
+    :attr:`CountingController.warmup` uncounted ones: the host-independent size of a small-batch control step,
+    whose time is about its operations times the same run's ``dispatch_overhead``."""
+    s0, _ = initial_states(robot, traj, x0_std, B, [0])
+    controller = CountingController(model, settings)
+    simulate(robot, controller, traj, s0, duration=(steps + controller.warmup) * dt, dt=dt, progress=False)
+    return {"ops_per_solve": controller.ops / max(controller.counted, 1), "ops_solves_counted": controller.counted}
 
 
 def converged_cost_ratio(controller: RecordingController, every: int, skip: int, rows: int | None = None) -> dict:
@@ -153,6 +186,8 @@ def run_config(robot, model, B: int, settings: MPCSettings, steps: int, warmup: 
            "failed": int(res.failed.sum())}
     if flops_peak is not None:
         row.update(solve_flops(controller, flops_peak))
+    if B <= 4:  # a small batch costs its number of operations: count them (a separate, untimed loop)
+        row.update(solve_operations(robot, model, settings, B, traj, x0_std, dt))
     if check_every > 0:
         row.update(converged_cost_ratio(controller, check_every, warmup, check_rows))
         row["check_rows"] = check_rows or B

@@ -198,6 +198,8 @@ class OpCounter(TorchDispatchMode):
         self.gemm = self.trsm = self.elementwise = self.reduction = 0
         self.by_op: Counter = Counter()
         self.calls: Counter = Counter()
+        #: every aten operation dispatched, flops or not (views too): what a small-batch step costs
+        self.ops = 0
 
     @property
     def dense(self) -> int:
@@ -214,6 +216,7 @@ class OpCounter(TorchDispatchMode):
     def __torch_dispatch__(self, func, types, args=(), kwargs=None):
         kwargs = kwargs or {}
         out = func(*args, **kwargs)
+        self.ops += 1
         packet = func._overloadpacket
         flops, kind = 0, None
         if packet in DENSE:

@@ -9,7 +9,15 @@ import pytest
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
-from flops import GPShape, count_flops, flop_counter_mode_dense, gemm_peak, mpc_cost_flops, summarise  # noqa: E402
+from flops import (  # noqa: E402
+    GPShape,
+    count_flops,
+    dispatch_overhead,
+    flop_counter_mode_dense,
+    gemm_peak,
+    mpc_cost_flops,
+    summarise,
+)
 
 from gpbal.control.models import GPControlModel  # noqa: E402
 from gpbal.control.mpc import GPMPC, MPCSettings  # noqa: E402
@@ -86,6 +94,18 @@ def test_analytic_matches_measured(model, lowrank):
 def test_gemm_peak_runs():
     r = gemm_peak(torch.float32, 1, n=64, repeats=2)
     assert r["gflops_median"] > 0 and r["threads"] == 1
+
+
+def test_counter_counts_every_operation_views_too(float64):
+    a, b = torch.randn(3, 4), torch.randn(4, 3)
+    c = count_flops(lambda: (a.T, a.narrow(1, 0, 2), torch.mm(a, b), a.exp()))
+    assert c.ops == 4  # transpose, slice, mm, exp: the two views carry no flops but cost a dispatch each
+    assert c.calls["mm"] == 1 and c.calls["exp"] == 1
+
+
+def test_dispatch_overhead_reports_its_spread():
+    r = dispatch_overhead(ops=20, bursts=3)
+    assert 0 < r["us_min"] <= r["us_median"] <= r["us_max"] and r["bursts"] == 3
 
 
 def test_casadi_cost_equals_ours(model):
