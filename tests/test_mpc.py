@@ -413,6 +413,20 @@ def test_heading_frame_closed_form_jacobians_equal_differences():
         torch.testing.assert_close(a, b, rtol=1e-7, atol=1e-8)
 
 
+@pytest.mark.parametrize("columns", [(2, 4, 5, 6, 7), (2, 3, 4, 5, 6, 7), (0, 2, 4), (1, 3, 7)])
+def test_heading_frame_inputs_are_the_rotated_columns(columns):
+    """HeadingFrame.inputs (the speed alone when the GP leaves the positions out) equals the columns of the
+    full rotation to_frame, to rounding."""
+    from gpbal.robots.bikebot import HeadingFrame
+
+    frame = HeadingFrame()
+    g = torch.Generator().manual_seed(9)
+    z = torch.randn(4, 3, 8, generator=g, dtype=torch.float64)
+    z[..., 2] += 1.5
+    torch.testing.assert_close(frame.inputs(z, columns), frame.to_frame(z)[..., list(columns)], rtol=1e-14,
+                               atol=1e-14)
+
+
 @pytest.mark.parametrize("outputs", [1, 2])
 def test_heading_frame_pull_back_equals_the_chain_rule_through_its_jacobians(outputs):
     """HeadingFrame.pull_back (per-pair rotations, no dense frame Jacobian) against InputFrame's chain rule

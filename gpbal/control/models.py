@@ -215,8 +215,13 @@ class GPControlModel(ControlModel):
         model.source = {"checkpoint": ckpt.path, "data_hash": ckpt.data_hash, **model.source}
         return model
 
-    def _frame(self, z: Tensor) -> Tensor:
-        return self.frame.to_frame(z) if self.frame is not None else z
+    def gp_inputs(self, z: Tensor, gp: str) -> Tensor:
+        """The inputs of ``gp`` (``"gp_theta"`` or ``"gp_alpha"``) at ``z`` (``... x (3m+2n)``): its columns of
+        ``z``, in the frame when there is one (``... x len(gp.input_names)``)."""
+        if gp not in ("gp_theta", "gp_alpha"):
+            raise ValueError(f"gp={gp!r} unknown; choose 'gp_theta' or 'gp_alpha'")
+        idx, cols = (self.idx_theta, self.cols_theta) if gp == "gp_theta" else (self.idx_alpha, self.cols_alpha)
+        return z[..., idx] if self.frame is None else self.frame.inputs(z, cols)
 
     def decision_box(self) -> tuple[Tensor, Tensor] | None:
         """Per decision column (``alpha2_dot``, ``u_f``): min and max over both GPs' training inputs.
@@ -236,12 +241,12 @@ class GPControlModel(ControlModel):
         return lo, hi
 
     def theta_accel(self, z: Tensor) -> tuple[Tensor, Tensor]:
-        mean, var = self.gp_theta(self._frame(z)[..., self.idx_theta])
+        mean, var = self.gp_theta(self.gp_inputs(z, "gp_theta"))
         return self._theta_world(z, mean, var)
 
     def theta_accel_mean(self, z: Tensor) -> Tensor:
         if self.frame is not None:
-            return self.frame.theta_mean(z, lambda zf: self.gp_theta.mean(zf[..., self.idx_theta]))
+            return self.frame.theta_mean(z, self.gp_theta.mean, self.cols_theta)
         return self.gp_theta.mean(z[..., self.idx_theta])
 
     def theta_accel_jac(self, z: Tensor, h: float = 1e-5) -> tuple[Tensor, Tensor, Tensor]:
@@ -255,14 +260,14 @@ class GPControlModel(ControlModel):
         return self.gp_alpha.raw_outputscale
 
     def kappa_mean(self, z: Tensor) -> Tensor:
-        return self.gp_alpha.mean(self._frame(z)[..., self.idx_alpha])
+        return self.gp_alpha.mean(self.gp_inputs(z, "gp_alpha"))
 
     def kappa_mean_jacobian(self, z: Tensor, h: float = 1e-5) -> tuple[Tensor, Tensor]:
         mean, _, jac = self._jacobian(self.gp_alpha, self.idx_alpha, z, z.shape[-1], h, want_var=False, theta=False)
         return mean, jac
 
     def kappa_variance_jacobian(self, z: Tensor) -> tuple[Tensor, Tensor]:
-        var, g = self.gp_alpha.variance_and_gradient(self._frame(z)[..., self.idx_alpha])
+        var, g = self.gp_alpha.variance_and_gradient(self.gp_inputs(z, "gp_alpha"))
         jac = _z_jacobian(g, self.idx_alpha, z.shape[-1])
         return var, jac if self.frame is None else self.frame.pull_back(z, jac, columns=self.cols_alpha)[1]
 
@@ -280,11 +285,11 @@ class GPControlModel(ControlModel):
         pulled back to ``z`` by the frame (:meth:`InputFrame.pull_back`, closed form where the frame has one), so
         the GP is queried once.
         """
-        zf = self._frame(z)
+        zf = self.gp_inputs(z, "gp_theta" if theta else "gp_alpha")
         if want_var:
-            mean_f, var_f, jac_f = gp.predict_with_jacobian(zf[..., idx])
+            mean_f, var_f, jac_f = gp.predict_with_jacobian(zf)
         else:
-            (mean_f, jac_f), var_f = gp.mean_and_jacobian(zf[..., idx]), None
+            (mean_f, jac_f), var_f = gp.mean_and_jacobian(zf), None
         jac = _z_jacobian(jac_f, idx, z.shape[-1])  # ... x p x d: d mu_f / d zf
         mean, cov = mean_f, None
         if self.frame is not None:
@@ -297,4 +302,4 @@ class GPControlModel(ControlModel):
         return mean, cov, jac[..., :k]
 
     def kappa(self, z: Tensor) -> tuple[Tensor, Tensor]:
-        return self.gp_alpha(self._frame(z)[..., self.idx_alpha])
+        return self.gp_alpha(self.gp_inputs(z, "gp_alpha"))

@@ -114,11 +114,17 @@ class InputFrame(abc.ABC):
         """Frame outputs (``... x m`` mean, ``... x m`` variance) -> world mean ``... x m`` and covariance
         ``... x m x m``."""
 
-    def theta_mean(self, z: Tensor, frame_mean: Callable[[Tensor], Tensor]) -> Tensor:
+    def inputs(self, z: Tensor, columns: Sequence[int]) -> Tensor:
+        """``to_frame(z)[..., columns]`` (``... x len(columns)``): the inputs of a GP learned in the frame. A frame
+        may build only the columns asked for (the MPC queries its GPs hundreds of times per control step)."""
+        return self.to_frame(z)[..., list(columns)]
+
+    def theta_mean(self, z: Tensor, frame_mean: Callable[[Tensor], Tensor], columns: Sequence[int]) -> Tensor:
         """World ``theta2_dot`` mean (``... x m``) at ``z`` (``... x d``) of ``frame_mean``, a model learned in the
-        frame: ``frame_mean(to_frame(z))`` mapped back, without the covariance (the MPC's mean-only rollouts call
-        it at every horizon step; a frame overrides it to compute what both maps share once)."""
-        mean = frame_mean(self.to_frame(z))
+        frame on its inputs ``columns``: ``frame_mean(inputs(z, columns))`` mapped back, without the covariance
+        (the MPC's mean-only rollouts call it at every horizon step; a frame overrides it to compute what both maps
+        share once)."""
+        mean = frame_mean(self.inputs(z, columns))
         return self.theta_from_frame(z, mean, torch.zeros_like(mean))[0]
 
     @abc.abstractmethod

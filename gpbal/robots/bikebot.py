@@ -370,9 +370,19 @@ class HeadingFrame(InputFrame):
         rot = self._heading(z)[0]
         return (mean.unsqueeze(-2) @ rot.mT).squeeze(-2), (rot * var.unsqueeze(-2)) @ rot.mT
 
-    def theta_mean(self, z: Tensor, frame_mean: Callable[[Tensor], Tensor]) -> Tensor:
+    def inputs(self, z: Tensor, columns: Sequence[int]) -> Tensor:
+        # the frame's velocity is (|v|, 0) whatever the heading: GPs that leave the positions out (as configured)
+        # need no rotation, only the speed (4 operations against ~18 for to_frame and an index)
+        d = z.shape[-1]
+        if tuple(columns) == (2, *range(4, d)):
+            return torch.cat([torch.linalg.vector_norm(z[..., 2:4], dim=-1, keepdim=True), z[..., 4:]], dim=-1)
+        return super().inputs(z, columns)
+
+    def theta_mean(self, z: Tensor, frame_mean: Callable[[Tensor], Tensor], columns: Sequence[int]) -> Tensor:
         rot = self._heading(z)[0]  # once for both maps
-        return (rot @ frame_mean(self._to_frame(z, rot)).unsqueeze(-1)).squeeze(-1)
+        positions = 0 in columns or 1 in columns
+        zf = self._to_frame(z, rot)[..., list(columns)] if positions else self.inputs(z, columns)
+        return (rot @ frame_mean(zf).unsqueeze(-1)).squeeze(-1)
 
     # Closed-form Jacobians (the Gauss-Newton MPC calls them at every horizon step). With psi = atan2(Y_dot, X_dot),
     # d psi / d(X_dot, Y_dot) = (-s, c) / v, and for any rotated vector q' = R(-psi) q, d q' / d psi = (q'_1, -q'_0);

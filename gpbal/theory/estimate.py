@@ -78,8 +78,7 @@ def theorem1_for_rollout(model: GPControlModel, settings: MPCSettings, robot: Ro
     valid = ro.valid_mask()
     z = torch.as_tensor(_z_from_rollout(robot, ro))[torch.as_tensor(valid)]
     with torch.no_grad():
-        zz = model._frame(z)
-        _, var_t = gp_t(zz[..., model.idx_theta])
+        _, var_t = gp_t(model.gp_inputs(z, "gp_theta"))
         var_a = torch.as_tensor(ro.info["sigma_alpha"]).reshape(*valid.shape, -1)[torch.as_tensor(valid)]
     err_t = (beta_t * var_t.clamp_min(0).sqrt()).norm(dim=-1)
     err_a = (beta_a * var_a.clamp_min(0).sqrt()).norm(dim=-1)

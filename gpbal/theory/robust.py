@@ -31,7 +31,7 @@ def a_kappa_min(model: GPControlModel, z: torch.Tensor) -> float:
     m, n = model.m, model.n
     col = 2 * m + 2 * n  # first alpha2_dot column of z
     gp = model.gp_alpha
-    zz = model._frame(z)[..., model.idx_alpha]
+    zz = model.gp_inputs(z, "gp_alpha")
     _, jac = gp.mean_and_jacobian(zz)
     names = gp.input_names
     jcols = [names.index(model.z_names[col + i]) for i in range(n) if model.z_names[col + i] in names]
@@ -57,7 +57,7 @@ def second_derivative_bound(model: GPControlModel, z: torch.Tensor, h: float = 1
 
 def calibrated_beta(model: GPControlModel, z: torch.Tensor, y: torch.Tensor, delta: float) -> float:
     """``1 - delta`` quantile of the standardised residuals ``|y - mu| / sqrt(var + noise)`` at ``z``."""
-    mean, var = model.gp_alpha(model._frame(z)[..., model.idx_alpha], include_noise=True)
+    mean, var = model.gp_alpha(model.gp_inputs(z, "gp_alpha"), include_noise=True)
     ratio = ((y - mean).abs() / var.sqrt()).max(dim=-1).values
     return float(torch.quantile(ratio, 1 - delta))
 
