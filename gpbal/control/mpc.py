@@ -285,6 +285,8 @@ class GPMPC(GaussNewtonCurvature):
         self.Q1 = torch.diag(torch.tensor(settings.q1, dtype=torch.float64))
         self.Q2 = torch.diag(torch.tensor(settings.q2, dtype=torch.float64))
         self.Qa = torch.diag(torch.tensor(settings.q_alpha, dtype=torch.float64))
+        #: the diagonals of Q1, Q_alpha and Q2 (the cost's weighted sums of squares)
+        self.q_diag = tuple(torch.diagonal(Q) for Q in (self.Q1, self.Qa, self.Q2))
         #: ``m`` input weights ``R`` on one step's decisions ``[w, u_f]``
         self.r_dec = torch.tensor([settings.r_w] * n + [settings.r_uf] * (m - n), dtype=torch.float64)
         self.P_terminal: Tensor | None = None  # (2m+2n) square, set by set_terminal
@@ -488,11 +490,12 @@ class GPMPC(GaussNewtonCurvature):
         rollout ``theta`` (``B x (H+2) x 2m``), ``ad`` (``B x (H+2) x 2n``) and the terminal frame ``R``."""
         s, n = self.s, self.n
         e = theta - ref
-        stage = (e[:, :-1] @ self.Q1 * e[:, :-1]).sum((1, 2)) + (ad[:, :-1] @ self.Qa * ad[:, :-1]).sum((1, 2))
-        stage = stage + s.r_w * dec[..., :n].pow(2).sum((1, 2)) + s.r_uf * dec[..., n:].pow(2).sum((1, 2))
+        # Q1, Q_alpha, Q2 and R are diagonal: weighted sums of squares, one product each (every trial pays this)
+        q1, qa, q2 = self.q_diag
+        stage = (e[:, :-1].pow(2) @ q1).sum(1) + (ad[:, :-1].pow(2) @ qa).sum(1) + (dec.pow(2) @ self.r_dec).sum(1)
         e_end = e[:, -1] if R is None else (R @ e[:, -1].unsqueeze(-1)).squeeze(-1)
         z_end = torch.cat([e_end, ad[:, -1]], dim=1)
-        total = stage + (z_end @ self.P_terminal * z_end).sum(1) + (alpha_dk @ self.Q2 * alpha_dk).sum(1)
+        total = stage + (z_end @ self.P_terminal * z_end).sum(1) + alpha_dk.pow(2) @ q2
         ad_excess = (ad[..., :n].abs() - s.alpha_d_max).clamp_min(0.0)
         total = total + s.alpha_d_weight * ad_excess.pow(2).sum((1, 2))
         if self.dec_bounds is not None:
@@ -609,14 +612,15 @@ class GPMPC(GaussNewtonCurvature):
 
     def alpha_d_path(self, flat: Tensor, alpha_dk: Tensor) -> Tensor:
         """``B x (H+2) x 2n``: the balance profile (25b) the decisions ``flat`` (``B x (H+1)m``) give from
-        ``alpha_dk`` (``B x 2n``); (25b) is linear, so two products with cached matrices, no rollout."""
+        ``alpha_dk`` (``B x 2n``); (25b) is linear, so one product with a cached ``(D + 2n) x (H+2) 2n`` matrix
+        ``[S_ad | Fn^i]^T``, no rollout (a trial's rollout asks for it: three operations, not two einsums' ~14)."""
         H1 = flat.shape[1] // self.m
-        key = ("fpow", H1)
-        if key not in self._cache:  # Fn^i, i = 0 .. H+1
+        key = ("ad_map", H1)
+        if key not in self._cache:  # [d alpha_d(i) / d dec, Fn^i], i = 0 .. H+1, stacked over i and rows
             powers = [torch.eye(2 * self.n, dtype=torch.float64)]
             for _ in range(H1):
                 powers.append(self.Fn @ powers[-1])
-            self._cache[key] = torch.stack(powers)
-        S_ad = self._alpha_d_sensitivity(H1)  # (H+2) x 2n x D
-        return (torch.einsum("tid,bd->bti", S_ad.to(flat.dtype), flat.detach())
-                + torch.einsum("tij,bj->bti", self._cache[key].to(flat.dtype), alpha_dk))
+            M = torch.cat([self._alpha_d_sensitivity(H1), torch.stack(powers)], dim=-1)  # (H+2) x 2n x (D+2n)
+            self._cache[key] = M.reshape(-1, M.shape[-1]).T.contiguous()
+        ad = torch.cat([flat.detach(), alpha_dk], dim=1) @ self._cache[key].to(flat.dtype)
+        return ad.view(flat.shape[0], H1 + 1, 2 * self.n)
