@@ -150,7 +150,7 @@ class GaussNewtonCurvature:
         value, z_end = self._mean_path_cost(dec, theta, ad_all, alpha_dk, ref, R)
         e_stage = (theta[:, 1:-1] - ref[:, 1:-1]) * sqrt_q
         grad = torch.bmm(J_stage.mT, e_stage.reshape(B, -1, 1)).squeeze(-1)
-        grad += torch.einsum("tid,bti->bd", S_ad[1:-1], ad_all[:, 1:-1] @ self.Qa)
+        grad += ad_all[:, 1:-1].reshape(B, -1) @ self._profile_gradient_map(H1)
         grad += (dec * self.r_dec).reshape(B, D) + (S_z.mT @ (z_end @ self.P_terminal).unsqueeze(-1)).squeeze(-1)
         if any_ad:
             grad += s.alpha_d_weight * torch.einsum("tid,bti->bd", S1, torch.sign(ad1) * ad_excess)
@@ -166,6 +166,15 @@ class GaussNewtonCurvature:
             value = value + s.nu * nu_value
             grad[:, :m] += s.nu * nu_grad
         return value, grad, Hm
+
+    def _profile_gradient_map(self, H1: int) -> Tensor:
+        """``H 2n x D``: ``Q_alpha S_ad(i)`` stacked over the stage states ``i = 1..H``, so the balance profile's part
+        of the gradient, ``sum_i S_ad(i)^T Q_alpha alpha_d(i)``, is one product with the path's ``B x H 2n``."""
+        key = ("profile_grad", H1)
+        if key not in self._cache:
+            S = self._alpha_d_sensitivity(H1)[1:-1]  # stage states 1..H
+            self._cache[key] = (self.Qa @ S).reshape(-1, S.shape[-1])
+        return self._cache[key]
 
     def _bound_outer(self, H1: int) -> Tensor:
         """``(H+2) n x D^2``: ``S_ad(i)_j^T S_ad(i)_j`` per state and balance coordinate, so the active soft bounds'

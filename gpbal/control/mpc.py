@@ -285,10 +285,12 @@ class GPMPC(GaussNewtonCurvature):
         self.Q1 = torch.diag(torch.tensor(settings.q1, dtype=torch.float64))
         self.Q2 = torch.diag(torch.tensor(settings.q2, dtype=torch.float64))
         self.Qa = torch.diag(torch.tensor(settings.q_alpha, dtype=torch.float64))
-        #: the diagonals of Q1, Q_alpha and Q2 (the cost's weighted sums of squares)
-        self.q_diag = tuple(torch.diagonal(Q) for Q in (self.Q1, self.Qa, self.Q2))
         #: ``m`` input weights ``R`` on one step's decisions ``[w, u_f]``
         self.r_dec = torch.tensor([settings.r_w] * n + [settings.r_uf] * (m - n), dtype=torch.float64)
+        #: the stage weights of ``[e_theta, alpha_d, w, u_f]`` (the diagonals of Q1, Q_alpha, R) and Q2's diagonal:
+        #: the cost's weighted sums of squares
+        self.q_diag = (torch.cat([torch.diagonal(self.Q1), torch.diagonal(self.Qa), self.r_dec]),
+                       torch.diagonal(self.Q2))
         self.P_terminal: Tensor | None = None  # (2m+2n) square, set by set_terminal
         # the covariance terms are part of the solver's objective only when autograd differentiates them
         self.with_cov = settings.covariance and not model.deterministic and settings.gradient == "autograd"
@@ -491,8 +493,8 @@ class GPMPC(GaussNewtonCurvature):
         s, n = self.s, self.n
         e = theta - ref
         # Q1, Q_alpha, Q2 and R are diagonal: weighted sums of squares, one product each (every trial pays this)
-        q1, qa, q2 = self.q_diag
-        stage = (e[:, :-1].pow(2) @ q1).sum(1) + (ad[:, :-1].pow(2) @ qa).sum(1) + (dec.pow(2) @ self.r_dec).sum(1)
+        q_stage, q2 = self.q_diag
+        stage = (torch.cat([e[:, :-1], ad[:, :-1], dec], dim=-1).pow(2) @ q_stage).sum(1)
         e_end = e[:, -1] if R is None else (R @ e[:, -1].unsqueeze(-1)).squeeze(-1)
         z_end = torch.cat([e_end, ad[:, -1]], dim=1)
         total = stage + (z_end @ self.P_terminal * z_end).sum(1) + alpha_dk.pow(2) @ q2
