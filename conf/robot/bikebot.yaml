@@ -25,7 +25,8 @@ mpc:
   # controller=gpmpc's solver here: three warm-started Gauss-Newton iterations with the damping carried from
   # step to step (docs/solver_profile.md): 3.5-8 cost evaluations per solve in the Table II cells against
   # L-BFGS's 19-33 (15 iterations), 0/96 falls on all three references; one iteration leaves the circle's plans
-  # 20-40 % above the three-iteration cost
+  # 20-40 % above the three-iteration cost. max_iter=2 is the 50 Hz setting: B = 1 ~30 % fewer operations per
+  # step, accepted cost within 0.9 % of converged, but the circle's position RMSE +1.8 % (paired, 96 runs)
   solver: gauss_newton
   max_iter: 3
   # cost, gradient and Gauss-Newton matrix from one linearised rollout, no autograd (docs/solver_profile.md):
