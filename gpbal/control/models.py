@@ -250,10 +250,10 @@ class GPControlModel(ControlModel):
         return self.gp_theta.mean(z[..., self.idx_theta])
 
     def theta_accel_jac(self, z: Tensor, h: float = 1e-5) -> tuple[Tensor, Tensor, Tensor]:
-        return self._jacobian(self.gp_theta, self.idx_theta, z, 2 * self.m, h, want_var=True, theta=True)
+        return self._jacobian(z, 2 * self.m, h, want_var=True, theta=True)
 
     def mean_jacobian(self, z: Tensor, h: float = 1e-5) -> tuple[Tensor, Tensor]:
-        mean, _, jac = self._jacobian(self.gp_theta, self.idx_theta, z, z.shape[-1], h, want_var=False, theta=True)
+        mean, _, jac = self._jacobian(z, z.shape[-1], h, want_var=False, theta=True)
         return mean, jac
 
     def kappa_prior_variance(self) -> Tensor:
@@ -263,7 +263,7 @@ class GPControlModel(ControlModel):
         return self.gp_alpha.mean(self.gp_inputs(z, "gp_alpha"))
 
     def kappa_mean_jacobian(self, z: Tensor, h: float = 1e-5) -> tuple[Tensor, Tensor]:
-        mean, _, jac = self._jacobian(self.gp_alpha, self.idx_alpha, z, z.shape[-1], h, want_var=False, theta=False)
+        mean, _, jac = self._jacobian(z, z.shape[-1], h, want_var=False, theta=False)
         return mean, jac
 
     def kappa_variance_jacobian(self, z: Tensor) -> tuple[Tensor, Tensor]:
@@ -276,15 +276,18 @@ class GPControlModel(ControlModel):
             return mean, torch.diag_embed(var)
         return self.frame.theta_from_frame(z, mean, var)
 
-    def _jacobian(self, gp, idx: Tensor, z: Tensor, k: int, h: float, want_var: bool,
+    def _jacobian(self, z: Tensor, k: int, h: float, want_var: bool,
                   theta: bool) -> tuple[Tensor, Tensor | None, Tensor]:
-        """``gp``'s world-frame mean, covariance (``None`` unless ``want_var``) and ``d mean / d z[..., :k]``.
+        """gp_theta's (``theta``) or gp_alpha's world-frame mean, covariance (``None`` unless ``want_var``) and
+        ``d mean / d z[..., :k]``.
 
         ``theta``: the output is theta2_dot (rotated back to the world by the frame, covariance ``... x m x m``);
         otherwise it is frame-invariant (kappa_alpha). The GP's closed-form Jacobian in the frame's inputs is
         pulled back to ``z`` by the frame (:meth:`InputFrame.pull_back`, closed form where the frame has one), so
         the GP is queried once.
         """
+        gp, idx, cols = ((self.gp_theta, self.idx_theta, self.cols_theta) if theta
+                         else (self.gp_alpha, self.idx_alpha, self.cols_alpha))
         zf = self.gp_inputs(z, "gp_theta" if theta else "gp_alpha")
         if want_var:
             mean_f, var_f, jac_f = gp.predict_with_jacobian(zf)
@@ -293,8 +296,7 @@ class GPControlModel(ControlModel):
         jac = _z_jacobian(jac_f, idx, z.shape[-1])  # ... x p x d: d mu_f / d zf
         mean, cov = mean_f, None
         if self.frame is not None:
-            world, jac = self.frame.pull_back(z, jac, mean_f if theta else None, h,
-                                              columns=self.cols_theta if theta else self.cols_alpha)
+            world, jac = self.frame.pull_back(z, jac, mean_f if theta else None, h, columns=cols)
             if theta:
                 mean = world
         if want_var:

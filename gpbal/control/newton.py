@@ -227,11 +227,10 @@ def batched_gauss_newton(
                     # the undamped step of the problems above the floor only; the others' is d_free[0] (the same
                     # factorisation, row by row): at B = 1024 a full extra one was ~50 ms per iteration
                     up = lam_rows > damping
-                    every_up = bool(up.all())
-                    d0 = _direction(*(_rows_of(t, up, every_up) for t in (H_sel, diag_sel)),
-                                    torch.full((int(up.sum()),), damping, dtype=x.dtype), _rows_of(g_sel, up, every_up))
+                    H_up, diag_up, g_up = (_rows_of(t, up, bool(up.all())) for t in (H_sel, diag_sel, g_sel))
+                    d0 = _direction(H_up, diag_up, torch.full_like(diag_up[:, 0], damping), g_up)
                     slope0 = (g_sel * d_free[0]).sum(1)
-                    slope0[up] = (_rows_of(g_sel, up, every_up) * d0).sum(1)
+                    slope0[up] = (g_up * d0).sum(1)
                 done_early = -0.5 * slope0 <= ftol * (1 + f[idx].abs())
                 converged[idx[done_early]] = True
                 active[idx[done_early]] = False

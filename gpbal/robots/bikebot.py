@@ -379,10 +379,8 @@ class HeadingFrame(InputFrame):
         return super().inputs(z, columns)
 
     def theta_mean(self, z: Tensor, frame_mean: Callable[[Tensor], Tensor], columns: Sequence[int]) -> Tensor:
-        rot = self._heading(z)[0]  # once for both maps
-        positions = 0 in columns or 1 in columns
-        zf = self._to_frame(z, rot)[..., list(columns)] if positions else self.inputs(z, columns)
-        return (rot @ frame_mean(zf).unsqueeze(-1)).squeeze(-1)
+        rot = self._heading(z)[0]
+        return (rot @ frame_mean(self.inputs(z, columns)).unsqueeze(-1)).squeeze(-1)
 
     # Closed-form Jacobians (the Gauss-Newton MPC calls them at every horizon step). With psi = atan2(Y_dot, X_dot),
     # d psi / d(X_dot, Y_dot) = (-s, c) / v, and for any rotated vector q' = R(-psi) q, d q' / d psi = (q'_1, -q'_0);
