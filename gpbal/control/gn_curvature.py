@@ -149,7 +149,7 @@ class GaussNewtonCurvature:
         # value r^T W r (the cost's own mean-path terms) and gradient 2 J^T W r of the same residuals
         value, z_end = self._mean_path_cost(dec, theta, ad_all, alpha_dk, ref, R)
         e_stage = (theta[:, 1:-1] - ref[:, 1:-1]) * sqrt_q
-        grad = torch.bmm(J_stage.mT, e_stage.reshape(B, -1, 1)).squeeze(-1)
+        grad = (e_stage.reshape(B, 1, -1) @ J_stage).squeeze(1)  # J^T e as e^T J: J read in its own layout
         grad += ad_all[:, 1:-1].reshape(B, -1) @ self._profile_gradient_map(H1)
         grad += (dec * self.r_dec).reshape(B, D) + (S_z.mT @ (z_end @ self.P_terminal).unsqueeze(-1)).squeeze(-1)
         if any_ad:
@@ -185,32 +185,49 @@ class GaussNewtonCurvature:
             self._cache[key] = torch.einsum("tid,tie->tide", S1, S1).reshape(S1.shape[0] * self.n, -1)
         return self._cache[key]
 
+    def _input_sensitivity(self, H1: int) -> Tensor:
+        """``(H+1) x (2n+m) x D``: ``[S_ad(i); E_i]``, the sensitivities of step ``i``'s balance profile and of its
+        decisions ``dec(i)`` (``E_i`` selects them) to all decisions: the inputs that drive the linearised rollout
+        besides the state, stacked so that their term is one product per step."""
+        key = ("input_sens", H1)
+        if key not in self._cache:
+            m = self.m
+            E = torch.eye(H1 * m, dtype=torch.float64).view(H1, m, H1 * m)
+            self._cache[key] = torch.cat([self._alpha_d_sensitivity(H1)[:H1], E], dim=1)
+        return self._cache[key]
+
     def _state_sensitivities(self, dec: Tensor, theta: Tensor, ad: Tensor, S_ad: Tensor) -> Tensor:
         """``(H+2) x B x 2m x D``: ``d theta(i) / d dec`` along the mean path ``theta`` (``B x (H+2) x 2m``) with
         balance profile ``ad`` (``B x (H+2) x 2n``) under decisions ``dec`` (``B x (H+1) x m``).
 
-        ``dmu(i+1) = (F + G J_theta(i)) dmu(i) + G (J_alpha(i) S_ad(i) + J_dec(i) E_i)``: the path is known, so the
-        model's Jacobians at all ``H+1`` steps come from one batched query (a step-by-step query paid ~300 small
-        operations per horizon step at B = 1), and only the ``2m x D`` recursion remains: step by step, or for a
-        batch that rolls out in parallel (``parallel_rollout_max_batch``) one triangular solve.
+        ``dmu(i+1) = (F + G J_theta(i)) dmu(i) + G [J_alpha(i) | J_dec(i)] [S_ad(i); E_i]``: the path is known, so
+        the model's Jacobians at all ``H+1`` steps come from one batched query (a step-by-step query paid ~300
+        small operations per horizon step at B = 1), the input term is one product with the cached
+        ``[S_ad(i); E_i]`` (:meth:`_input_sensitivity`), and only the ``2m x D`` recursion remains: step by step
+        in place, or for a batch that rolls out in parallel (``parallel_rollout_max_batch``) one triangular solve.
         """
-        m, n = self.m, self.n
+        m = self.m
         B, H1 = dec.shape[:2]
         z = torch.cat([theta[:, :-1], ad[:, :-1], dec], dim=-1)  # B x (H+1) x (3m+2n): each step's inputs
-        J = self._mean_jacobian_at(z)[1].transpose(0, 1)  # (H+1) x B x m x (3m+2n)
+        # time-major and contiguous, so that every step's blocks below are contiguous too (B = 1024: the
+        # recursion read them strided, a gather of 1024 scattered 1.8 kB blocks per step)
+        J = self._mean_jacobian_at(z)[1].transpose(0, 1).contiguous()  # (H+1) x B x m x (3m+2n)
         A = self.Fm + small_matmul(self.Gm, J[..., : 2 * m])  # (H+1) x B x 2m x 2m
-        C = small_matmul(small_matmul(self.Gm, J[..., 2 * m : 2 * m + 2 * n]), S_ad[:H1, None])  # (H+1) x B x 2m x D
-        own = C.view(H1, B, 2 * m, H1, m).diagonal(dim1=0, dim2=3)  # B x 2m x m x (H+1): block of dec(i) at step i
-        own += small_matmul(self.Gm, J[..., 2 * m + 2 * n :]).permute(1, 2, 3, 0)
-        S = dec.new_empty(H1 + 1, B, 2 * m, H1 * m)
-        S[0] = 0.0
+        G_in = small_matmul(self.Gm, J[..., 2 * m :])  # (H+1) x B x 2m x (2n+m): G [J_alpha | J_dec]
+        E = self._input_sensitivity(H1).to(dec.dtype)
         if B <= self.s.parallel_rollout_max_batch:
             # a small batch pays the H+1 steps' operations, not their arithmetic: one triangular solve for all
             # steps (~10 operations against ~5 per step; 3 linearisations per bikebot control step at B = 1)
-            S[1:] = linear_recurrence(A.transpose(0, 1), C.transpose(0, 1)).transpose(0, 1)
+            S = dec.new_empty(H1 + 1, B, 2 * m, H1 * m)
+            S[0] = 0.0
+            S[1:] = linear_recurrence(A.transpose(0, 1), (G_in @ E[:, None]).transpose(0, 1)).transpose(0, 1)
             return S
-        for i in range(H1):
-            torch.baddbmm(C[i], A[i], S[i], out=S[i + 1])
+        S = dec.new_empty(H1 + 1, B, 2 * m, H1 * m)
+        S[0] = 0.0
+        # the input terms written where the recursion accumulates them: S(i+1) = C(i) + A(i) S(i), in place
+        torch.bmm(G_in.view(H1, B * 2 * m, -1), E, out=S[1:].view(H1, B * 2 * m, H1 * m))
+        for i in range(1, H1):
+            S[i + 1].baddbmm_(A[i], S[i])
         return S
 
     def _nu_term_gradient(self, z: Tensor) -> tuple[Tensor, Tensor]:
