@@ -533,6 +533,43 @@ def test_linearised_gauss_newton_takes_the_autograd_solvers_steps():
     assert b.evaluations == a.evaluations and torch.equal(b.iterations, a.iterations)
 
 
+def test_linearised_solve_runs_in_inference_mode_and_leaves_only_normal_tensors():
+    """The linearised Gauss-Newton solve runs in inference mode (no autograd bookkeeping) with the same iterates as
+    under no_grad; its plan, the MPC's caches and the GPs' kernel buffers it created are normal tensors, so the same
+    objects still serve an autograd cost and in-place writes afterwards."""
+    from gpbal.robots.bikebot import Bikebot
+
+    robot = Bikebot()
+    model = _bikebot_like_model()
+    s = settings(horizon=6, q1=(100.0, 100.0, 10.0, 10.0), q3=(100.0, 100.0, 10.0, 10.0), nu=1.0,
+                 gradient="linearised", solver="gauss_newton", max_iter=3, input_bound=0.5, alpha_d_max=0.05)
+    mpc = GPMPC(model, s, DT, terminal_frame=robot.error_frame, u_low=robot.u_low, u_high=robot.u_high)
+    mpc.set_terminal(torch.tensor([0.0, 0.0, 1.5, 0.0, 0.0, 0.0, 0.0, 0.0]))
+    assert mpc.solves_without_autograd
+    g = torch.Generator().manual_seed(5)
+    th = torch.cat([0.1 * torch.randn(2, 2, generator=g), 1.5 + 0.1 * torch.randn(2, 2, generator=g)], 1)
+    al = 0.05 * torch.randn(2, 2, generator=g)
+    ref = th[:, None] + 0.05 * torch.randn(2, 8, 4, generator=g)
+    modes = []
+    query = model.mean_jacobian
+    model.mean_jacobian = lambda *a, **k: (modes.append(torch.is_inference_mode_enabled()), query(*a, **k))[1]
+    plan = mpc.solve(th, al, al, ref, torch.zeros(2, 7, 2))
+    assert modes and all(modes)
+    with torch.no_grad():
+        ref_plan = mpc._solve(th, al, al, ref, torch.zeros(2, 7, 2), None, None, None)
+    assert torch.equal(plan.result.x, ref_plan.result.x) and plan.result.evaluations == ref_plan.result.evaluations
+    r = plan.result
+    for t in (plan.w, plan.u_f, plan.alpha_d, plan.theta, r.x, r.cost, r.grad_norm, r.iterations, r.damping):
+        assert not t.is_inference()
+    cached = [t for v in mpc._cache.values() for t in (v if isinstance(v, tuple) else (v,))]
+    buffers = [b for gp in (model.gp_theta, model.gp_alpha) for b in gp._workspace.values()]
+    assert cached and buffers and not any(t.is_inference() for t in cached + buffers)
+    x = r.x.clone().requires_grad_(True)
+    (grad,) = torch.autograd.grad(mpc.cost(x, th, al, al, ref).sum(), x)
+    assert bool(torch.isfinite(grad).all())
+    plan.w.add_(1.0)
+
+
 @pytest.mark.parametrize("kw, match", [(dict(gradient="linearised", solver="lbfgs"), "Gauss-Newton"),
                                        (dict(gradient="linearised", solver="gauss_newton", nu_horizon="sum"),
                                         "nu_horizon"),

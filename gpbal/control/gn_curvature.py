@@ -9,6 +9,9 @@ of :class:`gpbal.control.mpc.GPMPC` (it reads the MPC's model, weights and rollo
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from typing import Any
+
 import torch
 from torch import Tensor
 
@@ -32,13 +35,23 @@ class GaussNewtonCurvature:
     def _alpha_d_sensitivity(self, H1: int) -> Tensor:
         """``(H+2) x 2n x D``: ``d alpha_d(i) / d dec``; (25b) is linear and fixed, so this is computed once."""
         m, n = self.m, self.n
-        key = ("sad", H1)
-        if key not in self._cache:
+
+        def build() -> Tensor:
             S = torch.zeros(H1 + 1, 2 * n, H1 * m, dtype=torch.float64)
             for i in range(H1):
                 S[i + 1] = self.Fn @ S[i]
                 S[i + 1, :, i * m : i * m + n] += self.Gn
-            self._cache[key] = S
+            return S
+
+        return self._cached(("sad", H1), build)
+
+    def _cached(self, key: object, build: Callable[[], Any]) -> Any:
+        """``self._cache[key]``, built by ``build()`` on first use, outside inference mode: the cache outlives the
+        solve that first asks for it (the linearised Gauss-Newton solve runs in ``torch.inference_mode``), and a
+        tensor made in inference mode could neither enter a later autograd graph nor be written outside it."""
+        if key not in self._cache:
+            with torch.inference_mode(False):
+                self._cache[key] = build()
         return self._cache[key]
 
     def gauss_newton_matrix(self, flat: Tensor, theta0: Tensor, alpha0: Tensor, alpha_dk: Tensor,
@@ -170,31 +183,30 @@ class GaussNewtonCurvature:
     def _profile_gradient_map(self, H1: int) -> Tensor:
         """``H 2n x D``: ``Q_alpha S_ad(i)`` stacked over the stage states ``i = 1..H``, so the balance profile's part
         of the gradient, ``sum_i S_ad(i)^T Q_alpha alpha_d(i)``, is one product with the path's ``B x H 2n``."""
-        key = ("profile_grad", H1)
-        if key not in self._cache:
+        def build() -> Tensor:
             S = self._alpha_d_sensitivity(H1)[1:-1]  # stage states 1..H
-            self._cache[key] = (self.Qa @ S).reshape(-1, S.shape[-1])
-        return self._cache[key]
+            return (self.Qa @ S).reshape(-1, S.shape[-1])
+
+        return self._cached(("profile_grad", H1), build)
 
     def _bound_outer(self, H1: int) -> Tensor:
         """``(H+2) n x D^2``: ``S_ad(i)_j^T S_ad(i)_j`` per state and balance coordinate, so the active soft bounds'
         matrix is one ``B x (H+2) n`` mask times this table."""
-        key = ("bound_outer", H1)
-        if key not in self._cache:
+        def build() -> Tensor:
             S1 = self._alpha_d_sensitivity(H1)[:, : self.n]
-            self._cache[key] = torch.einsum("tid,tie->tide", S1, S1).reshape(S1.shape[0] * self.n, -1)
-        return self._cache[key]
+            return torch.einsum("tid,tie->tide", S1, S1).reshape(S1.shape[0] * self.n, -1)
+
+        return self._cached(("bound_outer", H1), build)
 
     def _input_sensitivity(self, H1: int) -> Tensor:
         """``(H+1) x (2n+m) x D``: ``[S_ad(i); E_i]``, the sensitivities of step ``i``'s balance profile and of its
         decisions ``dec(i)`` (``E_i`` selects them) to all decisions: the inputs that drive the linearised rollout
         besides the state, stacked so that their term is one product per step."""
-        key = ("input_sens", H1)
-        if key not in self._cache:
-            m = self.m
-            E = torch.eye(H1 * m, dtype=torch.float64).view(H1, m, H1 * m)
-            self._cache[key] = torch.cat([self._alpha_d_sensitivity(H1)[:H1], E], dim=1)
-        return self._cache[key]
+        def build() -> Tensor:
+            E = torch.eye(H1 * self.m, dtype=torch.float64).view(H1, self.m, H1 * self.m)
+            return torch.cat([self._alpha_d_sensitivity(H1)[:H1], E], dim=1)
+
+        return self._cached(("input_sens", H1), build)
 
     def _state_sensitivities(self, dec: Tensor, theta: Tensor, ad: Tensor, S_ad: Tensor) -> Tensor:
         """``(H+2) x B x 2m x D``: ``d theta(i) / d dec`` along the mean path ``theta`` (``B x (H+2) x 2m``) with
@@ -287,8 +299,8 @@ class GaussNewtonCurvature:
 
     def _constant_curvature(self, H1: int) -> Tensor:
         """``D x D``: the decision-independent part, ``sum_i S_ad(i)^T Q_alpha S_ad(i) + R``."""
-        key = ("const", H1)
-        if key not in self._cache:
+        def build() -> Tensor:
             S = self._alpha_d_sensitivity(H1)[1:-1]  # stage states 1..H
-            self._cache[key] = torch.einsum("tid,ij,tje->de", S, self.Qa, S) + torch.diag(self.r_dec.repeat(H1))
-        return self._cache[key]
+            return torch.einsum("tid,ij,tje->de", S, self.Qa, S) + torch.diag(self.r_dec.repeat(H1))
+
+        return self._cached(("const", H1), build)

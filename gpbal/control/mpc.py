@@ -36,10 +36,12 @@ autograd graph; the objective then leaves out the ``tr(Q Sigma)`` terms, the rob
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import torch
 from torch import Tensor
@@ -253,6 +255,20 @@ class Plan:
             self._theta = self._predict()
         return self._theta
 
+    def outside_inference(self) -> Plan:
+        """This plan with its tensors made in ``torch.inference_mode`` cloned to normal ones, which the caller may
+        write to or differentiate through (``theta`` too, when it is asked for)."""
+        r = self.result
+        result = dataclasses.replace(r, **{f.name: _normal(getattr(r, f.name)) for f in dataclasses.fields(r)})
+        predict = self._predict
+        theta = _normal(self._theta) if self._theta is not None else (lambda: _normal(predict()))
+        return Plan(_normal(self.w), _normal(self.u_f), _normal(self.alpha_d), result, theta)
+
+
+def _normal(value: Any) -> Any:
+    """``value``, cloned to a normal tensor if it is an inference tensor (made in ``torch.inference_mode``)."""
+    return value.clone() if isinstance(value, Tensor) and value.is_inference() else value
+
 
 class GPMPC(GaussNewtonCurvature):
     """Batched MPC over a :class:`~gpbal.control.models.ControlModel` (robot-agnostic: m, n from the model)."""
@@ -441,13 +457,13 @@ class GPMPC(GaussNewtonCurvature):
     def _joint_step(self, dtype: torch.dtype) -> tuple[Tensor, Tensor, Tensor]:
         """``F^T`` (``s x s``), ``G_acc^T`` (``m x s``), ``G_w^T`` (``n x s``) of the joint state ``x = [theta,
         alpha_d]`` (``s = 2m+2n``): ``x(i+1) = x(i) F^T + theta2_dot(i) G_acc^T + w(i) G_w^T``."""
-        key = "joint_step"
-        if key not in self._cache:
+        def build() -> tuple[Tensor, Tensor, Tensor]:
             m = self.m
             F = torch.block_diag(self.Fm, self.Fn)
             G = torch.block_diag(self.Gm, self.Gn)  # (2m+2n) x (m+n): [theta2_dot, w] -> state
-            self._cache[key] = (F.T.contiguous(), G[:, :m].T.contiguous(), G[:, m:].T.contiguous())
-        return tuple(t.to(dtype) for t in self._cache[key])
+            return F.T.contiguous(), G[:, :m].T.contiguous(), G[:, m:].T.contiguous()
+
+        return tuple(t.to(dtype) for t in self._cached("joint_step", build))
 
     def _advance(self, mu: Tensor, ad: Tensor, acc: Tensor, w: Tensor) -> tuple[Tensor, Tensor]:
         """One step of the mean (27a) and of the balance profile (25b): ``B x 2m``, ``B x 2n``."""
@@ -538,6 +554,13 @@ class GPMPC(GaussNewtonCurvature):
         m, n = self.m, self.n
         return torch.cat([z[..., 2 * m + 2 * n : 2 * m + 3 * n] + kappa, dec[..., n:]], dim=-1)
 
+    @property
+    def solves_without_autograd(self) -> bool:
+        """The linearised Gauss-Newton solver (eager) never differentiates: :meth:`solve` runs it in
+        ``torch.inference_mode``, which skips the autograd dispatch and the view and version bookkeeping of every
+        tensor operation (a bikebot B = 1 step is ~2,700 of them: 18 % of its time, below)."""
+        return self.s.solver == "gauss_newton" and self.s.gradient == "linearised" and not self.s.compile
+
     def solve(self, theta0: Tensor, alpha0: Tensor, alpha_dk: Tensor, ref: Tensor, dec0: Tensor,
               gamma0: Tensor | None = None, damping0: Tensor | None = None, path0: Tensor | None = None) -> Plan:
         """One batched solve.
@@ -556,10 +579,22 @@ class GPMPC(GaussNewtonCurvature):
                 its Newton iterations there instead of rolling out step by step; ignored otherwise.
 
         Returns:
-            :class:`Plan`.
+            :class:`Plan` (of normal tensors, whichever mode the solver ran in).
         """
         if self.P_terminal is None:
             raise RuntimeError("GPMPC.set_terminal must be called before solve")
+        args = (theta0, alpha0, alpha_dk, ref, dec0, gamma0, damping0, path0)
+        if not self.solves_without_autograd:
+            return self._solve(*args)
+        # bikebot B = 1, two iterations, 6 x 60 closed-loop steps alternating in one process: median step 22.8 ms
+        # under autograd's bookkeeping, 18.8 ms in inference mode
+        with torch.inference_mode():
+            plan = self._solve(*args)
+        return plan.outside_inference()
+
+    def _solve(self, theta0: Tensor, alpha0: Tensor, alpha_dk: Tensor, ref: Tensor, dec0: Tensor,
+               gamma0: Tensor | None, damping0: Tensor | None, path0: Tensor | None) -> Plan:
+        """:meth:`solve`, in whichever grad mode the caller chose."""
         B = theta0.shape[0]
         linearised = self.s.solver == "gauss_newton" and self.s.gradient == "linearised"
         parallel = self.rolls_out_in_parallel(B)
@@ -617,12 +652,13 @@ class GPMPC(GaussNewtonCurvature):
         ``alpha_dk`` (``B x 2n``); (25b) is linear, so one product with a cached ``(D + 2n) x (H+2) 2n`` matrix
         ``[S_ad | Fn^i]^T``, no rollout (a trial's rollout asks for it: three operations, not two einsums' ~14)."""
         H1 = flat.shape[1] // self.m
-        key = ("ad_map", H1)
-        if key not in self._cache:  # [d alpha_d(i) / d dec, Fn^i], i = 0 .. H+1, stacked over i and rows
+
+        def build() -> Tensor:  # [d alpha_d(i) / d dec, Fn^i], i = 0 .. H+1, stacked over i and rows
             powers = [torch.eye(2 * self.n, dtype=torch.float64)]
             for _ in range(H1):
                 powers.append(self.Fn @ powers[-1])
             M = torch.cat([self._alpha_d_sensitivity(H1), torch.stack(powers)], dim=-1)  # (H+2) x 2n x (D+2n)
-            self._cache[key] = M.reshape(-1, M.shape[-1]).T.contiguous()
-        ad = torch.cat([flat.detach(), alpha_dk], dim=1) @ self._cache[key].to(flat.dtype)
+            return M.reshape(-1, M.shape[-1]).T.contiguous()
+
+        ad = torch.cat([flat.detach(), alpha_dk], dim=1) @ self._cached(("ad_map", H1), build).to(flat.dtype)
         return ad.view(flat.shape[0], H1 + 1, 2 * self.n)

@@ -200,7 +200,8 @@ def se_query_nograd(s: Tensor, x_aug: Tensor, cols: Tensor, lowrank: bool, outpu
         size = p * min(Q, rows) * N
         buf = workspace.get(s.dtype)
         if buf is None or buf.numel() < size:
-            buf = workspace[s.dtype] = torch.empty(max(size, MAX_BLOCK), dtype=s.dtype, device=s.device)
+            with torch.inference_mode(False):  # it outlives the query: a normal tensor, writable in either mode
+                buf = workspace[s.dtype] = torch.empty(max(size, MAX_BLOCK), dtype=s.dtype, device=s.device)
     if Q > rows:
         parts = [_se_query_block(s[:, i : i + rows], x_aug, cols, lowrank, outputscale, chol, want_jac, want_var, buf)
                  for i in range(0, Q, rows)]

@@ -115,11 +115,12 @@ class TrainedGP:
     def predictor(self) -> GPPredictor:
         """The cached control-side predictor (built on first use)."""
         if self._predictor is None:
-            self._predictor = GPPredictor.from_hyperparameters(
-                self.model.train_inputs[0][0], self.model.train_targets.mT,
-                self.model.lengthscale.detach(), self.model.outputscale.detach(), self.model.noise.detach(),
-                self.x_transform, self.y_transform, self.input_names, self.output_names, name=self.name,
-            )  # fmt: skip
+            with torch.inference_mode(False):  # kept for every later query, whichever grad mode asks first
+                self._predictor = GPPredictor.from_hyperparameters(
+                    self.model.train_inputs[0][0], self.model.train_targets.mT,
+                    self.model.lengthscale.detach(), self.model.outputscale.detach(), self.model.noise.detach(),
+                    self.x_transform, self.y_transform, self.input_names, self.output_names, name=self.name,
+                )  # fmt: skip
         return self._predictor
 
     def predict(self, x: Tensor | np.ndarray, include_noise: bool = False) -> tuple[Tensor, Tensor]:
