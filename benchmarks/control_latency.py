@@ -96,9 +96,10 @@ class CountingController(LearningController):
 def solve_operations(robot, model, settings: MPCSettings, B: int, traj, x0_std, dt: float, steps: int = 30) -> dict:
     """Tensor operations (aten dispatches, views included) per MPC solve over ``steps`` closed-loop steps after
     :attr:`CountingController.warmup` uncounted ones: the host-independent size of a small-batch control step,
-    whose time is about its operations times the same run's ``dispatch_overhead``."""
+    whose time is about its operations times the same run's ``dispatch_overhead``. Counted outside inference
+    mode (``MPCSettings.inference_mode``), where a dispatch mode sees every operation ``matmul`` dispatches."""
     s0, _ = initial_states(robot, traj, x0_std, B, [0])
-    controller = CountingController(model, settings)
+    controller = CountingController(model, replace(settings, inference_mode=False))
     simulate(robot, controller, traj, s0, duration=(steps + controller.warmup) * dt, dt=dt, progress=False)
     return {"ops_per_solve": controller.ops / max(controller.counted, 1), "ops_solves_counted": controller.counted}
 
@@ -125,9 +126,16 @@ def converged_cost_ratio(controller: RecordingController, every: int, skip: int,
 
 def solve_flops(controller: RecordingController, peak_gflops: float, repeats: int = 3) -> dict:
     """Executed flops (forward and backward, aten level) of the last recorded warm-started solve, its median
-    time over ``repeats`` re-solves, and the achieved GFLOP/s as a fraction of ``peak_gflops``."""
+    time over ``repeats`` re-solves, and the achieved GFLOP/s as a fraction of ``peak_gflops``. The flops are
+    counted outside inference mode (a dispatch mode misses the products ``matmul`` dispatches in it), the time is
+    taken in the solve's own mode."""
     problem = controller.problems[-1][:5]
-    flops = count_flops(lambda: controller.mpc.solve(*problem)).total
+    mpc, settings = controller.mpc, controller.mpc.s
+    mpc.s = replace(settings, inference_mode=False)
+    try:
+        flops = count_flops(lambda: mpc.solve(*problem)).total
+    finally:
+        mpc.s = settings
     times = []
     for _ in range(repeats):
         t0 = time.perf_counter()

@@ -1,6 +1,8 @@
 """MPC against known answers: finite-horizon LQ optimum (Riccati), autograd vs finite differences,
 linearised propagation vs Monte Carlo, batched vs separate solves."""
 
+from dataclasses import replace
+
 import pytest
 import torch
 
@@ -545,7 +547,7 @@ def test_linearised_solve_runs_in_inference_mode_and_leaves_only_normal_tensors(
                  gradient="linearised", solver="gauss_newton", max_iter=3, input_bound=0.5, alpha_d_max=0.05)
     mpc = GPMPC(model, s, DT, terminal_frame=robot.error_frame, u_low=robot.u_low, u_high=robot.u_high)
     mpc.set_terminal(torch.tensor([0.0, 0.0, 1.5, 0.0, 0.0, 0.0, 0.0, 0.0]))
-    assert mpc.solves_without_autograd
+    assert mpc.runs_in_inference_mode
     g = torch.Generator().manual_seed(5)
     th = torch.cat([0.1 * torch.randn(2, 2, generator=g), 1.5 + 0.1 * torch.randn(2, 2, generator=g)], 1)
     al = 0.05 * torch.randn(2, 2, generator=g)
@@ -568,6 +570,10 @@ def test_linearised_solve_runs_in_inference_mode_and_leaves_only_normal_tensors(
     (grad,) = torch.autograd.grad(mpc.cost(x, th, al, al, ref).sum(), x)
     assert bool(torch.isfinite(grad).all())
     plan.w.add_(1.0)
+    modes.clear()
+    mpc.s = replace(s, inference_mode=False)  # for tools that count operations with a Python dispatch mode
+    mpc.solve(th, al, al, ref, torch.zeros(2, 7, 2))
+    assert modes and not any(modes)
 
 
 @pytest.mark.parametrize("kw, match", [(dict(gradient="linearised", solver="lbfgs"), "Gauss-Newton"),

@@ -151,6 +151,12 @@ class MPCSettings:
     #: processes load instead of recompiling; None: torch's default (a per-user directory under /tmp).
     #: TORCHINDUCTOR_CACHE_DIR, when set by the user, wins
     compile_cache_dir: str | None = None
+    #: run the linearised Gauss-Newton solve (eager; it never differentiates) in ``torch.inference_mode``, which
+    #: skips autograd's dispatch and its view and version bookkeeping of every tensor operation: the bikebot's
+    #: B = 1 step 13-18 % faster, the same iterates bit for bit. ``False`` for tools that intercept operations
+    #: with a Python dispatch mode (``FlopCounterMode``, op counters): in inference mode they miss the products
+    #: that ``matmul`` dispatches (a bikebot solve showed a third of its GEMM flops)
+    inference_mode: bool = True
     k_p: float = 5.0
     k_d: float = 5.0
     eps: float = 0.1
@@ -555,11 +561,11 @@ class GPMPC(GaussNewtonCurvature):
         return torch.cat([z[..., 2 * m + 2 * n : 2 * m + 3 * n] + kappa, dec[..., n:]], dim=-1)
 
     @property
-    def solves_without_autograd(self) -> bool:
-        """The linearised Gauss-Newton solver (eager) never differentiates: :meth:`solve` runs it in
-        ``torch.inference_mode``, which skips the autograd dispatch and the view and version bookkeeping of every
-        tensor operation (a bikebot B = 1 step is ~2,700 of them: 18 % of its time, below)."""
-        return self.s.solver == "gauss_newton" and self.s.gradient == "linearised" and not self.s.compile
+    def runs_in_inference_mode(self) -> bool:
+        """Whether :meth:`solve` runs in ``torch.inference_mode``: the linearised Gauss-Newton solver (eager) never
+        differentiates (``settings.inference_mode``)."""
+        s = self.s
+        return s.inference_mode and s.solver == "gauss_newton" and s.gradient == "linearised" and not s.compile
 
     def solve(self, theta0: Tensor, alpha0: Tensor, alpha_dk: Tensor, ref: Tensor, dec0: Tensor,
               gamma0: Tensor | None = None, damping0: Tensor | None = None, path0: Tensor | None = None) -> Plan:
@@ -584,7 +590,7 @@ class GPMPC(GaussNewtonCurvature):
         if self.P_terminal is None:
             raise RuntimeError("GPMPC.set_terminal must be called before solve")
         args = (theta0, alpha0, alpha_dk, ref, dec0, gamma0, damping0, path0)
-        if not self.solves_without_autograd:
+        if not self.runs_in_inference_mode:
             return self._solve(*args)
         # bikebot B = 1, two iterations, 6 x 60 closed-loop steps alternating in one process: median step 22.8 ms
         # under autograd's bookkeeping, 18.8 ms in inference mode
