@@ -22,6 +22,25 @@ def test_linear_recurrence_equals_the_loop() -> None:
         torch.testing.assert_close(linear_recurrence(A, r), torch.stack(ref, 1), rtol=1e-12, atol=1e-12)
 
 
+def test_linear_recurrence_reuses_its_system_matrix_without_stale_blocks() -> None:
+    """With a workspace the system matrix is filled with zeros once per shape and reused: every call still equals
+    a fresh solve (new A each time, so a block left from an earlier call would show), in and out of inference
+    mode, and the kept matrix is a normal tensor."""
+    g = torch.Generator().manual_seed(2)
+    workspace: dict = {}
+    for call in range(4):
+        A = 0.5 * torch.randn(3, 7, 4, 4, generator=g, dtype=torch.float64)
+        r = torch.randn(3, 7, 4, 2, generator=g, dtype=torch.float64)
+        with torch.inference_mode(call % 2 == 1):
+            got = linear_recurrence(A, r, workspace)
+        torch.testing.assert_close(got, linear_recurrence(A, r), rtol=0, atol=0)
+    assert len(workspace) == 1
+    (M,) = workspace.values()
+    assert not M.is_inference() and M.shape == (3, 28, 28)
+    linear_recurrence(A[:1], r[:1], workspace)  # another batch size: its own matrix
+    assert len(workspace) == 2
+
+
 def test_linear_recurrence_with_several_right_hand_sides_solves_each_column() -> None:
     g = torch.Generator().manual_seed(1)
     A = 0.5 * torch.randn(2, 9, 4, 4, generator=g, dtype=torch.float64)

@@ -30,7 +30,8 @@ def signed_excess(u: Tensor, lo: Tensor, hi: Tensor) -> Tensor:
 
 
 class GaussNewtonCurvature:
-    """``gauss_newton_matrix`` and its decision-independent pieces (cached per horizon in ``self._cache``)."""
+    """``gauss_newton_matrix`` and its decision-independent pieces (cached per horizon in ``self._cache``; the
+    recurrence buffers kept between solves in ``self._workspace``)."""
 
     def _alpha_d_sensitivity(self, H1: int) -> Tensor:
         """``(H+2) x 2n x D``: ``d alpha_d(i) / d dec``; (25b) is linear and fixed, so this is computed once."""
@@ -232,7 +233,8 @@ class GaussNewtonCurvature:
             # steps (~10 operations against ~5 per step; 3 linearisations per bikebot control step at B = 1)
             S = dec.new_empty(H1 + 1, B, 2 * m, H1 * m)
             S[0] = 0.0
-            S[1:] = linear_recurrence(A.transpose(0, 1), (G_in @ E[:, None]).transpose(0, 1)).transpose(0, 1)
+            S[1:] = linear_recurrence(A.transpose(0, 1), (G_in @ E[:, None]).transpose(0, 1),
+                                      self._workspace).transpose(0, 1)
             return S
         S = dec.new_empty(H1 + 1, B, 2 * m, H1 * m)
         S[0] = 0.0

@@ -324,6 +324,7 @@ class GPMPC(GaussNewtonCurvature):
         self._gn_terms = (torch.compile(self.gauss_newton_terms, dynamic=False) if settings.compile
                           else self.gauss_newton_terms)
         self._cache: dict = {}  # decision-independent Gauss-Newton pieces, per horizon
+        self._workspace: dict = {}  # buffers kept between solves (linear_recurrence's system matrices)
         self._last_jacobian: tuple | None = None  # (z, (mean, Jacobian)) of the last parallel-rollout query
 
     def rolls_out_in_parallel(self, B: int) -> bool:
@@ -387,7 +388,8 @@ class GPMPC(GaussNewtonCurvature):
                 FT, GT_acc, GT_w = self._joint_step(dec.dtype)
                 ad = self.alpha_d_path(dec.reshape(dec.shape[0], -1), alpha_dk)  # (25b) is linear: exact already
                 path = newton_rollout(self._recorded_jacobian, torch.cat([guess, ad], dim=-1), dec, FT, GT_acc,
-                                      dec[..., : self.n] @ GT_w, tol=PARALLEL_ROLLOUT_TOL, max_sweeps=4)
+                                      dec[..., : self.n] @ GT_w, tol=PARALLEL_ROLLOUT_TOL, max_sweeps=4,
+                                      workspace=self._workspace)
                 if path is not None:
                     return path[..., : 2 * self.m], None, path[..., 2 * self.m :]
             return self._mean_rollout(dec, theta0, alpha_dk, jacobian)

@@ -21,7 +21,7 @@ import torch
 from torch import Tensor
 
 
-def linear_recurrence(A: Tensor, r: Tensor) -> Tensor:
+def linear_recurrence(A: Tensor, r: Tensor, workspace: dict | None = None) -> Tensor:
     """``d(1..T)`` (``B x T x s``, or ``B x T x s x k``) of ``d(i+1) = A(i) d(i) + r(i)``, ``d(0) = 0``, by one
     triangular solve.
 
@@ -34,11 +34,21 @@ def linear_recurrence(A: Tensor, r: Tensor) -> Tensor:
 
     Args:
         A: ``B x T x s x s``; r: ``B x T x s`` or ``B x T x s x k``.
+        workspace: a dict that keeps the ``B x Ts x Ts`` system matrix per shape between calls: only its block
+            sub-diagonal is ever written (the solve reads the strict lower triangle), so the zeros are filled
+            once. Filling a fresh one took ~0.3 ms at B = 3, T = 28, s = 6 (677 kB), ~6 % of a bikebot B = 1
+            step that builds three; ``None``: a fresh matrix per call.
     """
     B, T, s = r.shape[:3]
     if A.shape != (B, T, s, s):
         raise ValueError(f"A must be {B} x {T} x {s} x {s} for r of shape {tuple(r.shape)}, got {tuple(A.shape)}")
-    M = r.new_zeros(B, T * s, T * s)
+    key = (B, T, s, r.dtype, r.device)
+    M = None if workspace is None else workspace.get(key)
+    if M is None:
+        with torch.inference_mode(False):  # kept between calls: writable in either mode
+            M = r.new_zeros(B, T * s, T * s)
+        if workspace is not None:
+            workspace[key] = M
     # block (i, i-1) of the system is -A(i): the block sub-diagonal as a strided view of M
     M.view(B, T, s, T, s).diagonal(offset=-1, dim1=1, dim2=3).copy_(-A[:, 1:].permute(0, 2, 3, 1))
     y = torch.linalg.solve_triangular(M, r.reshape(B, T * s, -1), upper=False, unitriangular=True)
@@ -46,7 +56,8 @@ def linear_recurrence(A: Tensor, r: Tensor) -> Tensor:
 
 
 def newton_rollout(accel_jacobian: Callable[[Tensor], tuple[Tensor, Tensor]], guess: Tensor, dec: Tensor,
-                   FT: Tensor, GT_acc: Tensor, drive: Tensor, tol: float, max_sweeps: int) -> Tensor | None:
+                   FT: Tensor, GT_acc: Tensor, drive: Tensor, tol: float, max_sweeps: int,
+                   workspace: dict | None = None) -> Tensor | None:
     """The path of ``x(i+1) = x(i) F^T + acc(z(i)) G_acc^T + drive(i)``, ``z(i) = (x(i), dec(i))``, by Newton's
     method on all steps at once, or ``None`` if its defect is not below ``tol`` within ``max_sweeps`` model queries.
 
@@ -58,6 +69,7 @@ def newton_rollout(accel_jacobian: Callable[[Tensor], tuple[Tensor, Tensor]], gu
             defect's rounding floor scales with the states (the Furuta's paths stalled at 9e-11 after three
             sweeps, so an absolute 1e-10 sent 7 % of its rollouts to the step-by-step fallback).
         max_sweeps: model queries allowed (each gives the defect and, if needed, the next Newton correction).
+        workspace: :func:`linear_recurrence`'s.
 
     Returns:
         ``B x (T+1) x s`` path, or ``None``.
@@ -70,7 +82,7 @@ def newton_rollout(accel_jacobian: Callable[[Tensor], tuple[Tensor, Tensor]], gu
         if not bool(defect.abs().amax() > tol * (1.0 + X.abs().amax())):
             return X
         A = FT.T + GT_acc.T @ J[..., :s]  # B x T x s x s: d step(x(i)) / d x(i)
-        X = torch.cat([X[:, :1], X[:, 1:] + linear_recurrence(A, defect)], dim=1)
+        X = torch.cat([X[:, :1], X[:, 1:] + linear_recurrence(A, defect, workspace)], dim=1)
     return None
 
 
