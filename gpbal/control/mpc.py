@@ -153,7 +153,7 @@ class MPCSettings:
     compile_cache_dir: str | None = None
     #: run the linearised Gauss-Newton solve (eager; it never differentiates) in ``torch.inference_mode``, which
     #: skips autograd's dispatch and its view and version bookkeeping of every tensor operation: the bikebot's
-    #: B = 1 step 13-18 % faster, the same iterates bit for bit. ``False`` for tools that intercept operations
+    #: B = 1 step 10-19 % faster, the same iterates bit for bit. ``False`` for tools that intercept operations
     #: with a Python dispatch mode (``FlopCounterMode``, op counters): in inference mode they miss the products
     #: that ``matmul`` dispatches (a bikebot solve showed a third of its GEMM flops)
     inference_mode: bool = True
@@ -594,8 +594,8 @@ class GPMPC(GaussNewtonCurvature):
         args = (theta0, alpha0, alpha_dk, ref, dec0, gamma0, damping0, path0)
         if not self.runs_in_inference_mode:
             return self._solve(*args)
-        # bikebot B = 1, two iterations, 6 x 60 closed-loop steps alternating in one process: median step 22.8 ms
-        # under autograd's bookkeeping, 18.8 ms in inference mode
+        # bikebot B = 1, two iterations, the two modes alternating over 6 x 60 closed-loop steps in one process:
+        # min / median of the run medians 18.9 / 25.9 ms under autograd's bookkeeping, 15.6 / 23.2 in inference mode
         with torch.inference_mode():
             plan = self._solve(*args)
         return plan.outside_inference()
