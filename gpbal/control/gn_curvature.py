@@ -228,16 +228,14 @@ class GaussNewtonCurvature:
         A = self.Fm + small_matmul(self.Gm, J[..., : 2 * m])  # (H+1) x B x 2m x 2m
         G_in = small_matmul(self.Gm, J[..., 2 * m :])  # (H+1) x B x 2m x (2n+m): G [J_alpha | J_dec]
         E = self._input_sensitivity(H1).to(dec.dtype)
+        S = dec.new_empty(H1 + 1, B, 2 * m, H1 * m)
+        S[0] = 0.0
         if B <= self.s.parallel_rollout_max_batch:
             # a small batch pays the H+1 steps' operations, not their arithmetic: one triangular solve for all
             # steps (~10 operations against ~5 per step; 3 linearisations per bikebot control step at B = 1)
-            S = dec.new_empty(H1 + 1, B, 2 * m, H1 * m)
-            S[0] = 0.0
             S[1:] = linear_recurrence(A.transpose(0, 1), (G_in @ E[:, None]).transpose(0, 1),
                                       self._workspace).transpose(0, 1)
             return S
-        S = dec.new_empty(H1 + 1, B, 2 * m, H1 * m)
-        S[0] = 0.0
         # the input terms written where the recursion accumulates them: S(i+1) = C(i) + A(i) S(i), in place
         torch.bmm(G_in.view(H1, B * 2 * m, -1), E, out=S[1:].view(H1, B * 2 * m, H1 * m))
         for i in range(1, H1):

@@ -42,13 +42,14 @@ def linear_recurrence(A: Tensor, r: Tensor, workspace: dict | None = None) -> Te
     B, T, s = r.shape[:3]
     if A.shape != (B, T, s, s):
         raise ValueError(f"A must be {B} x {T} x {s} x {s} for r of shape {tuple(r.shape)}, got {tuple(A.shape)}")
-    key = (B, T, s, r.dtype, r.device)
-    M = None if workspace is None else workspace.get(key)
-    if M is None:
-        with torch.inference_mode(False):  # kept between calls: writable in either mode
-            M = r.new_zeros(B, T * s, T * s)
-        if workspace is not None:
-            workspace[key] = M
+    if workspace is None:
+        M = r.new_zeros(B, T * s, T * s)
+    else:
+        key = (B, T, s, r.dtype, r.device)
+        if key not in workspace:
+            with torch.inference_mode(False):  # kept between calls: writable in either mode
+                workspace[key] = r.new_zeros(B, T * s, T * s)
+        M = workspace[key]
     # block (i, i-1) of the system is -A(i): the block sub-diagonal as a strided view of M
     M.view(B, T, s, T, s).diagonal(offset=-1, dim1=1, dim2=3).copy_(-A[:, 1:].permute(0, 2, 3, 1))
     y = torch.linalg.solve_triangular(M, r.reshape(B, T * s, -1), upper=False, unitriangular=True)
