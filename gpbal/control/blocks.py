@@ -2,10 +2,11 @@
 
 A block gives a residual ``r`` (``B x k``) of the plan and its Jacobian ``J = dr / d dec`` (``B x k x D``, ``D =
 (H+1) m``) from the linearised rollout; the MPC adds ``weight ||r||^2`` to the cost, ``2 weight J^T r`` to the
-linearised gradient and ``2 weight J^T J`` to the Gauss-Newton matrix, and the autograd path (L-BFGS, the checks)
-differentiates the same residual. The paper's own terms stay written out in
-:mod:`gpbal.control.problem`, where their products are fused for speed; a block list that is empty (the
-default) costs nothing. Pass blocks as ``MPCSettings(cost_blocks=(MyBlock(weight=...),))`` or in the config as
+linearised gradient and ``2 weight J^T J`` to the Gauss-Newton matrix (the assembly every block of the cost goes
+through, :mod:`gpbal.control.residuals`), and the autograd path (L-BFGS, the checks) differentiates the same
+residual. The paper's own terms are blocks of the same kind in :mod:`gpbal.control.cost_terms`, written with the
+structure of their Jacobians (constant, masked, whitened) for speed; a block list that is empty (the default)
+costs nothing. Pass blocks as ``MPCSettings(cost_blocks=(MyBlock(weight=...),))`` or in the config as
 ``controller.mpc.cost_blocks: [{_target_: my.module.MyBlock, weight: 1.0}]``; ``tests/test_extending.py`` adds an
 input-rate penalty.
 """
