@@ -519,7 +519,7 @@ def test_linearised_terms_equal_the_cost_and_its_autograd_gradient(bounds):
         plain.P_terminal = mpc.P_terminal
         assert bool((cost.detach() > plain.cost(x.detach(), th, al, al + 0.02, ref) + 1.0).all())
     torch.testing.assert_close(value, cost.detach(), rtol=1e-10, atol=1e-9)
-    torch.testing.assert_close(g_lin, grad, rtol=1e-8, atol=1e-8)
+    torch.testing.assert_close(g_lin, grad, rtol=1e-10, atol=1e-10 * float(grad.abs().max()))
     torch.testing.assert_close(H, H_ref, rtol=0, atol=0)
     full = GPMPC(model, settings(**{**kw, "gradient": "autograd"}), DT, terminal_frame=robot.error_frame,
                  u_low=robot.u_low, u_high=robot.u_high)

@@ -55,9 +55,21 @@ class Block:
     weights: Tensor | None = None
 
     def value(self, ctx: PlanContext) -> Tensor:
+        """``B``: this block's value (a stage block's alone; the problem sums the stage blocks in one product)."""
+        if self.weights is None:
+            raise NotImplementedError
+        return (self.stage(ctx).pow(2) @ self.weights).sum(1)
+
+    def stage(self, ctx: PlanContext) -> Tensor:
+        """``B x (H+1) x k``: a stage block's residual at the plan's steps ``0..H``."""
         raise NotImplementedError
 
     def linearise(self, ctx: PlanContext) -> Linearised | GradientOnly | None:
+        return None
+
+    def residual(self, ctx: PlanContext) -> tuple[Tensor, Tensor | float] | None:
+        """``(r B x k, W)`` with the value ``r^T W r`` (``W``: ``k`` diagonal, ``k x k``, or a scalar), differentiable:
+        what the linearisation's products stand for (the checks differentiate it); ``None``: not a square."""
         return None
 
     def add_value(self, total: Tensor, ctx: PlanContext) -> Tensor:
@@ -72,6 +84,9 @@ class Tracking(Block):
 
     def stage(self, ctx: PlanContext) -> Tensor:
         return ctx.e[:, :-1]
+
+    def residual(self, ctx: PlanContext) -> tuple[Tensor, Tensor]:
+        return self.stage(ctx).flatten(1), self.weights.repeat(ctx.H1)
 
     def linearise(self, ctx: PlanContext) -> Whitened:
         # Q1 is diagonal: J = sqrt(Q1) S serves the matrix (J^T J) and the gradient (J^T sqrt(Q1) e) alike
@@ -88,6 +103,9 @@ class BalanceProfile(Block):
 
     def stage(self, ctx: PlanContext) -> Tensor:
         return ctx.ad[:, :-1]
+
+    def residual(self, ctx: PlanContext) -> tuple[Tensor, Tensor]:
+        return self.stage(ctx).flatten(1), self.weights.repeat(ctx.H1)
 
     def linearise(self, ctx: PlanContext) -> Constant:
         H1 = ctx.H1
@@ -113,6 +131,9 @@ class Effort(Block):
     def stage(self, ctx: PlanContext) -> Tensor:
         return ctx.dec
 
+    def residual(self, ctx: PlanContext) -> tuple[Tensor, Tensor]:
+        return self.stage(ctx).flatten(1), self.weights.repeat(ctx.H1)
+
     def linearise(self, ctx: PlanContext) -> Constant:
         B, D, H1 = ctx.B, ctx.D, ctx.H1
         return Constant(ctx.dec, lambda r: (r * self.weights).reshape(B, D),
@@ -129,6 +150,9 @@ class Terminal(Block):
     def value(self, ctx: PlanContext) -> Tensor:
         z = ctx.z_end
         return (z @ self.P * z).sum(1)
+
+    def residual(self, ctx: PlanContext) -> tuple[Tensor, Tensor]:
+        return ctx.z_end, self.P
 
     def linearise(self, ctx: PlanContext) -> Weighted:
         S_end = ctx.S_theta[-1]
@@ -147,6 +171,9 @@ class StartProfile(Block):
     def value(self, ctx: PlanContext) -> Tensor:
         return ctx.alpha_dk.pow(2) @ self.q2
 
+    def residual(self, ctx: PlanContext) -> tuple[Tensor, Tensor]:
+        return ctx.alpha_dk, self.q2
+
 
 class ProfileBound(Block):
     """``weight sum_i (|alpha_d1(i)| - alpha_d_max)_+^2`` over the plan's states ``0..H+1``."""
@@ -159,6 +186,9 @@ class ProfileBound(Block):
 
     def value(self, ctx: PlanContext) -> Tensor:
         return self.weight * self._excess(ctx).pow(2).sum((1, 2))
+
+    def residual(self, ctx: PlanContext) -> tuple[Tensor, float]:
+        return self._excess(ctx).flatten(1), self.weight
 
     def linearise(self, ctx: PlanContext) -> MaskedRows | None:
         ex = self._excess(ctx)
@@ -184,6 +214,9 @@ class DecisionBound(Block):
     def value(self, ctx: PlanContext) -> Tensor:
         return self.weight * excess(ctx.dec, self.lo, self.hi).pow(2).sum((1, 2))
 
+    def residual(self, ctx: PlanContext) -> tuple[Tensor, float]:
+        return excess(ctx.dec, self.lo, self.hi).flatten(1), self.weight
+
     def linearise(self, ctx: PlanContext) -> MaskedIdentity:
         return MaskedIdentity(signed_excess(ctx.dec, self.lo, self.hi).reshape(ctx.B, ctx.D), self.weight)
 
@@ -199,6 +232,9 @@ class InputBound(Block):
 
     def value(self, ctx: PlanContext) -> Tensor:
         return self.weight * excess(ctx.implied_inputs, self.lo, self.hi).pow(2).sum((1, 2))
+
+    def residual(self, ctx: PlanContext) -> tuple[Tensor, float]:
+        return excess(ctx.implied_inputs, self.lo, self.hi).flatten(1), self.weight
 
     def linearise(self, ctx: PlanContext) -> RowSubset | None:
         return ctx.shared(("input_bound", self), lambda: self._active_rows(ctx))
@@ -316,6 +352,9 @@ class Outside(Block):
 
     def value(self, ctx: PlanContext) -> Tensor:
         return self.block.weight * self.block.residual(ctx.plan_path()).pow(2).sum(-1)
+
+    def residual(self, ctx: PlanContext) -> tuple[Tensor, float]:
+        return self.block.residual(ctx.plan_path()), self.block.weight
 
     def linearise(self, ctx: PlanContext) -> Weighted:
         path = ctx.plan_path(with_sensitivities=True)
