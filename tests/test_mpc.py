@@ -577,7 +577,7 @@ def test_linearised_solve_runs_in_inference_mode_and_leaves_only_normal_tensors(
     plan = mpc.solve(th, al, al, ref, torch.zeros(2, 7, 2))
     assert modes and all(modes)
     with torch.no_grad():
-        ref_plan = mpc._solve(th, al, al, ref, torch.zeros(2, 7, 2), None, None)
+        ref_plan = mpc._solve(th, al, al, ref, torch.zeros(2, 7, 2), None, None, mpc.execution_plan(2))
     assert torch.equal(plan.result.x, ref_plan.result.x) and plan.result.evaluations == ref_plan.result.evaluations
     r = plan.result
     for t in (plan.w, plan.u_f, plan.alpha_d, plan.theta, r.x, r.cost, r.grad_norm, r.iterations, r.damping):

@@ -46,14 +46,14 @@ from typing import Any
 import torch
 from torch import Tensor
 
+from gpbal.control.execution import ExecutionPlan, solver_problem
 from gpbal.control.linear import solve_dare
 from gpbal.control.models import ControlModel
 from gpbal.control.optim import SolveResult
-from gpbal.control.parallel_rollout import PathMemo
 from gpbal.control.prediction import Prediction
 from gpbal.control.problem import MPCProblem
 from gpbal.control.settings import ExecutionSettings, MPCSettings
-from gpbal.control.solvers import Solver, SolverProblem
+from gpbal.control.solvers import Solver
 
 __all__ = ["GPMPC", "ExecutionSettings", "MPCSettings", "Plan"]
 
@@ -234,10 +234,14 @@ class GPMPC:
         """``settings.execution``."""
         return self.s.execution
 
+    def execution_plan(self, B: int) -> ExecutionPlan:
+        """The :class:`~gpbal.control.execution.ExecutionPlan` of a solve of ``B`` problems with these settings."""
+        return ExecutionPlan.for_batch(B, self.execution, self.solver)
+
     def rolls_out_in_parallel(self, B: int) -> bool:
-        """Whether a solve of ``B`` problems rolls its mean paths out in parallel in time
-        (``settings.parallel_rollout_max_batch``; linearised Gauss-Newton, not compiled)."""
-        return self.solver.linearised and not self.execution.compile and B <= self.execution.parallel_rollout_max_batch
+        """Whether a solve of ``B`` problems rolls its mean paths out in parallel in time (the plan's
+        ``parallel_trials``: linearised Gauss-Newton, not compiled, ``B <= parallel_rollout_max_batch``)."""
+        return self.execution_plan(B).parallel_trials
 
     @property
     def n_dec(self) -> int:
@@ -274,8 +278,8 @@ class GPMPC:
     @property
     def runs_in_inference_mode(self) -> bool:
         """Whether :meth:`solve` runs in ``torch.inference_mode``: the linearised Gauss-Newton solver (eager) never
-        differentiates (``settings.inference_mode``)."""
-        return self.execution.inference_mode and self.solver.linearised and not self.execution.compile
+        differentiates (``execution.inference_mode``)."""
+        return self.execution_plan(1).inference_mode
 
     def solve(self, theta0: Tensor, alpha0: Tensor, alpha_dk: Tensor, ref: Tensor, dec0: Tensor,
               warm: SolveResult | None = None, path0: Tensor | None = None) -> Plan:
@@ -297,52 +301,25 @@ class GPMPC:
         """
         if self.P_terminal is None:
             raise RuntimeError("GPMPC.set_terminal must be called before solve")
-        args = (theta0, alpha0, alpha_dk, ref, dec0, warm, path0)
-        if not self.runs_in_inference_mode:
+        plan = self.execution_plan(theta0.shape[0])
+        args = (theta0, alpha0, alpha_dk, ref, dec0, warm, path0, plan)
+        if not plan.inference_mode:
             return self._solve(*args)
         # bikebot B = 1, two iterations, the two modes alternating over 6 x 60 closed-loop steps in one process:
         # min / median of the run medians 18.9 / 25.9 ms under autograd's bookkeeping, 15.6 / 23.2 in inference mode
         with torch.inference_mode():
-            plan = self._solve(*args)
-        return plan.outside_inference()
+            plan_out = self._solve(*args)
+        return plan_out.outside_inference()
 
     def _solve(self, theta0: Tensor, alpha0: Tensor, alpha_dk: Tensor, ref: Tensor, dec0: Tensor,
-               warm: SolveResult | None, path0: Tensor | None) -> Plan:
-        """:meth:`solve`, in whichever grad mode the caller chose."""
+               warm: SolveResult | None, path0: Tensor | None, plan: ExecutionPlan) -> Plan:
+        """:meth:`solve` by its execution ``plan``, in whichever grad mode the caller chose."""
         B = theta0.shape[0]
-        linearised = self.solver.linearised
-        parallel = self.rolls_out_in_parallel(B)
-        trials = self.execution.damping_trials if parallel else 1
-        memo = PathMemo(B, keep_sensitivities=parallel, slots=trials) if linearised else None
-        self.pred.forget_queries()
-
-        def objective(x: Tensor, rows: Tensor) -> Tensor:
-            guess = memo.guess(x, rows) if parallel else None
-            total, theta, ad, kappa = self._cost(x, theta0[rows], alpha0[rows], alpha_dk[rows], ref[rows],
-                                                 guess=guess)
-            if memo is not None and not torch.is_grad_enabled():
-                memo.store(x, rows, theta, ad, kappa)
-            return total
-
-        def linearise(x: Tensor, rows: Tensor) -> tuple[Tensor, Tensor, Tensor]:
-            known = memo.lookup(x, rows)
-            guess = None
-            if known is None and parallel and path0 is not None:
-                guess = torch.cat([theta0[rows, None], path0[rows, 1:]], dim=1)  # the measured theta(k)
-            path = self.pred.linearised_path(x, theta0[rows], alpha_dk[rows],
-                                        known=None if known is None else known[:2], guess=guess)
-            if known is None:
-                memo.store(x, rows, path[0], path[1])
-            memo.linearised(x, rows, path[0], path[2])
-            return self._gn_terms(x, theta0[rows], alpha0[rows], alpha_dk[rows], ref[rows], path=path,
-                                  kappa=None if known is None else known[2])
-
-        problem = SolverProblem(
-            objective, lambda x, rows: self._gn_matrix(x, theta0[rows], alpha0[rows], alpha_dk[rows], ref[rows]),
-            linearise=linearise if linearised else None, trials=trials,
-            compact=not self.execution.compile)  # a compiled cost keeps fixed shapes (no recompiles)
+        problem = solver_problem(self, plan, theta0, alpha0, alpha_dk, ref, path0, self._cost, self._gn_matrix,
+                                 self._gn_terms)
         res = self.solver.solve(problem, dec0.reshape(B, -1), warm)
         dec = res.x.reshape(B, -1, self.m)
+        memo = plan.memo
 
         def predict() -> Tensor:  # mean only: the covariance is not recomputed for the plan
             known = None if memo is None else memo.lookup(res.x, torch.arange(B))

@@ -1,7 +1,7 @@
 """The MPC's prediction model: the balance profile (25b) and the mean and covariance of theta (27), their rollouts
 along a plan (step by step, or in parallel in time for a small batch), and the linearised rollout's sensitivities
-to the decisions. It owns what outlives a solve: the decision-independent matrices (per horizon), the
-triangular-system workspaces and the last parallel-rollout query's Jacobians.
+to the decisions. It owns what outlives a solve: the decision-independent matrices (per horizon) and the
+triangular-system workspaces; what one solve remembers is its :class:`~gpbal.control.execution.ExecutionPlan`'s.
 """
 
 from __future__ import annotations
@@ -13,6 +13,7 @@ import torch
 from torch import Tensor
 
 from gpbal.batched import small_matmul
+from gpbal.control.execution import ExecutionPlan
 from gpbal.control.linear import double_integrator
 from gpbal.control.models import ControlModel
 from gpbal.control.parallel_rollout import linear_recurrence, newton_rollout
@@ -39,25 +40,22 @@ class Prediction:
         self.Fn, self.Gn = double_integrator(self.n, dt)
         self._cache: dict = {}  # decision-independent matrices, per horizon
         self._workspace: dict = {}  # buffers kept between solves (linear_recurrence's system matrices)
-        self._last_jacobian: tuple | None = None  # (z, (mean, Jacobian)) of the last parallel-rollout query
 
     @property
     def execution(self) -> ExecutionSettings:
         """``settings.execution``."""
         return self.s.execution
 
-    def forget_queries(self) -> None:
-        """Drop the remembered model query (a new solve starts: its rows are other problems)."""
-        self._last_jacobian = None
-
     def rollout(self, dec: Tensor, theta0: Tensor, alpha_dk: Tensor, with_cov: bool,
-                guess: Tensor | None = None, jacobian: bool = False) -> tuple[Tensor, ...]:
+                guess: Tensor | None = None, jacobian: bool = False,
+                plan: ExecutionPlan | None = None) -> tuple[Tensor, ...]:
         """Predict (25b), (27) under decisions ``dec`` (``B x (H+1) x m``).
 
         ``guess``: ``B x (H+2) x 2m`` prediction of the mean path (without ``with_cov``): the path is then solved
         for across the horizon at once (:func:`~gpbal.control.parallel_rollout.newton_rollout`), step by step
         only if that does not converge. ``jacobian``: a step-by-step mean rollout queries the model's Jacobian
-        with the mean and records them (:meth:`mean_jacobian_at`), for a linearisation that needs both.
+        with the mean, for a linearisation that needs both. ``plan``: the solve's plan, which records the
+        model queries (the last one is at the path returned) for the linearisation to reuse.
 
         Returns ``theta`` (``B x (H+2) x 2m``), ``sigma`` (``B x (H+2) x 2m x 2m``; ``None`` without ``with_cov``)
         and ``alpha_d`` (``B x (H+2) x 2n``).
@@ -66,12 +64,14 @@ class Prediction:
             if guess is not None:
                 FT, GT_acc, GT_w = self.joint_step(dec.dtype)
                 ad = self.alpha_d_path(dec.reshape(dec.shape[0], -1), alpha_dk)  # (25b) is linear: exact already
-                path = newton_rollout(self.recorded_jacobian, torch.cat([guess, ad], dim=-1), dec, FT, GT_acc,
+                query = self.model.mean_jacobian if plan is None else (
+                    lambda z: plan.record(z, self.model.mean_jacobian(z)))
+                path = newton_rollout(query, torch.cat([guess, ad], dim=-1), dec, FT, GT_acc,
                                       dec[..., : self.n] @ GT_w, tol=PARALLEL_ROLLOUT_TOL, max_sweeps=4,
                                       workspace=self._workspace)
                 if path is not None:
                     return path[..., : 2 * self.m], None, path[..., 2 * self.m :]
-            return self.mean_rollout(dec, theta0, alpha_dk, jacobian)
+            return self.mean_rollout(dec, theta0, alpha_dk, jacobian, plan)
         m, n = self.m, self.n
         B, H1 = dec.shape[0], dec.shape[1]
         mu, ad = theta0, alpha_dk
@@ -92,12 +92,13 @@ class Prediction:
             ads.append(ad)
         return torch.stack(mus, 1), torch.stack(sigs, 1), torch.stack(ads, 1)
 
-    def mean_rollout(self, dec: Tensor, theta0: Tensor, alpha_dk: Tensor,
-                      jacobian: bool = False) -> tuple[Tensor, None, Tensor]:
+    def mean_rollout(self, dec: Tensor, theta0: Tensor, alpha_dk: Tensor, jacobian: bool = False,
+                     plan: ExecutionPlan | None = None) -> tuple[Tensor, None, Tensor]:
         """:meth:`rollout` of the mean (27a) and the profile (25b) only, as one joint state ``x = [theta, alpha_d]``
         (``B x (2m+2n)``) and ``x(i+1) = x(i) F^T + theta2_dot(i) G_acc^T + w(i) G_w^T``: the solver's trials and
         linearisations run it many times per control step, and at small ``B`` each step costs its number of
-        tensor operations, so the step is one model call and two products."""
+        tensor operations, so the step is one model call and two products. ``jacobian``: also query the model's
+        Jacobians and record them in ``plan``."""
         m, n = self.m, self.n
         FT, GT_acc, GT_w = self.joint_step(dec.dtype)
         drive = dec[..., :n] @ GT_w  # B x (H+1) x (2m+2n): what w(i) adds to x(i+1), for all steps at once
@@ -115,31 +116,9 @@ class Prediction:
             x = torch.addmm(torch.addmm(drive[:, i], x, FT), acc, GT_acc)
             xs.append(x)
         if jacobian:
-            self._last_jacobian = (torch.stack(zs, 1), (torch.stack(accs, 1), torch.stack(jacs, 1)))
+            plan.record(torch.stack(zs, 1), (torch.stack(accs, 1), torch.stack(jacs, 1)))
         path = torch.stack(xs, 1)
         return path[..., : 2 * m], None, path[..., 2 * m :]
-
-    def recorded_jacobian(self, z: Tensor) -> tuple[Tensor, Tensor]:
-        """``model.mean_jacobian(z)``, remembered: a parallel rollout's last query is at the path it returns, which
-        is where the linearisation at an accepted trial needs the Jacobians again (:meth:`mean_jacobian_at`)."""
-        out = self.model.mean_jacobian(z)
-        self._last_jacobian = (z, out)
-        return out
-
-    def mean_jacobian_at(self, z: Tensor) -> tuple[Tensor, Tensor]:
-        """``model.mean_jacobian(z)`` (``B x T x (3m+2n)``), from the last recorded query if it was at exactly ``z``
-        (or, for a small batch, if every row of ``z`` was one of its rows: trials of several dampings)."""
-        last = self._last_jacobian
-        if last is not None:
-            if last[0].shape == z.shape and bool((last[0] == z).all()):
-                return last[1]
-            small = last[0].shape[0] <= self.execution.damping_trials * self.execution.parallel_rollout_max_batch
-            if small and last[0].shape[1:] == z.shape[1:]:
-                match = (last[0][None] == z[:, None]).flatten(2).all(-1)  # B x B_last
-                if bool(match.any(1).all()):
-                    j = match.long().argmax(1)
-                    return last[1][0][j], last[1][1][j]
-        return self.model.mean_jacobian(z)
 
     def joint_step(self, dtype: torch.dtype) -> tuple[Tensor, Tensor, Tensor]:
         """``F^T`` (``s x s``), ``G_acc^T`` (``m x s``), ``G_w^T`` (``n x s``) of the joint state ``x = [theta,
@@ -195,26 +174,28 @@ class Prediction:
         return self._cache[key]
 
     def linearised_path(self, flat: Tensor, theta0: Tensor, alpha_dk: Tensor,
-                        known: tuple[Tensor, Tensor] | None = None,
-                        guess: Tensor | None = None) -> tuple[Tensor, Tensor, Tensor]:
+                        known: tuple[Tensor, Tensor] | None = None, guess: Tensor | None = None,
+                        plan: ExecutionPlan | None = None) -> tuple[Tensor, Tensor, Tensor]:
         """The mean path, the balance profile and the state sensitivities at decisions ``flat`` (``B x D``):
         ``theta`` ``B x (H+2) x 2m``, ``alpha_d`` ``B x (H+2) x 2n``, ``S`` ``(H+2) x B x 2m x D``.
 
         ``known``: ``(theta, alpha_d)`` when already computed (the accepted trial's rollout); ``None``: rolled out
-        here, from the prediction ``guess`` (``B x (H+2) x 2m``, see :meth:`~gpbal.control.mpc.GPMPC.rollout`) if
-        given.
+        here, from the prediction ``guess`` (``B x (H+2) x 2m``, see :meth:`rollout`) if given. ``plan``: the
+        solve's (``None``: the plan of a batch of ``B``).
         """
         B = flat.shape[0]
+        plan = ExecutionPlan.for_batch(B, self.execution) if plan is None else plan
         dec = flat.reshape(B, -1, self.m)
         if known is None:
             # a large batch is the GPs' arithmetic: query mean and Jacobian together, step by step, as the
             # sensitivities need both; a small one is its number of operations: mean path first (in parallel from
             # a guess), then all Jacobians in one batch
-            fused = guess is None and B > self.execution.parallel_rollout_max_batch
-            theta, _, ad = self.rollout(dec, theta0, alpha_dk, with_cov=False, guess=guess, jacobian=fused)
+            fused = guess is None and plan.fused_jacobian
+            theta, _, ad = self.rollout(dec, theta0, alpha_dk, with_cov=False, guess=guess, jacobian=fused,
+                                        plan=plan)
         else:
             theta, ad = known
-        return theta, ad, self.state_sensitivities(dec, theta, ad, self.alpha_d_sensitivity(dec.shape[1]))
+        return theta, ad, self.state_sensitivities(dec, theta, ad, self.alpha_d_sensitivity(dec.shape[1]), plan)
 
     def input_sensitivity(self, H1: int) -> Tensor:
         """``(H+1) x (2n+m) x D``: ``[S_ad(i); E_i]``, the sensitivities of step ``i``'s balance profile and of its
@@ -226,7 +207,8 @@ class Prediction:
 
         return self.cached(("input_sens", H1), build)
 
-    def state_sensitivities(self, dec: Tensor, theta: Tensor, ad: Tensor, S_ad: Tensor) -> Tensor:
+    def state_sensitivities(self, dec: Tensor, theta: Tensor, ad: Tensor, S_ad: Tensor,
+                            plan: ExecutionPlan | None = None) -> Tensor:
         """``(H+2) x B x 2m x D``: ``d theta(i) / d dec`` along the mean path ``theta`` (``B x (H+2) x 2m``) with
         balance profile ``ad`` (``B x (H+2) x 2n``) under decisions ``dec`` (``B x (H+1) x m``).
 
@@ -234,20 +216,24 @@ class Prediction:
         the model's Jacobians at all ``H+1`` steps come from one batched query (a step-by-step query paid ~300
         small operations per horizon step at B = 1), the input term is one product with the cached
         ``[S_ad(i); E_i]`` (:meth:`input_sensitivity`), and only the ``2m x D`` recursion remains: step by step
-        in place, or for a batch that rolls out in parallel (``parallel_rollout_max_batch``) one triangular solve.
+        in place, or for a small batch (``plan.triangular_sensitivities``) one triangular solve. ``plan``: the
+        solve's, whose recorded model query serves when it was at this path (``None``: the plan of a batch of
+        ``B``, nothing recorded).
         """
         m = self.m
         B, H1 = dec.shape[:2]
+        plan = ExecutionPlan.for_batch(B, self.execution) if plan is None else plan
         z = torch.cat([theta[:, :-1], ad[:, :-1], dec], dim=-1)  # B x (H+1) x (3m+2n): each step's inputs
         # time-major and contiguous, so that every step's blocks below are contiguous too (B = 1024: the
         # recursion read them strided, a gather of 1024 scattered 1.8 kB blocks per step)
-        J = self.mean_jacobian_at(z)[1].transpose(0, 1).contiguous()  # (H+1) x B x m x (3m+2n)
+        query = plan.recorded(z) or self.model.mean_jacobian(z)
+        J = query[1].transpose(0, 1).contiguous()  # (H+1) x B x m x (3m+2n)
         A = self.Fm + small_matmul(self.Gm, J[..., : 2 * m])  # (H+1) x B x 2m x 2m
         G_in = small_matmul(self.Gm, J[..., 2 * m :])  # (H+1) x B x 2m x (2n+m): G [J_alpha | J_dec]
         E = self.input_sensitivity(H1).to(dec.dtype)
         S = dec.new_empty(H1 + 1, B, 2 * m, H1 * m)
         S[0] = 0.0
-        if B <= self.execution.parallel_rollout_max_batch:
+        if plan.triangular_sensitivities:
             # a small batch pays the H+1 steps' operations, not their arithmetic: one triangular solve for all
             # steps (~10 operations against ~5 per step; 3 linearisations per bikebot control step at B = 1)
             S[1:] = linear_recurrence(A.transpose(0, 1), (G_in @ E[:, None]).transpose(0, 1),

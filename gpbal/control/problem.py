@@ -130,12 +130,13 @@ class MPCProblem:
         return self.cost_and_path(flat, theta0, alpha0, alpha_dk, ref)[0]
 
     def cost_and_path(self, flat: Tensor, theta0: Tensor, alpha0: Tensor, alpha_dk: Tensor, ref: Tensor,
-                      guess: Tensor | None = None) -> tuple[Tensor, Tensor, Tensor, Tensor | None]:
+                      guess: Tensor | None = None, plan=None) -> tuple[Tensor, Tensor, Tensor, Tensor | None]:
         """:meth:`cost` (``B``) and the path it was computed on: mean ``B x (H+2) x 2m``, balance profile
         ``B x (H+2) x 2n`` and gp_alpha's mean along the plan's inputs ``B x (H+1) x n`` (``None`` when no block
-        asked for it); ``guess``: a prediction of the mean path (see :meth:`Prediction.rollout`)."""
+        asked for it); ``guess``: a prediction of the mean path, ``plan``: the solve's
+        :class:`~gpbal.control.execution.ExecutionPlan` (see :meth:`Prediction.rollout`)."""
         dec = flat.reshape(flat.shape[0], -1, self.m)
-        theta, sigma, ad = self.pred.rollout(dec, theta0, alpha_dk, with_cov=self.with_cov, guess=guess)
+        theta, sigma, ad = self.pred.rollout(dec, theta0, alpha_dk, with_cov=self.with_cov, guess=guess, plan=plan)
         ctx = self.context(dec, theta, ad, theta0, alpha0, alpha_dk, ref, sigma=sigma)
         return self.value(ctx), theta, ad, ctx.known_kappa
 
