@@ -11,12 +11,8 @@ mpc:
   q2: [100.0, 100.0]
   q_alpha: [1.0, 0.1]
   q3: [1000.0, 100.0]
-  r_w: 1.0
-  r_uf: 1.0
-  alpha_d_max: 0.5
-  k_p: 5.0           # inverse dynamics (17): the paper's k_p = k_d = 5, eps = 0.1
-  k_d: 5.0
-  eps: 0.1
+  # r_w = r_uf = 1, alpha_d_max = 0.5 and the inverse dynamics (17)'s gains, the paper's k_p = k_d = 5, eps = 0.1,
+  # are the library's defaults (gpbal.control.settings.CostWeights, MPCSettings)
   # controller=gpmpc's solver here (controller/solver=lbfgs picks L-BFGS): one warm-started Gauss-Newton
   # iteration; the four Table I GP cells with it equal the L-BFGS ones (nominal composite sine 3.848 +- 0.454 /
   # 0.291 deg, 96 runs x 10 s, 0 falls; measured with final_gradient=false, which skips a diagnostic pass, not

@@ -25,7 +25,7 @@ from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING, DictConfig, OmegaConf
 
 from gpbal.config.checks import check_finite, check_ranges, fit_settings_class
-from gpbal.control.settings import ExecutionSettings  # torch-free at import, as gpbal.control.solvers
+from gpbal.control.settings import CostWeights, ExecutionSettings, MPCSettings  # torch-free, as .solvers
 from gpbal.control.solvers import LBFGS, GaussNewton
 from gpbal.sim.sensor_settings import EncoderSettings
 
@@ -47,26 +47,24 @@ def _positive(prefix: str, **values: float) -> None:
             raise ValueError(f"{prefix}.{name} must be a finite number > 0, got {value!r}")
 
 
-@dataclass
-class MPCWeights:
-    """Per-robot MPC weights (diagonals), interpolated into the controller config."""
+def _robot_mpc_schema() -> type:
+    """The schema of a robot's ``mpc:`` node, built from the library's classes so each default stands once: the
+    cost's weights (:class:`~gpbal.control.settings.CostWeights`; the four weight diagonals have no default: every
+    robot gives its own), the inverse-dynamics gains of (17) (``MPCSettings``) and the robot's solver node
+    (``_target_`` a :class:`gpbal.control.solvers.Solver` and the fields it changes: the measured best on the
+    robot, which ``controller=gpmpc`` uses unless ``controller/solver=...`` picks one)."""
+    defaults = {f.name: f.default for f in dataclasses.fields(MPCSettings)}
+    diagonals = ("q1", "q2", "q_alpha", "q3")
+    spec: list = [(k, list[float], field(default=MISSING)) for k in diagonals]
+    spec += [(f.name, float, field(default=f.default)) for f in dataclasses.fields(CostWeights)
+             if f.name not in diagonals]
+    spec += [(k, float, field(default=defaults[k])) for k in ("k_p", "k_d", "eps")]
+    spec.append(("solver", Any, field(default_factory=lambda: {"_target_": "gpbal.control.solvers.LBFGS"})))
+    return dataclasses.make_dataclass("RobotMPC", spec)
 
-    q1: list[float] = MISSING
-    q2: list[float] = MISSING
-    q_alpha: list[float] = MISSING
-    q3: list[float] = MISSING
-    r_w: float = 1.0
-    r_uf: float = 1.0
-    alpha_d_max: float = 0.5
-    #: soft bound on the plan's implied inputs as a fraction of the actuator limits (0: off), see MPCSettings
-    input_bound: float = 0.0
-    #: inverse-dynamics gains of (17) (paper, Furuta: k_p = k_d = 5, eps = 0.1)
-    k_p: float = 5.0
-    k_d: float = 5.0
-    eps: float = 0.1
-    #: the solver node controller=gpmpc uses on this robot unless controller/solver=... picks one (the measured
-    #: best): ``_target_`` a :class:`gpbal.control.solvers.Solver` and the fields it changes
-    solver: Any = field(default_factory=lambda: {"_target_": "gpbal.control.solvers.LBFGS"})
+
+#: a robot's ``mpc:`` node (see :func:`_robot_mpc_schema`)
+RobotMPC = _robot_mpc_schema()
 
 
 @dataclass
@@ -77,7 +75,7 @@ class RobotConfig:
     #: std of the initial-condition perturbation in paper coordinates (2m+2n), about the reference at t = 0;
     #: null: the robot's own (``Robot.x0_std``)
     x0_std: list[float] | None = None
-    mpc: MPCWeights = field(default_factory=MPCWeights)
+    mpc: RobotMPC = field(default_factory=RobotMPC)
     #: GP input columns (names from the dataset); null: the robot's own (``Robot.gp_inputs``, which drop what
     #: the physics ignores; the paper feeds all of theta)
     gp_inputs: list[str] | None = None

@@ -6,7 +6,7 @@ robots' ``mpc:`` blocks set only what they change."""
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from typing import Any
 
 from gpbal.control.blocks import CostBlock
@@ -64,17 +64,67 @@ class ExecutionSettings:
 
 
 @dataclass
-class MPCSettings:
-    """The MPC problem (diagonal weights as lists), its solver and its execution.
+class CostWeights:
+    """The weights of the cost (33) and of its soft bounds (diagonal weights as lists); each robot's ``mpc:`` node
+    sets the ones it changes (``conf/robot/*.yaml``, schema built from this class).
 
     Attributes:
-        horizon: ``H``; the plan has ``H + 1`` inputs and predicts ``H + 2`` states.
         q1: ``2m`` diagonal of ``Q1`` on ``[e_theta1, e_theta2]``.
         q2: ``2n`` diagonal of ``Q2`` on ``alpha_dk``.
         q_alpha: ``2n`` stage weight on ``alpha_d(i)`` (also the Riccati state weight).
         q3: ``2m`` diagonal of the paper's ``Q3`` (used when ``terminal == "given"``).
         r_w, r_uf: input weights ``R`` on ``w`` and ``u_f``.
         nu: weight of ``||Sigma_alpha(k)||`` (33).
+        alpha_d_max, alpha_d_weight: soft bound on ``|alpha_d1|`` (rad) and its weight.
+        input_bound: soft bound on the inputs the plan implies, as a fraction of the actuator limits (0: off).
+            ``u_d(i) = v(i) + mu_alpha(z(i))`` (16) with ``v(0)`` from (17) and ``v(i) = w(i)`` later (the plan
+            assumes alpha follows alpha_d), and ``u_f(i)`` itself. Without it the bikebot MPC plans turns the
+            steering cannot hold (it does not know the limit), see README "Design decisions".
+        data_bound: soft bound on the decisions ``w``, ``u_f`` to the range the GPs were trained on, scaled about
+            its centre (1: the data's own box; 0: off; no effect on the oracle). On the bikebot circle a
+            converged Gauss-Newton plan used w = 5.3 rad/s^2 against data in [-2.4, 2.2].
+        input_weight: weight of the soft input and data bounds (squared excess).
+    """
+
+    q1: tuple = (1000.0, 10.0)
+    q2: tuple = (100.0, 100.0)
+    q_alpha: tuple = (1.0, 0.1)
+    q3: tuple = (1000.0, 100.0)
+    r_w: float = 1.0
+    r_uf: float = 1.0
+    nu: float = 1.0
+    alpha_d_max: float = 0.5
+    alpha_d_weight: float = 1e4
+    input_bound: float = 0.0
+    data_bound: float = 0.0
+    input_weight: float = 1e4
+
+    def __post_init__(self) -> None:
+        self._check_weights()
+
+    def _check_weights(self) -> None:
+        for name in ("q1", "q2", "q_alpha", "q3"):
+            if any(v < 0 for v in getattr(self, name)):
+                raise ValueError(f"controller.{name} must be >= 0, got {list(getattr(self, name))}")
+        if not (self.data_bound >= 0 and math.isfinite(self.data_bound)):
+            raise ValueError(f"controller.data_bound must be a finite number >= 0, got {self.data_bound}")
+        if not 0.0 <= self.input_bound <= 1.0:
+            raise ValueError(f"controller.input_bound is a fraction of the actuator limits in [0, 1], "
+                             f"got {self.input_bound}")
+        for name in ("r_w", "r_uf", "nu", "alpha_d_weight", "input_weight"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"controller.{name} must be >= 0, got {getattr(self, name)}")
+        if not self.alpha_d_max > 0:
+            raise ValueError(f"controller.alpha_d_max must be > 0, got {self.alpha_d_max}")
+
+
+@dataclass
+class MPCSettings(CostWeights):
+    """The MPC problem: its cost's weights (:class:`CostWeights`, whose fields it has), horizon, variance terms and
+    inverse-dynamics gains, its solver and its execution.
+
+    Attributes:
+        horizon: ``H``; the plan has ``H + 1`` inputs and predicts ``H + 2`` states.
         nu_scale: ``"raw"`` (33) as printed, ``Sigma_alpha`` in ``kappa_alpha``'s units squared; ``"prior"``
             divides it by gp_alpha's prior variance ``sigma_f^2`` so ``nu`` is dimensionless and transfers
             between robots and data sets.
@@ -85,15 +135,6 @@ class MPCSettings:
         covariance_form: ``exact``: the first-order propagation ``(F + G J) Sigma (F + G J)^T + G Sigma_gp G^T``;
             ``paper``: (27b) as printed, ``F Sigma F^T + G (J Sigma J^T + Sigma_gp) G^T``, which drops the cross
             terms ``F Sigma J^T G^T`` (27 % low against Monte Carlo after 3 steps in tests/test_mpc.py).
-        alpha_d_max, alpha_d_weight: soft bound on ``|alpha_d1|`` (rad) and its weight.
-        input_bound: soft bound on the inputs the plan implies, as a fraction of the actuator limits (0: off).
-            ``u_d(i) = v(i) + mu_alpha(z(i))`` (16) with ``v(0)`` from (17) and ``v(i) = w(i)`` later (the plan
-            assumes alpha follows alpha_d), and ``u_f(i)`` itself. Without it the bikebot MPC plans turns the
-            steering cannot hold (it does not know the limit), see README "Design decisions".
-        data_bound: soft bound on the decisions ``w``, ``u_f`` to the range the GPs were trained on, scaled about
-            its centre (1: the data's own box; 0: off; no effect on the oracle). On the bikebot circle a
-            converged Gauss-Newton plan used w = 5.3 rad/s^2 against data in [-2.4, 2.2].
-        input_weight: weight of the soft input and data bounds (squared excess).
         solver: a :class:`~gpbal.control.solvers.Solver` (``GaussNewton``, ``LBFGS`` or one of your own).
         execution: :class:`ExecutionSettings`.
         cost_blocks: further weighted residual blocks (:class:`gpbal.control.blocks.CostBlock`) added to the cost.
@@ -102,23 +143,11 @@ class MPCSettings:
     """
 
     horizon: int = 27
-    q1: tuple = (1000.0, 10.0)
-    q2: tuple = (100.0, 100.0)
-    q_alpha: tuple = (1.0, 0.1)
-    q3: tuple = (1000.0, 100.0)
-    r_w: float = 1.0
-    r_uf: float = 1.0
-    nu: float = 1.0
     nu_scale: str = "raw"
     nu_horizon: str = "step"
     terminal: str = "riccati"
     covariance: bool = True
     covariance_form: str = "exact"
-    alpha_d_max: float = 0.5
-    alpha_d_weight: float = 1e4
-    input_bound: float = 0.0
-    data_bound: float = 0.0
-    input_weight: float = 1e4
     solver: Any = field(default_factory=LBFGS)
     execution: ExecutionSettings = field(default_factory=ExecutionSettings)
     cost_blocks: tuple = ()
@@ -126,9 +155,17 @@ class MPCSettings:
     k_d: float = 5.0
     eps: float = 0.1
 
+    @property
+    def weights(self) -> CostWeights:
+        """The cost's weights alone."""
+        return CostWeights(**{f.name: getattr(self, f.name) for f in fields(CostWeights)})
+
     def __post_init__(self) -> None:
         self._check_choices()
-        self._check_numbers()
+        self._check_weights()
+        for name in ("eps", "k_p", "k_d"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"controller.{name} must be > 0, got {getattr(self, name)}")
 
     def _check_choices(self) -> None:
         if not isinstance(self.horizon, int) or self.horizon < 1:
@@ -150,19 +187,3 @@ class MPCSettings:
         if self.solver.linearised and self.nu_horizon != "step":
             raise ValueError("controller.mpc.solver.gradient='linearised' differentiates the nu term at step k only; "
                              f"got controller.nu_horizon={self.nu_horizon!r}")
-
-    def _check_numbers(self) -> None:
-        for name in ("q1", "q2", "q_alpha", "q3"):
-            if any(v < 0 for v in getattr(self, name)):
-                raise ValueError(f"controller.{name} must be >= 0, got {list(getattr(self, name))}")
-        if not (self.data_bound >= 0 and math.isfinite(self.data_bound)):
-            raise ValueError(f"controller.data_bound must be a finite number >= 0, got {self.data_bound}")
-        if not 0.0 <= self.input_bound <= 1.0:
-            raise ValueError(f"controller.input_bound is a fraction of the actuator limits in [0, 1], "
-                             f"got {self.input_bound}")
-        for name in ("r_w", "r_uf", "nu", "alpha_d_weight", "input_weight"):
-            if getattr(self, name) < 0:
-                raise ValueError(f"controller.{name} must be >= 0, got {getattr(self, name)}")
-        for name in ("alpha_d_max", "eps", "k_p", "k_d"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"controller.{name} must be > 0, got {getattr(self, name)}")
