@@ -24,8 +24,7 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
-from gpbal.batched import small_matmul
-from gpbal.control.plan_context import PlanContext
+from gpbal.control.plan_context import PlanContext, input_jacobian
 from gpbal.control.residuals import (
     Constant,
     GradientOnly,
@@ -256,27 +255,6 @@ class InputBound(Block):
             dec, z, S_theta, u_res, active = dec[rows], z[rows], S_theta[:, rows], u_res[rows], active[rows]
         J_u = input_jacobian(ctx.model, dec, z, S_theta, ctx.S_ad) * active.unsqueeze(-1).to(dec.dtype)
         return RowSubset(rows, u_res, J_u, self.weight, ctx.B)
-
-
-def input_jacobian(model, dec: Tensor, z: Tensor, S_theta: Tensor, S_ad: Tensor) -> Tensor:
-    """``J_u`` (``B x (H+1) x m x D``): the sensitivities of the implied inputs ``u = [u_d, u_f]`` along the plan to
-    the decisions ``dec`` (``B x (H+1) x m``), from the plan inputs ``z`` and the state sensitivities ``S_theta``
-    (``(H+2) x B x 2m x D``) and ``S_ad`` (``(H+2) x 2n x D``) of the linearised rollout.
-
-    ``u_d(i) = v(i) + kappa(theta(i), alpha(i), v(i), u_f(i))`` with ``dv(i) / dw(i) = 1`` and ``alpha(i) =
-    alpha_d(i)`` (``alpha(0)`` is measured, and ``S_ad[0] = 0``): all steps in three batched products.
-    """
-    m, n = model.m, model.n
-    B, H1 = dec.shape[:2]
-    Jk = model.kappa_mean_jacobian(z)[1]  # B x H1 x n x d
-    J_ud = (small_matmul(Jk[..., : 2 * m], S_theta[:H1].transpose(0, 1))
-            + small_matmul(Jk[..., 2 * m : 2 * m + 2 * n], S_ad[:H1]))
-    J_u = torch.cat([J_ud, dec.new_zeros(B, H1, m - n, H1 * m)], dim=2)  # B x H1 x m x D
-    own = J_u.view(B, H1, m, H1, m).diagonal(dim1=1, dim2=3)  # B x m x m x H1: d u(i) / d dec(i)
-    d_own = torch.cat([Jk[..., 2 * m + 2 * n :] + torch.eye(n, m, dtype=dec.dtype),
-                       torch.eye(m, dtype=dec.dtype)[n:].expand(B, H1, m - n, m)], dim=2)  # B x H1 x m x m
-    own += d_own.permute(0, 2, 3, 1)
-    return J_u
 
 
 class _CovarianceBlock(Block):

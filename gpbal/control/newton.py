@@ -27,6 +27,7 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
+from gpbal.control.damping import damped_steps, direction, raised, rows_of
 from gpbal.control.optim import Objective, SolveResult, _evaluate, _value_and_grad, evaluate_rows
 
 #: ``curvature(x, rows)``: ``B' x D x D`` positive semi-definite Hessian approximations at the ``B' x D`` points
@@ -52,34 +53,6 @@ def _relinearise(linearise: Linearisation, x: Tensor, mask: Tensor, compact: boo
     problems in ``mask`` (copies of the others' kept), and the rows evaluated."""
     with torch.no_grad():  # H is the solver's own: updated in place
         return evaluate_rows(linearise, x, mask, compact, (f.clone(), g.clone(), H))
-
-
-def _direction(Hm: Tensor, diag: Tensor, lam: Tensor, g: Tensor) -> Tensor:
-    """``-(H + lam diag(H))^-1 g`` per row (``B' x D``); rows whose factorisation fails take ``-g / diag``.
-
-    Only the lower triangle of ``Hm`` is read (the Cholesky factorisation's), so ``Hm`` need not be symmetrised.
-    """
-    damped = Hm.clone()  # H + lam diag(H) without a B x D x D diag_embed (at B = 1024 each is 25 MB)
-    damped.diagonal(dim1=-2, dim2=-1).add_(lam[:, None] * diag)
-    chol, info = torch.linalg.cholesky_ex(damped)
-    ok = info == 0
-    if bool(ok.all()):
-        return -torch.cholesky_solve(g.unsqueeze(-1), chol).squeeze(-1)
-    d = -g / diag
-    if bool(ok.any()):
-        d[ok] = -torch.cholesky_solve(g[ok].unsqueeze(-1), chol[ok]).squeeze(-1)
-    return d
-
-
-def _raised(lam: Tensor) -> Tensor:
-    """The damping after a rejected trial: ``10 lam``, from at least ``1e-3``."""
-    return torch.where(lam < 1e-4, torch.full_like(lam, 1e-3), 10 * lam)
-
-
-def _rows_of(t: Tensor, sel: Tensor, every: bool) -> Tensor:
-    """``t[sel]``, or ``t`` itself when ``every`` row is selected (a boolean index copies, 25 MB for a B = 1024
-    matrix batch)."""
-    return t if every else t[sel]
 
 
 @dataclass
@@ -162,23 +135,18 @@ def batched_gauss_newton(
             iterations near the warm start, i.e. near where the model was right at the previous control
             step, where a converged step may move into the model's extrapolation. ``inf``: off.
         damping0: ``B`` starting dampings, e.g. :attr:`SolveResult.damping` of the previous, similar solve (a
-            warm-started MPC step): a problem whose quadratic model needed a large ``lam`` at the last control
-            step starts there instead of paying the rejected trials again. Clipped to ``[damping,
-            MAX_START_DAMPING]``: a problem that stalled (every trial rejected, ``lam`` ~1e8) would otherwise
-            start the next solve with steps too short to recover. ``None``: every problem starts at
-            ``damping``.
+            warm-started MPC step: a problem starts where its last step's damping ended instead of paying the
+            rejected trials again), clipped to ``[damping, MAX_START_DAMPING]`` (a stalled problem's ``lam`` ~1e8
+            would start the next solve with steps too short to recover). ``None``: ``damping`` everywhere.
         linearise: optional ``linearise(x, rows) -> (f, g, H)`` that gives cost, gradient and curvature of the
             same objective in one pass (the MPC's linearised rollout): it replaces the autograd cost + gradient
             and the separate ``curvature`` call at every accepted point; ``fun`` still serves the trials (under
             ``no_grad``).
-        trials: dampings tried together per line-search step (``lam``, then the rejection rule's next ones):
-            ``fun`` gets each problem's rows ``trials`` times (trial-major), and a problem takes the first trial
-            that passes, i.e. the step the one-at-a-time rule would take. An iteration's first step tries one
-            damping while every problem in play is at the floor ``damping`` (its last step was accepted
-            undamped, so the Gauss-Newton step alone is the likely one). Where a batch's cost is its number of
-            operations (a handful of problems) the extra rows are nearly free and a rejected trial no longer costs
-            a round; at large batches they are arithmetic, so 1. Needs ``compact``. ``max_linesearch`` still
-            bounds the trials per iteration (in rounds of ``trials``).
+        trials: dampings tried together per line-search step (``lam``, then the rejection rule's next ones;
+            ``fun`` gets each problem's rows ``trials`` times, trial-major): a problem takes the first that passes,
+            the step the one-at-a-time rule would take; an iteration whose problems all sit at the floor
+            ``damping`` tries one. Worth it where a batch's cost is its number of operations (a few problems);
+            needs ``compact``; ``max_linesearch`` bounds the trials per iteration (in rounds of ``trials``).
 
     Returns:
         :class:`~gpbal.control.optim.SolveResult`; ``evaluations`` counts the rows of cost + gradient calls
@@ -251,14 +219,14 @@ def _line_search(run: _Run, st: _Iterate, rows: Tensor) -> tuple[Tensor, Tensor,
             break
         lam_rows = st.lam[rows][sel]
         every = bool(sel.all())
-        H_sel, diag_sel, g_sel = (_rows_of(t, sel, every) for t in (Hm, diag, g_rows))
+        H_sel, diag_sel, g_sel = (rows_of(t, sel, every) for t in (Hm, diag, g_rows))
         # several dampings at once where one may be rejected: after a rejection, or when a problem's damping is
         # above the floor (its last step needed it); an undamped problem tries its Gauss-Newton step alone
         damped = (run.trials > 1 or first) and bool((lam_rows > run.damping).any())  # a problem above the floor
         k = run.trials if run.trials > 1 and (tried or damped) else 1
         k = min(k, run.max_linesearch - tried)
         tried += k
-        lam_try, d_sel, d_free = _damped_steps(run, H_sel, diag_sel, g_sel, lam_rows, k)
+        lam_try, d_sel, d_free = damped_steps(H_sel, diag_sel, g_sel, lam_rows, k, run.trust_radius)
         slope = (g_sel * d_sel).sum(-1)  # k x B'
         idx = rows[sel]
         if first:
@@ -269,26 +237,6 @@ def _line_search(run: _Run, st: _Iterate, rows: Tensor) -> tuple[Tensor, Tensor,
                 break
         _try_steps(run, st, pending, x_new, f_new, idx, d_sel, slope, lam_try)
     return pending, x_new, f_new
-
-
-def _damped_steps(run: _Run, H_sel: Tensor, diag_sel: Tensor, g_sel: Tensor, lam_rows: Tensor,
-                  k: int) -> tuple[Tensor, Tensor, Tensor]:
-    """The ``k`` dampings tried together (``k x B'``, ``lam`` then the rejection rule's next ones), their steps
-    within the trust radius (``k x B' x D``) and the same steps before it (the Newton decrement's)."""
-    lam_try = lam_rows.unsqueeze(0)  # k x B': the dampings tried together, in the rule's order
-    if k > 1:
-        ladder = [lam_rows]
-        for _ in range(k - 1):
-            ladder.append(_raised(ladder[-1]))
-        lam_try = torch.stack(ladder)
-        d_sel = _direction(H_sel.repeat(k, 1, 1), diag_sel.repeat(k, 1), lam_try.reshape(-1),
-                           g_sel.repeat(k, 1)).view(k, -1, g_sel.shape[-1])
-    else:
-        d_sel = _direction(H_sel, diag_sel, lam_rows, g_sel).unsqueeze(0)
-    d_free = d_sel  # before the trust radius: the undamped one is the Newton decrement's step
-    if math.isfinite(run.trust_radius):
-        d_sel = d_sel * (run.trust_radius / d_sel.abs().amax(-1, keepdim=True).clamp_min(1e-300)).clamp_max(1.0)
-    return lam_try, d_sel, d_free
 
 
 def _decrement_stops(run: _Run, st: _Iterate, pending: Tensor, idx: Tensor, sel: tuple[Tensor, Tensor, Tensor],
@@ -302,8 +250,8 @@ def _decrement_stops(run: _Run, st: _Iterate, pending: Tensor, idx: Tensor, sel:
         # the undamped step of the problems above the floor only; the others' is d_free[0] (the same
         # factorisation, row by row): at B = 1024 a full extra one was ~50 ms per iteration
         up = lam_rows > run.damping
-        H_up, diag_up, g_up = (_rows_of(t, up, bool(up.all())) for t in (H_sel, diag_sel, g_sel))
-        d0 = _direction(H_up, diag_up, torch.full_like(diag_up[:, 0], run.damping), g_up)
+        H_up, diag_up, g_up = (rows_of(t, up, bool(up.all())) for t in (H_sel, diag_sel, g_sel))
+        d0 = direction(H_up, diag_up, torch.full_like(diag_up[:, 0], run.damping), g_up)
         slope0 = (g_sel * d_free[0]).sum(1)
         slope0[up] = (g_up * d0).sum(1)
     done_early = -0.5 * slope0 <= run.ftol * (1 + st.f[idx].abs())
@@ -341,7 +289,7 @@ def _try_steps(run: _Run, st: _Iterate, pending: Tensor, x_new: Tensor, f_new: T
     pending[idx[ok]] = False
     st.rejected += int(torch.where(ok, pick, k).sum())  # the trials before the accepted one
     st.lam[idx[ok]] = (lam_acc[ok] / 3).clamp_min(run.damping)
-    st.lam[idx[~ok]] = _raised(lam_try[-1][~ok])
+    st.lam[idx[~ok]] = raised(lam_try[-1][~ok])
 
 
 def _accept(run: _Run, st: _Iterate, pending: Tensor, x_new: Tensor, f_new: Tensor, last: bool) -> None:

@@ -140,10 +140,7 @@ def batched_lbfgs(
     B, D = x0.shape
     x = x0.detach().clone()
     f, g = _value_and_grad(fun, x, torch.arange(B))
-    S = x.new_zeros(history, B, D)
-    Y = x.new_zeros(history, B, D)
-    rho = x.new_zeros(history, B)
-    valid = torch.zeros(history, B, dtype=torch.bool)
+    pairs = _History.empty(history, B, D, x)
     if gamma0 is None:
         gamma = 1.0 / g.norm(dim=1).clamp_min(1e-300)
     else:
@@ -155,12 +152,54 @@ def batched_lbfgs(
     active = g.norm(dim=1) > gtol
     converged = ~active
     iterations = torch.zeros(B, dtype=torch.long)
-    n_stored = 0
     for _ in range(max_iter):
         if not active.any():
             break
-        # Two-loop recursion; slots ordered newest -> oldest, invalid slots contribute nothing.
-        order = [(n_stored - 1 - j) % history for j in range(min(n_stored, history))]
+        d = pairs.direction(g, gamma)
+        slope = (g * d).sum(1)
+        not_descent = slope >= 0
+        # a bad direction means the history is stale: restart from the unit-length gradient step
+        gamma = torch.where(not_descent, 1.0 / g.norm(dim=1).clamp_min(1e-300), gamma)
+        d = torch.where(not_descent[:, None], -gamma[:, None] * g, d)
+        slope = torch.where(not_descent, -gamma * (g * g).sum(1), slope)
+        pairs.valid &= ~not_descent[None, :]
+        (x_new, f_new, g_new, accepted), n_rows, n_rejected = _armijo(fun, x, f, g, d, slope, active, compact,
+                                                                      max_linesearch, c1)
+        evaluations, rejected = evaluations + n_rows, rejected + n_rejected
+        stalled = active & ~accepted
+        moved = active & accepted
+        gamma = pairs.store(x_new - x, g_new - g, moved, gamma)
+        iterations = iterations + moved.long()
+        small_decrease = moved & ((f - f_new) <= ftol * (1 + f.abs()))
+        x, f, g = x_new, f_new, g_new
+        done = moved & ((g.norm(dim=1) <= gtol) | small_decrease)
+        converged = converged | done
+        active = active & ~done & ~stalled
+    return SolveResult(x=x, cost=f, grad_norm=g.norm(dim=1), iterations=iterations, converged=converged,
+                       evaluations=evaluations, gamma=gamma, rejected=rejected)
+
+
+@dataclass
+class _History:
+    """L-BFGS's curvature pairs ``(s, y)`` per problem (``size x B x D``), newest in slot ``(n_stored - 1) mod
+    size``; ``valid`` marks the slots that count (``size x B``)."""
+
+    S: Tensor
+    Y: Tensor
+    rho: Tensor
+    valid: Tensor
+    n_stored: int = 0
+
+    @classmethod
+    def empty(cls, size: int, B: int, D: int, like: Tensor) -> _History:
+        return cls(like.new_zeros(size, B, D), like.new_zeros(size, B, D), like.new_zeros(size, B),
+                   torch.zeros(size, B, dtype=torch.bool))
+
+    def direction(self, g: Tensor, gamma: Tensor) -> Tensor:
+        """``-H g`` (``B x D``) by the two-loop recursion from the scale ``gamma`` (``B``); slots ordered newest ->
+        oldest, invalid slots contribute nothing."""
+        S, Y, rho, valid, size = self.S, self.Y, self.rho, self.valid, self.S.shape[0]
+        order = [(self.n_stored - 1 - j) % size for j in range(min(self.n_stored, size))]
         q = g.clone()
         alphas = []
         for j in order:
@@ -171,49 +210,43 @@ def batched_lbfgs(
         for j, a in zip(reversed(order), reversed(alphas), strict=True):
             b = torch.where(valid[j], rho[j] * (Y[j] * r).sum(1), 0.0)
             r = r + S[j] * (a - b)[:, None]
-        d = -r
-        slope = (g * d).sum(1)
-        not_descent = slope >= 0
-        # a bad direction means the history is stale: restart from the unit-length gradient step
-        gamma = torch.where(not_descent, 1.0 / g.norm(dim=1).clamp_min(1e-300), gamma)
-        d = torch.where(not_descent[:, None], -gamma[:, None] * g, d)
-        slope = torch.where(not_descent, -gamma * (g * g).sum(1), slope)
-        valid &= ~not_descent[None, :]
+        return -r
 
-        step = torch.where(active, torch.ones_like(f), torch.zeros_like(f))
-        accepted = ~active
-        x_new, f_new, g_new = x.clone(), f.clone(), g.clone()
-        for _ in range(max_linesearch):
-            x_try = x + step[:, None] * d
-            f_try, g_try, n_rows = _evaluate(fun, x_try, ~accepted, compact, f, g)
-            evaluations += n_rows
-            finite = torch.isfinite(f_try)
-            ok = (~accepted) & finite & (f_try <= f + c1 * step * slope)
-            x_new = torch.where(ok[:, None], x_try, x_new)
-            f_new = torch.where(ok, f_try, f_new)
-            g_new = torch.where(ok[:, None], g_try, g_new)
-            rejected += int(((~accepted) & ~ok).sum())
-            accepted = accepted | ok
-            if accepted.all():
-                break
-            step = torch.where(accepted, step, _backtrack(step, slope, f_try - f, finite))
-        stalled = active & ~accepted
-        moved = active & accepted
-        s, y = x_new - x, g_new - g
+    def store(self, s: Tensor, y: Tensor, moved: Tensor, gamma: Tensor) -> Tensor:
+        """Keep the pair ``(s, y)`` (``B x D``) of the problems that ``moved`` with positive curvature; returns the
+        scales ``gamma`` updated where a pair was kept."""
         sy = (s * y).sum(1)
         store = moved & (sy > 1e-12 * (s.norm(dim=1) * y.norm(dim=1) + 1e-300))
-        slot = n_stored % history
-        S[slot] = torch.where(store[:, None], s, 0.0)
-        Y[slot] = torch.where(store[:, None], y, 0.0)
-        rho[slot] = torch.where(store, 1.0 / torch.where(store, sy, 1.0), 0.0)
-        valid[slot] = store
-        gamma = torch.where(store, sy / (y * y).sum(1).clamp_min(1e-300), gamma)
-        n_stored += 1
-        iterations = iterations + moved.long()
-        small_decrease = moved & ((f - f_new) <= ftol * (1 + f.abs()))
-        x, f, g = x_new, f_new, g_new
-        done = moved & ((g.norm(dim=1) <= gtol) | small_decrease)
-        converged = converged | done
-        active = active & ~done & ~stalled
-    return SolveResult(x=x, cost=f, grad_norm=g.norm(dim=1), iterations=iterations, converged=converged,
-                       evaluations=evaluations, gamma=gamma, rejected=rejected)
+        slot = self.n_stored % self.S.shape[0]
+        self.S[slot] = torch.where(store[:, None], s, 0.0)
+        self.Y[slot] = torch.where(store[:, None], y, 0.0)
+        self.rho[slot] = torch.where(store, 1.0 / torch.where(store, sy, 1.0), 0.0)
+        self.valid[slot] = store
+        self.n_stored += 1
+        return torch.where(store, sy / (y * y).sum(1).clamp_min(1e-300), gamma)
+
+
+def _armijo(fun: Objective, x: Tensor, f: Tensor, g: Tensor, d: Tensor, slope: Tensor, active: Tensor,
+            compact: bool, max_linesearch: int, c1: float) -> tuple[tuple[Tensor, ...], int, int]:
+    """Backtracking from the unit step along ``d`` (``B x D``) for the ``active`` problems until the Armijo test
+    passes: ``((x_new, f_new, g_new, accepted), rows evaluated, trials rejected)``; a problem that finds no step
+    keeps its point (``accepted`` False)."""
+    step = torch.where(active, torch.ones_like(f), torch.zeros_like(f))
+    accepted = ~active
+    x_new, f_new, g_new = x.clone(), f.clone(), g.clone()
+    evaluations = rejected = 0
+    for _ in range(max_linesearch):
+        x_try = x + step[:, None] * d
+        f_try, g_try, n_rows = _evaluate(fun, x_try, ~accepted, compact, f, g)
+        evaluations += n_rows
+        finite = torch.isfinite(f_try)
+        ok = (~accepted) & finite & (f_try <= f + c1 * step * slope)
+        x_new = torch.where(ok[:, None], x_try, x_new)
+        f_new = torch.where(ok, f_try, f_new)
+        g_new = torch.where(ok[:, None], g_try, g_new)
+        rejected += int(((~accepted) & ~ok).sum())
+        accepted = accepted | ok
+        if accepted.all():
+            break
+        step = torch.where(accepted, step, _backtrack(step, slope, f_try - f, finite))
+    return (x_new, f_new, g_new, accepted), evaluations, rejected

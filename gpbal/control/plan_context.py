@@ -11,6 +11,7 @@ from typing import Any
 import torch
 from torch import Tensor
 
+from gpbal.batched import small_matmul
 from gpbal.control.blocks import PlanPath
 from gpbal.control.inverse_dynamics import virtual_input
 
@@ -126,3 +127,24 @@ def implied_inputs(z: Tensor, kappa: Tensor, dec: Tensor, n: int) -> Tensor:
     ``kappa = mu_alpha(z)`` (``B x (H+1) x n``)."""
     m = dec.shape[-1]
     return torch.cat([z[..., 2 * m + 2 * n : 2 * m + 3 * n] + kappa, dec[..., n:]], dim=-1)
+
+
+def input_jacobian(model, dec: Tensor, z: Tensor, S_theta: Tensor, S_ad: Tensor) -> Tensor:
+    """``J_u`` (``B x (H+1) x m x D``): the sensitivities of the implied inputs ``u = [u_d, u_f]`` along the plan to
+    the decisions ``dec`` (``B x (H+1) x m``), from the plan inputs ``z`` and the state sensitivities ``S_theta``
+    (``(H+2) x B x 2m x D``) and ``S_ad`` (``(H+2) x 2n x D``) of the linearised rollout.
+
+    ``u_d(i) = v(i) + kappa(theta(i), alpha(i), v(i), u_f(i))`` with ``dv(i) / dw(i) = 1`` and ``alpha(i) =
+    alpha_d(i)`` (``alpha(0)`` is measured, and ``S_ad[0] = 0``): all steps in three batched products.
+    """
+    m, n = model.m, model.n
+    B, H1 = dec.shape[:2]
+    Jk = model.kappa_mean_jacobian(z)[1]  # B x H1 x n x d
+    J_ud = (small_matmul(Jk[..., : 2 * m], S_theta[:H1].transpose(0, 1))
+            + small_matmul(Jk[..., 2 * m : 2 * m + 2 * n], S_ad[:H1]))
+    J_u = torch.cat([J_ud, dec.new_zeros(B, H1, m - n, H1 * m)], dim=2)  # B x H1 x m x D
+    own = J_u.view(B, H1, m, H1, m).diagonal(dim1=1, dim2=3)  # B x m x m x H1: d u(i) / d dec(i)
+    d_own = torch.cat([Jk[..., 2 * m + 2 * n :] + torch.eye(n, m, dtype=dec.dtype),
+                       torch.eye(m, dtype=dec.dtype)[n:].expand(B, H1, m - n, m)], dim=2)  # B x H1 x m x m
+    own += d_own.permute(0, 2, 3, 1)
+    return J_u
