@@ -9,7 +9,8 @@ Guaranteed Performance" as a batched PyTorch codebase. The names below are the P
 - data and GPs: :class:`OpenLoopCollector`, :class:`TrackingTrialsCollector`, :func:`fit_control_gps`,
   :func:`save_control_gps`, :func:`fit` (one GP), :class:`GPFitSettings`, :func:`load_gp`;
 - control: :class:`EICController`, :class:`GPControlModel` (``from_checkpoint``), :class:`OracleControlModel`,
-  :class:`LearningController`, :class:`MPCSettings`;
+  :class:`LearningController`, :class:`MPCSettings` (extends :class:`CostWeights`), the solvers
+  :class:`GaussNewton` and :class:`LBFGS`;
 - closed loop: :func:`initial_states`, :func:`simulate`, :func:`per_run_metrics`, :func:`aggregate`.
 """
 
@@ -42,6 +43,9 @@ _EXPORTS = {
     "OracleControlModel": "gpbal.control.models",
     "LearningController": "gpbal.control.learning",
     "MPCSettings": "gpbal.control.mpc",
+    "CostWeights": "gpbal.control.settings",
+    "GaussNewton": "gpbal.control.solvers",
+    "LBFGS": "gpbal.control.solvers",
     "initial_states": "gpbal.sim.initial",
     "simulate": "gpbal.sim.engine",
     "per_run_metrics": "gpbal.metrics",
