@@ -69,7 +69,9 @@ class Block:
     def residual(self, ctx: PlanContext) -> tuple[Tensor, Tensor | float] | None:
         """``(r B x k, W)`` with the value ``r^T W r`` (``W``: ``k`` diagonal, ``k x k``, or a scalar), differentiable:
         what the linearisation's products stand for (the checks differentiate it); ``None``: not a square."""
-        return None
+        if self.weights is None:
+            return None
+        return self.stage(ctx).flatten(1), self.weights.repeat(ctx.H1)
 
     def add_value(self, total: Tensor, ctx: PlanContext) -> Tensor:
         return total + self.value(ctx)
@@ -83,9 +85,6 @@ class Tracking(Block):
 
     def stage(self, ctx: PlanContext) -> Tensor:
         return ctx.e[:, :-1]
-
-    def residual(self, ctx: PlanContext) -> tuple[Tensor, Tensor]:
-        return self.stage(ctx).flatten(1), self.weights.repeat(ctx.H1)
 
     def linearise(self, ctx: PlanContext) -> Whitened:
         # Q1 is diagonal: J = sqrt(Q1) S serves the matrix (J^T J) and the gradient (J^T sqrt(Q1) e) alike
@@ -102,9 +101,6 @@ class BalanceProfile(Block):
 
     def stage(self, ctx: PlanContext) -> Tensor:
         return ctx.ad[:, :-1]
-
-    def residual(self, ctx: PlanContext) -> tuple[Tensor, Tensor]:
-        return self.stage(ctx).flatten(1), self.weights.repeat(ctx.H1)
 
     def linearise(self, ctx: PlanContext) -> Constant:
         H1 = ctx.H1
@@ -129,9 +125,6 @@ class Effort(Block):
 
     def stage(self, ctx: PlanContext) -> Tensor:
         return ctx.dec
-
-    def residual(self, ctx: PlanContext) -> tuple[Tensor, Tensor]:
-        return self.stage(ctx).flatten(1), self.weights.repeat(ctx.H1)
 
     def linearise(self, ctx: PlanContext) -> Constant:
         B, D, H1 = ctx.B, ctx.D, ctx.H1
