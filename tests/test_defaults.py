@@ -135,3 +135,21 @@ def test_a_moved_mpc_key_is_named_with_its_new_place():
     cfg = compose("evaluate", overrides=["controller=gpmpc", "+controller.mpc.max_iter=2"])
     with pytest.raises(ValueError, match="max_iter -> controller.solver.max_iter"):
         build_mpc_settings(cfg)
+
+
+def test_the_batched_solvers_take_their_defaults_from_the_solver_dataclasses():
+    """``batched_lbfgs`` / ``batched_gauss_newton`` called without settings run as ``LBFGS()`` / ``GaussNewton()``:
+    each solver default stands in its dataclass alone (they were 30 / 10 iterations beside 15 / 1)."""
+    import dataclasses
+    import inspect
+
+    from gpbal.control.newton import batched_gauss_newton
+    from gpbal.control.optim import batched_lbfgs
+    from gpbal.control.solvers import LBFGS, GaussNewton
+
+    for fn, cls in ((batched_lbfgs, LBFGS), (batched_gauss_newton, GaussNewton)):
+        params = inspect.signature(fn).parameters
+        shared = [f.name for f in dataclasses.fields(cls) if f.name in params]
+        assert {"max_iter", "gtol", "ftol"} <= set(shared)
+        for name in shared:
+            assert params[name].default == getattr(cls(), name), (fn.__name__, name)

@@ -375,7 +375,7 @@ def test_gauss_newton_without_final_gradient_keeps_the_point_and_saves_a_pass(gp
     mpc, th, al, ref, x0 = _random_gn_problems(gp_model, B := 4, seed=7)
     fun = lambda x, r: mpc.cost(x, th[r], al[r], al[r], ref[r])  # noqa: E731
     curv = lambda x, r: mpc.gauss_newton_matrix(x, th[r], al[r], al[r], ref[r])  # noqa: E731
-    full = batched_gauss_newton(fun, curv, x0, max_iter=max_iter)
+    full = batched_gauss_newton(fun, curv, x0, max_iter=max_iter, final_gradient=True)
     quick = batched_gauss_newton(fun, curv, x0, max_iter=max_iter, final_gradient=False)
     torch.testing.assert_close(quick.x, full.x, rtol=0, atol=0)
     torch.testing.assert_close(quick.cost, full.cost, rtol=1e-12, atol=0)

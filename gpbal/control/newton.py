@@ -29,6 +29,7 @@ from torch import Tensor
 
 from gpbal.control.damping import damped_steps, direction, raised, rows_of
 from gpbal.control.optim import Objective, SolveResult, _evaluate, _value_and_grad, evaluate_rows
+from gpbal.control.solvers import GaussNewton
 
 #: ``curvature(x, rows)``: ``B' x D x D`` positive semi-definite Hessian approximations at the ``B' x D`` points
 Curvature = Callable[[Tensor, Tensor], Tensor]
@@ -94,21 +95,21 @@ def batched_gauss_newton(
     fun: Objective,
     curvature: Curvature,
     x0: Tensor,
-    max_iter: int = 10,
-    gtol: float = 1e-6,
-    ftol: float = 1e-10,
+    max_iter: int = GaussNewton.max_iter,
+    gtol: float = GaussNewton.gtol,
+    ftol: float = GaussNewton.ftol,
     max_linesearch: int = 12,
     c1: float = 1e-4,
     damping: float = 1e-9,
     compact: bool = True,
-    final_gradient: bool = True,
+    final_gradient: bool = GaussNewton.final_gradient,
     trust_radius: float = math.inf,
     damping0: Tensor | None = None,
     linearise: Linearisation | None = None,
     trials: int = 1,
 ) -> SolveResult:
     """Minimise ``B`` independent objectives with Gauss-Newton steps, damped per problem (Levenberg-Marquardt)
-    until they pass the Armijo test.
+    until they pass the Armijo test. The settings :class:`~gpbal.control.solvers.GaussNewton` has default to its.
 
     Args:
         fun: ``fun(x, rows)`` maps ``B' x D`` points of the problems ``rows`` to their ``B'`` costs (row ``b`` of

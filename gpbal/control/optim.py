@@ -29,6 +29,8 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
+from gpbal.control.solvers import LBFGS
+
 #: ``fun(x, rows)``: costs (``B'``) of the ``B' x D`` points ``x``, which belong to problems ``rows`` (``B'`` indices)
 Objective = Callable[[Tensor, Tensor], Tensor]
 
@@ -105,16 +107,18 @@ def _backtrack(step: Tensor, slope: Tensor, rise: Tensor, finite: Tensor) -> Ten
 def batched_lbfgs(
     fun: Objective,
     x0: Tensor,
-    max_iter: int = 30,
-    history: int = 8,
-    gtol: float = 1e-6,
-    ftol: float = 1e-10,
+    max_iter: int = LBFGS.max_iter,
+    history: int = LBFGS.history,
+    gtol: float = LBFGS.gtol,
+    ftol: float = LBFGS.ftol,
     max_linesearch: int = 20,
     c1: float = 1e-4,
     compact: bool = True,
     gamma0: Tensor | None = None,
 ) -> SolveResult:
     """Minimise ``B`` independent objectives with L-BFGS and a per-problem Armijo backtracking line search.
+
+    The solver's settings default to :class:`~gpbal.control.solvers.LBFGS`'s (the one place they stand).
 
     Args:
         fun: ``fun(x, rows)`` maps ``B' x D`` points of the problems ``rows`` to their ``B'`` costs; row ``b`` of
