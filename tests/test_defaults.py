@@ -149,7 +149,8 @@ def test_the_batched_solvers_take_their_defaults_from_the_solver_dataclasses():
 
     for fn, cls in ((batched_lbfgs, LBFGS), (batched_gauss_newton, GaussNewton)):
         params = inspect.signature(fn).parameters
-        shared = [f.name for f in dataclasses.fields(cls) if f.name in params]
+        # trust_radius: "off" is 0 in the dataclass (a YAML-friendly number) and inf in the routine
+        shared = [f.name for f in dataclasses.fields(cls) if f.name in params and f.name != "trust_radius"]
         assert {"max_iter", "gtol", "ftol"} <= set(shared)
         for name in shared:
             assert params[name].default == getattr(cls(), name), (fn.__name__, name)
