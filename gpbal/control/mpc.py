@@ -143,10 +143,7 @@ class GPMPC:
             u_bounds = _scaled_box(lo, hi, settings.input_bound)
         box = model.decision_box() if settings.data_bound > 0 else None
         dec_bounds = None if box is None else _scaled_box(*box, settings.data_bound)
-        if len(settings.q1) != 2 * m or len(settings.q3) != 2 * m:
-            raise ValueError(f"controller.q1 / q3 need 2m = {2 * m} entries, got {settings.q1} / {settings.q3}")
-        if len(settings.q2) != 2 * n or len(settings.q_alpha) != 2 * n:
-            raise ValueError(f"controller.q2 / q_alpha need 2n = {2 * n} entries")
+        settings.check_dimensions(m, n)
         self.pred = Prediction(model, settings, dt)
         self.problem = MPCProblem(self.pred, settings, u_bounds, dec_bounds, terminal_frame)
         self._s = settings

@@ -102,6 +102,16 @@ class CostWeights:
     def __post_init__(self) -> None:
         self._check_weights()
 
+    def check_dimensions(self, m: int, n: int) -> None:
+        """The weight diagonals' lengths against a robot with ``m`` inputs and ``n`` balance coordinates (``2m``
+        entries for ``q1``, ``q3``; ``2n`` for ``q2``, ``q_alpha``): the MPC checks it, and so does the config
+        check before anything is built."""
+        if len(self.q1) != 2 * m or len(self.q3) != 2 * m:
+            raise ValueError(f"controller.q1 / q3 need 2m = {2 * m} entries, got {list(self.q1)} / {list(self.q3)}")
+        if len(self.q2) != 2 * n or len(self.q_alpha) != 2 * n:
+            raise ValueError(f"controller.q2 / q_alpha need 2n = {2 * n} entries, got {list(self.q2)} / "
+                             f"{list(self.q_alpha)}")
+
     def _check_weights(self) -> None:
         for name in ("q1", "q2", "q_alpha", "q3"):
             if any(v < 0 for v in getattr(self, name)):
