@@ -2,7 +2,8 @@
 
 Every trajectory maps times ``t`` of shape ``B x K`` (``B`` runs, ``K`` instants each) to position, velocity and
 acceleration of shape ``B x K x m``. Parameters are floats, or ``B``-tensors when each run follows its own
-member of the family (the bikebot's seven data-collection sinusoids).
+member of the family (the bikebot's seven data-collection sinusoids). Each configurable trajectory's parameters,
+their checks and its ``m`` are a torch-free dataclass of :mod:`gpbal.trajectory_params` it derives from.
 """
 
 from __future__ import annotations
@@ -13,6 +14,15 @@ from dataclasses import dataclass
 
 import torch
 from torch import Tensor
+
+from gpbal.trajectory_params import (
+    CircleParams,
+    CompositeSineParams,
+    SinusoidParams,
+    SquareWaveParams,
+    StraightLineParams,
+    TrajectoryShape,
+)
 
 
 @dataclass
@@ -31,31 +41,16 @@ def _param(value: float | Tensor, t: Tensor) -> float | Tensor:
     return value
 
 
-class Trajectory(abc.ABC):
-    """A desired trajectory for the ``m`` actuated coordinates."""
-
-    m: int
+class Trajectory(TrajectoryShape, abc.ABC):
+    """A desired trajectory for the ``m`` actuated coordinates (:meth:`check_robot` compares them with a robot's)."""
 
     @abc.abstractmethod
     def __call__(self, t: Tensor) -> Reference:
         """Evaluate at times ``t`` (``B x K``); returns ``B x K x m`` position/velocity/acceleration."""
 
-    def check_robot(self, robot_name: str, m: int) -> None:
-        """Raise if this trajectory cannot drive the robot (wrong dimension)."""
-        if m != self.m:
-            raise ValueError(
-                f"trajectory {type(self).__name__} has m={self.m} but robot {robot_name!r} has m={m}; "
-                f"pick a trajectory for {robot_name}"
-            )
 
-
-class CompositeSine(Trajectory):
+class CompositeSine(CompositeSineParams, Trajectory):
     """``theta_1d = a1 sin(w1 t) + a2 sin(w2 t)`` (paper Section VI-B: 0.6 sin t + 0.4 sin 4t)."""
-
-    m = 1
-
-    def __init__(self, a1: float = 0.6, w1: float = 1.0, a2: float = 0.4, w2: float = 4.0) -> None:
-        self.a1, self.w1, self.a2, self.w2 = a1, w1, a2, w2
 
     def __call__(self, t: Tensor) -> Reference:
         a1, w1, a2, w2 = self.a1, self.w1, self.a2, self.w2
@@ -65,13 +60,8 @@ class CompositeSine(Trajectory):
         return Reference(pos[..., None], vel[..., None], acc[..., None])
 
 
-class SquareWave(Trajectory):
+class SquareWave(SquareWaveParams, Trajectory):
     """``theta_1d = A sgn(sin(w t))`` with ``sgn(0) = 1`` (paper Section VI-B); derivatives zero."""
-
-    m = 1
-
-    def __init__(self, amplitude: float = 0.6, omega: float = 1.0) -> None:
-        self.amplitude, self.omega = amplitude, omega
 
     def __call__(self, t: Tensor) -> Reference:
         pos = torch.where(torch.sin(self.omega * t) >= 0, self.amplitude, -self.amplitude).to(t)
@@ -93,11 +83,8 @@ class _Planar(Trajectory):
         return Reference(torch.stack([x, y], -1), torch.stack([xd, yd], -1), torch.stack([xdd, ydd], -1))
 
 
-class StraightLine(_Planar):
+class StraightLine(StraightLineParams, _Planar):
     """``X_d = v t``, ``Y_d = offset``."""
-
-    def __init__(self, speed: float = 2.0, offset: float = 0.0) -> None:
-        self.speed, self.offset = speed, offset
 
     def xy(self, t):
         zero = torch.zeros_like(t)
@@ -105,20 +92,13 @@ class StraightLine(_Planar):
         return (v * t, v + zero, zero), (_param(self.offset, t) + zero, zero, zero)
 
 
-class Sinusoid(_Planar):
+class Sinusoid(SinusoidParams, _Planar):
     """``X_d = v t``, ``Y_d = A sin(2 pi t / T)`` (paper: v = 2 m/s, T = 3.5 s, A in 0.2..0.5 m).
 
     Optionally the forward speed is modulated, ``X_d_dot = v + a_v sin(2 pi t / T_v)`` (``speed_amplitude``
     ``a_v``, ``speed_period`` ``T_v``; default off), which data collection uses to excite the tangential
     acceleration. ``amplitude``, ``period``, ``speed_amplitude`` and ``speed_period`` may be per-run tensors (``B``).
     """
-
-    def __init__(self, speed: float = 2.0, amplitude: float | Tensor = 0.4, period: float | Tensor = 3.5,
-                 speed_amplitude: float | Tensor = 0.0, speed_period: float | Tensor = 5.0) -> None:
-        if not bool(torch.all(torch.as_tensor(period) > 0)) or not bool(torch.all(torch.as_tensor(speed_period) > 0)):
-            raise ValueError(f"trajectory.period and speed_period must be > 0, got {period}, {speed_period}")
-        self.speed, self.amplitude, self.period = speed, amplitude, period
-        self.speed_amplitude, self.speed_period = speed_amplitude, speed_period
 
     def xy(self, t):
         v, a, av = _param(self.speed, t), _param(self.amplitude, t), _param(self.speed_amplitude, t)
@@ -130,13 +110,8 @@ class Sinusoid(_Planar):
             (y, a * w * torch.cos(w * t), -(w**2) * y)
 
 
-class Circle(_Planar):
+class Circle(CircleParams, _Planar):
     """Counter-clockwise circle of radius ``R`` at speed ``v`` starting at the origin heading along +X."""
-
-    def __init__(self, radius: float = 3.8, speed: float = 2.0) -> None:
-        if radius <= 0:
-            raise ValueError(f"trajectory.radius must be > 0, got {radius}")
-        self.radius, self.speed = radius, speed
 
     def xy(self, t):
         r, w = self.radius, self.speed / self.radius

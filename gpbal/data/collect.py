@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import logging
 import math
-from dataclasses import dataclass
 
 import numpy as np
 import torch
@@ -24,6 +23,7 @@ from tqdm.auto import tqdm
 
 from gpbal.control.eic import EICController
 from gpbal.control.open_loop import DitheredController, MultiSineExcitation
+from gpbal.data.collector_settings import OpenLoopSettings, TrackingTrialsSettings
 from gpbal.data.dataset import Dataset
 from gpbal.data.derivatives import differentiate_midpoints
 from gpbal.robots.base import Robot
@@ -150,45 +150,8 @@ def _sensor(robot: Robot, dt: float, quantize: bool, noise_std: tuple | None = N
     return EncoderSensor(robot.m, robot.n, resolution, dt, noise_std=noise, seed=seed)
 
 
-@dataclass
-class OpenLoopCollector:
-    """Open-loop swings under (51).
-
-    Args:
-        n_swings: swings simulated (one batch).
-        max_duration: a swing is cut here if it has not fallen (counted as ``swings_not_fallen``).
-        gate: fall / excitation gate on ``|alpha1|`` (rad).
-        amplitudes, frequencies: multi-sine per input (paper: 3 sin 8t + 1.5 sin 40t V).
-        alpha0: initial ``|alpha1|`` drawn uniformly in ``[-alpha0, alpha0]`` (rad).
-        push_std: std of the initial ``alpha2`` push (rad/s).
-        theta0: initial ``theta1`` uniform in ``[-theta0, theta0]``.
-        log_dt: logging / excitation period (paper: 100 Hz).
-        plant_dt: RK4 step.
-        quantize: measure positions through the robot's encoders.
-        position_noise_std: ``m + n`` standard deviations of white noise on the measured positions
-            ``[theta1, alpha1]`` (before quantisation); the labels are differentiated from them, so this sets
-            the label noise (default none: quantisation only).
-        diff_half_width: the derivative stencil uses ``2 w`` samples (``w = 3``: 60 ms at 100 Hz).
-    """
-
-    n_swings: int = 80
-    max_duration: float = 3.0
-    gate: float = math.pi / 3
-    amplitudes: tuple = ((3.0, 1.5),)
-    frequencies: tuple = ((8.0, 40.0),)
-    alpha0: float = 0.1
-    push_std: float = 0.3
-    theta0: float = 0.5
-    log_dt: float = 0.01
-    plant_dt: float = 0.001
-    quantize: bool = True
-    position_noise_std: tuple | None = None
-    diff_half_width: int = 3
-
-    def __post_init__(self) -> None:
-        for name in ("n_swings", "max_duration", "gate", "log_dt", "plant_dt"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"data.collector.{name} must be > 0, got {getattr(self, name)}")
+class OpenLoopCollector(OpenLoopSettings):
+    """Open-loop swings under (51); the settings and their defaults: :class:`OpenLoopSettings`."""
 
     def collect(self, robot: Robot, seed: int, progress: bool = True) -> Dataset:
         """Simulate the swings and return the sample pool."""
@@ -217,68 +180,13 @@ class OpenLoopCollector:
         return rollout_to_dataset(robot, ro, half_width=self.diff_half_width, meta=meta)
 
 
-@dataclass
-class TrackingTrialsCollector:
-    """The EIC baseline tracks ``Sinusoid(speed, A_y, period)`` for each ``A_y`` (one trial each).
-
-    Args:
-        amplitudes: ``A_y`` per trial (paper: 0.2 .. 0.5 m, seven trials).
-        duration: seconds per trial (paper: about 7 s).
-        speed, period: ``v_d`` and ``T_y`` (paper: 2 m/s, 3.5 s).
-        speed_amplitude, speed_period: optional forward-speed modulation (see :class:`Sinusoid`), one value for
-            every trial or a list with one per trial.
-        dither_amplitudes, dither_frequencies: a multi-sine per input channel (``m`` lists, as
-            :class:`MultiSineExcitation`) added to the EIC's command, closed-loop excitation; each trial
-            starts at a random instant of it.
-        dither_scale: the dither's scale per trial (one value or one per trial; 0 leaves a trial undithered).
-        x0_std: perturbation of the initial state in paper coordinates (``2m+2n``).
-        eic: EIC gains (any of k0, k1, k_p, k_d, eps) replacing the robot's own ``robot.eic_gains``.
-        quantize: measure positions through the robot's sensor resolution.
-        position_noise_std: white noise on the measured positions, as :class:`OpenLoopCollector`.
-        diff_half_width: derivative stencil half width; the bikebot's slow roll (~4 rad/s) allows 10 samples
-            (0.1 s), which cuts the noise of the differentiated accelerations ~3.6x against 6 samples.
-    """
-
-    amplitudes: tuple = (0.2, 0.25, 0.3, 0.35, 0.4, 0.45, 0.5)
-    duration: float = 7.0
-    speed: float = 2.0
-    period: float = 3.5
-    speed_amplitude: float | tuple = 0.0
-    speed_period: float | tuple = 5.0
-    dither_amplitudes: tuple | None = None
-    dither_frequencies: tuple | None = None
-    dither_scale: float | tuple = 1.0
-    x0_std: tuple = (0.1, 0.1, 0.05, 0.05, 0.02, 0.02)
-    eic: dict | None = None
-    log_dt: float = 0.01
-    plant_dt: float = 0.001
-    quantize: bool = False
-    position_noise_std: tuple | None = None
-    diff_half_width: int = 5
-
-    def __post_init__(self) -> None:
-        if len(self.amplitudes) < 2:
-            raise ValueError(f"data.collector.amplitudes needs >= 2 trials, got {self.amplitudes}")
-        for name in ("duration", "speed", "period", "log_dt", "plant_dt"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"data.collector.{name} must be > 0, got {getattr(self, name)}")
-        per_trial = {name: self._per_trial(name) for name in ("speed_amplitude", "speed_period", "dither_scale")}
-        if not bool(torch.all(per_trial["speed_period"] > 0)):
-            raise ValueError(f"data.collector.speed_period must be > 0, got {self.speed_period}")
-        if (self.dither_amplitudes is None) != (self.dither_frequencies is None):
-            raise ValueError("data.collector.dither_amplitudes and dither_frequencies go together, got "
-                             f"{self.dither_amplitudes} and {self.dither_frequencies}")
+class TrackingTrialsCollector(TrackingTrialsSettings):
+    """The EIC baseline tracks ``Sinusoid(speed, A_y, period)`` for each ``A_y`` (one trial each); the settings and
+    their defaults: :class:`TrackingTrialsSettings`."""
 
     def _per_trial(self, name: str) -> Tensor:
-        """``name`` as one value per trial (``B``), a scalar broadcast; a list must have one entry per trial."""
-        value = getattr(self, name)
-        if isinstance(value, (int, float)):
-            return torch.full((len(self.amplitudes),), float(value), dtype=torch.float64)
-        out = torch.tensor([float(v) for v in value], dtype=torch.float64)
-        if out.numel() != len(self.amplitudes):
-            raise ValueError(f"data.collector.{name} has {out.numel()} entries, amplitudes has "
-                             f"{len(self.amplitudes)} trials; give one value or one per trial")
-        return out
+        """:meth:`per_trial` as a ``B`` tensor."""
+        return torch.tensor(self.per_trial(name), dtype=torch.float64)
 
     def collect(self, robot: Robot, seed: int, progress: bool = True) -> Dataset:
         g = torch.Generator().manual_seed(seed)

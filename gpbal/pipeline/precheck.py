@@ -1,31 +1,71 @@
-"""The config's values checked by building what is cheap to build, before the heavy stack loads.
+"""The config's values checked with the library's own torch-free definitions, before the heavy stack loads.
 
-:func:`gpbal.config.schema.validate` checks what the schemas know without torch. What only the library
-knows (a robot's parameters and mismatch presets, its dimensions against ``robot.x0_std``, the sensor's and
-the trajectory's, the MPC and EIC settings, the data collector) is checked here by building those objects
-with the library's own constructors, so every check has one source. This imports torch and the robot,
-trajectory, sensor and controller modules, but not GPyTorch, Lightning, wandb or matplotlib, which are most
-of an entry point's start-up: a config mistake is reported in about two seconds instead of ten.
+:func:`gpbal.config.schema.validate` checks what the schemas know. What the library knows (a robot's
+parameters, mismatch presets, gap and plant overrides, its dimensions against ``robot.x0_std``, the sensor's
+and the trajectory's, its GP frames, the MPC settings and the data collector) is checked here with the
+definitions the library's classes derive from: :mod:`gpbal.robots.definition` and the robots' ``*_params``
+modules, :mod:`gpbal.trajectory_params`, :mod:`gpbal.data.collector_settings`, :mod:`gpbal.sim.sensor_settings`
+and :mod:`gpbal.control.settings`. None of them imports torch, so a config mistake is reported about a second
+after the command starts, not after torch (and GPyTorch, Lightning, wandb) load. A ``_target_`` outside the
+library (a user's trajectory or collector) is built as it is, which may import torch.
 """
 
 from __future__ import annotations
 
+import importlib
 import math
+from typing import Any
 
 from omegaconf import DictConfig, OmegaConf
 
-from gpbal.pipeline.common import build, build_mpc_settings, build_robot, uses_gp_cache
+from gpbal.pipeline.nodes import build, build_mpc_settings, uses_gp_cache
 from gpbal.pipeline.output_dir import check_writable
+from gpbal.robots import robot_definition
+from gpbal.robots.definition import RobotDefinition
+from gpbal.sim.sensor_settings import check_noise_std
+
+#: library classes whose arguments a torch-free class checks: ``_target_`` -> that class, a base of the target
+#: (one definition of each parameter and check), or None where the config schema checks every argument
+TORCH_FREE: dict[str, str | None] = {
+    **{f"gpbal.trajectories.{name}": f"gpbal.trajectory_params.{name}Params"
+       for name in ("CompositeSine", "SquareWave", "StraightLine", "Sinusoid", "Circle")},
+    "gpbal.data.collect.OpenLoopCollector": "gpbal.data.collector_settings.OpenLoopSettings",
+    "gpbal.data.collect.TrackingTrialsCollector": "gpbal.data.collector_settings.TrackingTrialsSettings",
+    "gpbal.control.eic.EICController": None,  # gpbal.config.schema.EICConfig
+}
 
 
-def _largest_gap(cfg: DictConfig, hi: float) -> float:
+def _import(path: str) -> Any:
+    module, name = path.rsplit(".", 1)
+    return getattr(importlib.import_module(module), name)
+
+
+def check_node(node: DictConfig, where: str) -> Any:
+    """Build ``node`` (a ``_target_`` config node) with its torch-free class (:data:`TORCH_FREE`) where it has
+    one, else as it is; ``ValueError`` naming ``where`` and the bad value. Returns what was built (None when the
+    schema alone checks it)."""
+    target = node.get("_target_")
+    if target not in TORCH_FREE:
+        return build(node, where)
+    light = TORCH_FREE[target]
+    if light is None:
+        return None
+    args = {**OmegaConf.to_container(node, resolve=True), "_target_": light}
+    try:
+        return build(OmegaConf.create(args), where)
+    except ValueError as err:  # an unknown key: name the class the user configured, not its parameter base
+        raise ValueError(str(err).replace(f"{_import(light).__qualname__}.__init__()",
+                                          f"{target.rsplit('.', 1)[-1]}()")) from err
+
+
+def _largest_gap(definition: RobotDefinition, cfg: DictConfig, hi: float) -> float:
     """The largest gap in ``[0, hi)`` whose plant is valid (the parameters are affine in the gap, so the valid
     gaps form an interval from 0)."""
-    from gpbal.robots import make_robot
+    params = OmegaConf.to_container(cfg.robot.params)
 
     def valid(gap: float) -> bool:
         try:
-            make_robot(cfg.robot.name, cfg.robot.mismatch, OmegaConf.to_container(cfg.robot.params), gap=gap)
+            definition.parameters(cfg.robot.mismatch, params, gap=gap)
             return True
         except ValueError:
             return False
@@ -39,33 +79,39 @@ def _largest_gap(cfg: DictConfig, hi: float) -> float:
     return lo
 
 
-def check_buildable(cfg: DictConfig) -> None:
-    """Build the robot, sensor, initial states, trajectory, controller settings and data collector of ``cfg``
-    (a validated train or evaluate config; not modified) and check the GP cache directory; raises
-    ``ValueError`` naming the first bad value."""
-    from gpbal.sim.initial import initial_states
-    from gpbal.sim.sensors import make_sensor
-
-    cfg = cfg.copy()  # build_robot fills in gp.frame and robot.gp_inputs
+def check_robot(cfg: DictConfig) -> RobotDefinition:
+    """The plant of ``cfg.robot`` (parameters, mismatch preset, gap, plant overrides) as :func:`make_robot
+    <gpbal.robots.make_robot>` would build it; returns the robot's definition."""
+    definition = robot_definition(cfg.robot.name)
     try:
-        robot = build_robot(cfg)
+        definition.parameters(cfg.robot.mismatch, OmegaConf.to_container(cfg.robot.params), gap=cfg.robot.get("gap"),
+                              plant=OmegaConf.to_container(cfg.robot.get("plant", {})))
     except ValueError as err:
         gap = cfg.robot.get("gap")
         if gap is None or gap <= 1:
             raise
-        top = _largest_gap(cfg, gap)
+        top = _largest_gap(definition, cfg, gap)
         raise ValueError(f"robot.gap={gap:g} is outside the range of mismatch={cfg.robot.mismatch}'s gap, "
                          f"[0, {top:.3g}] (beyond it the plant is not physical: {err})") from err
-    if cfg.get("gp") is not None:
-        robot.input_frame(cfg.gp.frame)
-    sim = OmegaConf.to_object(cfg.sim)
-    make_sensor(sim.sensor, robot.m, robot.n, robot.angle_resolution, sim.dt, sim.encoder, seed=0)
-    build(cfg.data.collector, "data.collector")
+    return definition
+
+
+def check_buildable(cfg: DictConfig) -> None:
+    """Check the robot, GP frame, sensor, data collector, trajectory, initial-state spread and controller settings
+    of ``cfg`` (a validated train or evaluate config; not modified) and the GP cache directory; raises
+    ``ValueError`` naming the first bad value. Imports no torch for the library's own classes."""
+    robot = check_robot(cfg)
+    if cfg.get("gp") is not None and cfg.gp.frame is not None:
+        robot.check_frame(cfg.gp.frame)
+    if cfg.sim.sensor == "encoder" and cfg.sim.encoder.noise_std is not None:
+        check_noise_std(list(cfg.sim.encoder.noise_std), robot.m, robot.n)
+    check_node(cfg.data.collector, "data.collector")
     if cfg.get("trajectory") is not None:
-        trajectory = build(cfg.trajectory, "trajectory")
-        trajectory.check_robot(robot.name, robot.m)
-        x0_std = cfg.robot.get("x0_std")
-        initial_states(robot, trajectory, None if x0_std is None else list(x0_std), 1, [0])
+        trajectory = check_node(cfg.trajectory, "trajectory")
+        if trajectory is not None:
+            trajectory.check_robot(robot.name, robot.m)
+        if cfg.robot.get("x0_std") is not None:
+            robot.check_x0_std(list(cfg.robot.x0_std))
     controller = cfg.get("controller")
     if controller is not None:
         if "mpc" in controller:
@@ -73,6 +119,6 @@ def check_buildable(cfg: DictConfig) -> None:
         else:
             node = OmegaConf.to_container(controller, resolve=True)
             node.pop("name", None)
-            build(OmegaConf.create(node), "controller")
+            check_node(OmegaConf.create(node), "controller")
     if uses_gp_cache(cfg):
         check_writable(cfg.paths.cache_dir, "paths.cache_dir")

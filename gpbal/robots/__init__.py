@@ -1,8 +1,10 @@
-"""Robot registry. Adding a robot = a module here, an entry in :data:`_REGISTRY` and ``conf/robot/NAME.yaml``
+"""Robot registry. Adding a robot = a module here, its parameters module (``NAME_params.py``, holding its
+:class:`~gpbal.robots.definition.RobotDefinition`), an entry in :data:`_REGISTRY` and ``conf/robot/NAME.yaml``
 (+ a data config); no controller or engine code changes.
 
 The registry itself imports nothing heavy: the config schema validates ``robot.name`` against :data:`ROBOTS`
-before torch is imported, and the robot classes (and ``Robot``, ``StateSpec``, ``DynamicsModel``) load on use.
+and the config checks read :func:`robot_definition` before torch is imported; the robot classes (and ``Robot``,
+``StateSpec``, ``DynamicsModel``) load on use.
 """
 
 from __future__ import annotations
@@ -10,10 +12,11 @@ from __future__ import annotations
 import importlib
 from typing import Any
 
+#: name -> (robot module, robot class, torch-free definition in the module ``<robot module>_params``)
 _REGISTRY = {
-    "furuta": ("gpbal.robots.furuta", "Furuta"),
-    "bikebot": ("gpbal.robots.bikebot", "Bikebot"),
-    "cartpole": ("gpbal.robots.cartpole", "CartPole"),
+    "furuta": ("gpbal.robots.furuta", "Furuta", "FURUTA"),
+    "bikebot": ("gpbal.robots.bikebot", "Bikebot", "BIKEBOT"),
+    "cartpole": ("gpbal.robots.cartpole", "CartPole", "CARTPOLE"),
 }
 
 #: names of the registered robots (the config schema validates ``robot.name`` against this)
@@ -27,11 +30,20 @@ def make_robot(name: str, mismatch: str = "none", params: dict | None = None, ga
     (see :meth:`Robot.scale_gap`; neither given: the preset as it is). Returns a :class:`Robot`."""
     if name not in _REGISTRY:
         raise ValueError(f"robot.name={name!r} unknown; choose from {sorted(_REGISTRY)}")
-    module, cls = _REGISTRY[name]
+    module, cls, _ = _REGISTRY[name]
     robot = getattr(importlib.import_module(module), cls)(mismatch=mismatch, params=dict(params or {}))
     if gap is not None or plant:
         robot.scale_gap(1.0 if gap is None else gap, plant)
     return robot
+
+
+def robot_definition(name: str) -> Any:
+    """The :class:`~gpbal.robots.definition.RobotDefinition` of robot ``name`` (dimensions, parameter class,
+    mismatch presets, GP frames), imported without torch."""
+    if name not in _REGISTRY:
+        raise ValueError(f"robot.name={name!r} unknown; choose from {sorted(_REGISTRY)}")
+    module, _, definition = _REGISTRY[name]
+    return getattr(importlib.import_module(f"{module}_params"), definition)
 
 
 def __getattr__(name: str) -> Any:
@@ -40,4 +52,4 @@ def __getattr__(name: str) -> Any:
     raise AttributeError(f"module 'gpbal.robots' has no attribute {name!r}")
 
 
-__all__ = ["ROBOTS", "DynamicsModel", "Robot", "StateSpec", "make_robot"]
+__all__ = ["ROBOTS", "DynamicsModel", "Robot", "StateSpec", "make_robot", "robot_definition"]

@@ -25,7 +25,8 @@ import torch
 from torch import Tensor
 
 from gpbal.batched import small_matmul
-from gpbal.sim.rig import RIG_FIELDS, RigEffects, split_rig
+from gpbal.robots.definition import frame_error, scaled_plant
+from gpbal.sim.rig_effects import RigEffects
 
 
 class DynamicsModel(abc.ABC):
@@ -215,26 +216,6 @@ class StateSpec:
         return [*self.theta1, *self.theta2, *self.alpha1, *self.alpha2]
 
 
-def robot_parameters(params_cls, overrides: dict | None, mismatch: str, presets: dict[str, dict], robot: str):
-    """Nominal parameters with ``overrides`` and the plant's deviation preset ``mismatch``.
-
-    Returns ``(nominal, plant_params, delay_s, rig)``: the preset's engine-side keys (``delay_s`` and the
-    :class:`~gpbal.sim.rig.RigEffects` fields) are split off the plant's parameters. Unknown override keys or
-    presets raise ``ValueError`` naming them.
-    """
-    if mismatch not in presets:
-        raise ValueError(f"robot.mismatch={mismatch!r} unknown for {robot}; choose from {sorted(presets)}")
-    try:
-        nominal = params_cls(**(overrides or {}))
-    except TypeError as err:
-        known = sorted(f.name for f in dataclasses.fields(params_cls))
-        raise ValueError(f"robot.params has an unknown key for {robot} ({err}); known keys: {known}") from err
-    gap = dict(presets[mismatch])
-    delay_s = float(gap.pop("delay_s", 0.0))
-    rig, gap = split_rig(gap)
-    return nominal, dataclasses.replace(nominal, **gap), delay_s, RigEffects(**rig)
-
-
 class Robot(abc.ABC):
     """A simulated balance robot: plant, nominal model, coordinate maps, bounds and fall test.
 
@@ -307,7 +288,7 @@ class Robot(abc.ABC):
         """
         if name == "none":
             return None
-        raise ValueError(f"gp.frame={name!r} is not available for robot {self.name!r}; use 'none'")
+        raise ValueError(frame_error(name, self.name))
 
     def error_frame(self, theta_d: Tensor) -> Tensor | None:
         """Rotation (``B x 2m x 2m``) taking tracking errors into the reference's own frame, or ``None``.
@@ -337,26 +318,10 @@ class Robot(abc.ABC):
         ``"<preset> g=<gap>"`` plus the overrides, so results of a gap sweep group per plant. The preset's
         actuation delay and rig effects are kept (axes of their own, set via ``plant``).
         """
-        if not (math.isfinite(gap) and gap >= 0):
-            raise ValueError(f"robot.gap must be a finite number >= 0, got {gap}")
-        overrides = dict(plant or {})
-        nominal, full = self.nominal.p, self.plant.p
-        scaled = {f.name: getattr(nominal, f.name) + gap * (getattr(full, f.name) - getattr(nominal, f.name))
-                  for f in dataclasses.fields(full) if getattr(full, f.name) != getattr(nominal, f.name)}
-        self.delay_s = float(overrides.pop("delay_s", self.delay_s))
-        if self.delay_s < 0:
-            raise ValueError(f"robot.plant.delay_s must be >= 0, got {self.delay_s}")
-        known = {f.name for f in dataclasses.fields(full)}
-        unknown = sorted(set(overrides) - known - RIG_FIELDS)
-        if unknown:
-            raise ValueError(f"robot.plant has unknown key(s) {unknown} for {self.name}; known: "
-                             f"{sorted(known | RIG_FIELDS | {'delay_s'})}")
-        rig, params = split_rig(overrides)
-        self.rig = dataclasses.replace(self.rig, **rig)
-        self.plant = type(self.plant)(dataclasses.replace(full, **{**scaled, **params}))
-        extra = "".join(f",{k}={v:g}" for k, v in sorted(overrides.items()))
-        delay = f",delay_s={self.delay_s:g}" if "delay_s" in (plant or {}) else ""
-        self.mismatch = f"{getattr(self, 'mismatch', 'none')} g={gap:g}{extra}{delay}"
+        params, self.delay_s, self.rig, label = scaled_plant(self.nominal.p, self.plant.p, self.delay_s, self.rig,
+                                                             gap, plant, self.name)
+        self.plant = type(self.plant)(params)
+        self.mismatch = f"{getattr(self, 'mismatch', 'none')}{label}"
 
     def split(self, x: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor]:
         """``x`` (``... x (2m+2n)``) -> ``theta1, theta2, alpha1, alpha2``."""

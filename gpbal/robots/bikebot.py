@@ -45,92 +45,16 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass
 
 import torch
 from torch import Tensor
 
 from gpbal.batched import small_matmul
-from gpbal.robots.base import DynamicsModel, EICGains, InputFrame, Robot, StateSpec, robot_parameters
+from gpbal.robots.base import DynamicsModel, EICGains, InputFrame, Robot, StateSpec
+from gpbal.robots.bikebot_params import BIKEBOT, BIKEBOT_MISMATCH, BikebotParams  # noqa: F401 (re-exported)
 
 G = 9.81
 
-
-@dataclass(frozen=True)
-class BikebotParams:
-    """Physical parameters (SI). Defaults: BicycleParameters "Balanceassist v1" (DESIGN.md §3).
-
-    Attributes:
-        m_b: total mass (kg).
-        h_b: height of the mass centre above the ground (m).
-        l: wheelbase (m).
-        caster: steer-axis tilt, the paper's casting angle vartheta (rad).
-        J_b: roll moment of inertia about the body x-axis through the mass centre (kg m^2).
-        steer_max: steering actuator limit ``|u_d|`` (rad).
-        accel_max: drive limit ``|u_f| = |v_c_dot|`` (m/s^2).
-        v_min: speed floor used where the model divides by ``v_c`` (m/s).
-        steer_offset: plant-only steering zero-point error (rad); 0 in the vendor model.
-    """
-
-    m_b: float = 33.1
-    h_b: float = 0.532
-    l: float = 1.113
-    caster: float = 0.255
-    J_b: float = 2.29
-    steer_max: float = 0.6
-    accel_max: float = 3.0
-    v_min: float = 0.1
-    # Plant-only deviation (zero in the vendor model).
-    steer_offset: float = 0.0
-
-    def __post_init__(self) -> None:
-        for name, value in asdict(self).items():
-            if not isinstance(value, (int, float)) or not math.isfinite(value):
-                raise ValueError(f"robot.params.{name} must be a finite number, got {value}")
-        for name in ("m_b", "h_b", "l", "accel_max", "v_min"):
-            if getattr(self, name) <= 0:
-                raise ValueError(f"robot.params.{name} must be > 0, got {getattr(self, name)}")
-        if self.J_b < 0:
-            raise ValueError(f"robot.params.J_b must be >= 0, got {self.J_b}")
-        if not 0 <= self.caster < math.pi / 2:
-            raise ValueError(f"robot.params.caster must be in [0, pi/2) rad, got {self.caster}")
-        if not 0 < self.steer_max < math.pi / 2:
-            raise ValueError(f"robot.params.steer_max must be in (0, pi/2) rad, got {self.steer_max}")
-        if abs(self.steer_offset) >= self.steer_max:
-            raise ValueError(
-                f"robot.params.steer_offset must be smaller in magnitude than steer_max={self.steer_max}, "
-                f"got {self.steer_offset}"
-            )
-
-    @property
-    def J_t(self) -> float:
-        """Roll inertia about the ground contact line, ``m_b h_b^2 + J_b`` (kg m^2)."""
-        return self.m_b * self.h_b**2 + self.J_b
-
-
-#: Plant deviations from the vendor model. ``delay_s`` is engine-side (actuation lag in seconds).
-BIKEBOT_MISMATCH: dict[str, dict] = {
-    "none": {},
-    # The computer, batteries and actuators a robotised bike carries sit high on the frame: the mass centre
-    # rises 15 %, which lengthens the effective pendulum and weakens roll authority per steering angle.
-    "com_height": {"h_b": 0.532 * 1.15},
-    # The "vendor gap" of a bike rebuilt as a robot: +10 % mass and +15 % COM height from the added hardware,
-    # +20 % roll inertia (payload far from the roll axis), a 0.01 rad (0.6 deg) steering zero-point error from
-    # encoder mounting, and one control period (20 ms) of steering/drive latency (servo bus + amplifier).
-    "vendor_gap": {
-        "m_b": 33.1 * 1.10,
-        "h_b": 0.532 * 1.15,
-        "J_b": 2.29 * 1.20,
-        "steer_offset": 0.01,
-        "delay_s": 0.02,
-    },
-    # The twin of the paper's bikebot: only effects a robotised bicycle has, each inside BIKEBOT_TWIN_RANGES,
-    # magnitudes calibrated to the paper's Table II EIC row (gpbal-calibrate; docs/results/twin_calibration.md).
-    # Best of the 10-trial study (trial 7, objective 14.3; rounded to 3 significant digits).
-    "paper_rig": {"h_b": 0.542, "steer_offset": 4.94e-4, "lag_s": 7.64e-3, "ud_dist_std": 0.0168,
-                  "uf_dist_std": 0.363, "alpha_dist_std": 0.359, "dist_tau": 0.5, "alpha_bias_std": 5.47e-4,
-                  "alpha_noise_std": 1.06e-4},
-}
 
 #: The twin's parameters: ``name: (low, high, source)``, the physical range the calibration searches.
 BIKEBOT_TWIN_RANGES: dict[str, tuple[float, float, str]] = {
@@ -280,11 +204,9 @@ class BikebotModel(DynamicsModel):
 class Bikebot(Robot):
     """The bikebot: plant with mismatch, vendor model, steering and drive limits, fall at 60 deg roll."""
 
-    name = "bikebot"
+    name, m, n = BIKEBOT.name, BIKEBOT.m, BIKEBOT.n
     theta_metric = ("rmse_position_m", 1.0)
     alpha_metric = ("rmse_roll_deg", 180.0 / math.pi)
-    m = 2
-    n = 1
     eic_gains = EIC_GAINS
     #: learned in the heading frame, where the circle's headings are not an extrapolation (docs/design.md)
     gp_frame = "heading"
@@ -294,8 +216,7 @@ class Bikebot(Robot):
     alpha_rate_index = (5,)  # internal state [X, Y, psi, v_c, phi, phi_dot]
 
     def __init__(self, mismatch: str = "none", params: dict | None = None) -> None:
-        nominal, plant, self.delay_s, self.rig = robot_parameters(BikebotParams, params, mismatch, BIKEBOT_MISMATCH,
-                                                                  "bikebot")
+        nominal, plant, self.delay_s, self.rig = BIKEBOT.parameters(mismatch, params)
         self.mismatch = mismatch
         self.params = nominal
         self.nominal = BikebotModel(nominal)

@@ -37,12 +37,12 @@ or ``eps >= 0.15`` doubled the ``vendor_gap`` error, and ``k0 = k1 = 4`` fell in
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
 
 import torch
 from torch import Tensor
 
-from gpbal.robots.base import EICGains, Robot, StateSpec, robot_parameters
+from gpbal.robots.base import EICGains, Robot, StateSpec
+from gpbal.robots.cartpole_params import CARTPOLE, CARTPOLE_MISMATCH, CartPoleParams  # noqa: F401 (re-exported)
 from gpbal.robots.lagrangian import OneInputLagrangian
 
 G = 9.81
@@ -50,51 +50,6 @@ G = 9.81
 #: EIC gains (see the module docstring); conf/robot/cartpole.yaml carries the same values.
 EIC_GAINS = EICGains(k0=1.0, k1=2.0, k_p=5.0, k_d=5.0, eps=0.1)
 
-
-@dataclass(frozen=True)
-class CartPoleParams:
-    """Physical parameters (SI). Defaults: Quanser ``config_ip02.m`` (``NO_LOAD``) and ``config_sp.m``
-    (``LONG_24IN``)."""
-
-    M_c: float = 0.57  # cart with its three cable connectors
-    J_m: float = 3.9e-7  # motor rotor inertia
-    k_g: float = 3.71  # planetary gearbox ratio
-    r_mp: float = 6.35e-3  # motor pinion radius
-    k_t: float = 7.67e-3
-    k_m: float = 7.67e-3
-    R_m: float = 2.6
-    B_eq: float = 4.3  # viscous damping seen at the motor pinion (N s/m)
-    M_p: float = 0.230
-    L_p: float = 0.6413  # full pole length (with its T-fitting)
-    l_p: float = 0.3302  # pivot to centre of mass
-    J_p: float = 0.230 * 0.6413**2 / 12  # about the centre of mass
-    B_p: float = 0.0024  # viscous damping at the pivot (N m s/rad)
-    # Plant-only deviations (zero / one in the vendor model).
-    eta: float = 1.0  # gearbox x motor efficiency
-    M_w: float = 0.0  # extra mass on the cart (the IP02's 0.37 kg weight)
-    F_c: float = 0.0  # Coulomb friction force on the track (N)
-    u_max: float = 10.0  # the DAQ's output range (V)
-
-    def __post_init__(self) -> None:
-        for name, value in asdict(self).items():
-            if not math.isfinite(value) or value < 0:
-                raise ValueError(f"robot.params.{name} must be finite and >= 0, got {value}")
-        for name in ("M_c", "k_g", "r_mp", "k_t", "R_m", "M_p", "l_p", "eta", "u_max"):
-            if getattr(self, name) <= 0:
-                raise ValueError(f"robot.params.{name} must be > 0, got {getattr(self, name)}")
-
-    @property
-    def M_eq(self) -> float:
-        """Lumped cart mass: cart, extra weight and the rotor inertia seen at the pinion (kg)."""
-        return self.M_c + self.M_w + self.k_g**2 * self.J_m / self.r_mp**2
-
-
-#: Plant deviations from the vendor model (module docstring); ``delay_s`` (actuation delay, s) is engine-side.
-CARTPOLE_MISMATCH: dict[str, dict] = {
-    "none": {},
-    "vendor_gap": {"eta": 0.9 * 0.69, "M_w": 0.37, "B_eq": 5.4},
-    "hardware": {"eta": 0.9 * 0.69, "M_w": 0.37, "B_eq": 5.4, "F_c": 0.5, "delay_s": 0.02},
-}
 
 _W_C = 0.01  # m/s: speed over which the Coulomb friction's tanh switches sign
 
@@ -145,9 +100,7 @@ class CartPoleModel(OneInputLagrangian):
 class CartPole(Robot):
     """The IP02 cart-pole robot: plant with mismatch, vendor model, encoders."""
 
-    name = "cartpole"
-    m = 1
-    n = 1
+    name, m, n = CARTPOLE.name, CARTPOLE.m, CARTPOLE.n
     theta_metric = ("rmse_position_m", 1.0)
     alpha_metric = ("rmse_alpha_deg", 180.0 / math.pi)
     eic_gains = EIC_GAINS
@@ -155,8 +108,7 @@ class CartPole(Robot):
     gp_inputs = ("x_c_dot", "alpha", "alpha_dot", "alpha_ddot")  # the dynamics do not depend on x_c
 
     def __init__(self, mismatch: str = "none", params: dict | None = None) -> None:
-        nominal, plant, self.delay_s, self.rig = robot_parameters(CartPoleParams, params, mismatch, CARTPOLE_MISMATCH,
-                                                        "cartpole")
+        nominal, plant, self.delay_s, self.rig = CARTPOLE.parameters(mismatch, params)
         self.mismatch = mismatch
         self.params = nominal
         self.nominal = CartPoleModel(nominal)

@@ -6,6 +6,7 @@ import torch
 from torch import Tensor
 
 from gpbal.robots.base import Robot
+from gpbal.robots.definition import check_x0_std
 from gpbal.trajectories import Trajectory
 
 
@@ -21,8 +22,7 @@ def initial_states(robot: Robot, trajectory: Trajectory, x0_std: list[float] | N
         ``s0`` (``B x S``, ``B = n_runs * len(seeds)``) and the seed of each run (``B``).
     """
     std = torch.tensor(list(robot.x0_std if x0_std is None else x0_std), dtype=torch.float64)
-    if std.numel() != robot.x_dim:
-        raise ValueError(f"robot.x0_std has {std.numel()} entries; {robot.name} needs 2m+2n = {robot.x_dim}")
+    check_x0_std(std.numel(), robot.name, robot.x_dim)
     ref = trajectory(torch.zeros(1, 1, dtype=torch.float64))
     base = torch.zeros(robot.x_dim, dtype=torch.float64)
     base[: robot.m], base[robot.m : 2 * robot.m] = ref.pos[0, 0], ref.vel[0, 0]

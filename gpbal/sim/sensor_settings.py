@@ -6,7 +6,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-__all__ = ["EncoderSettings"]
+__all__ = ["EncoderSettings", "check_noise_std"]
 
 
 @dataclass
@@ -34,3 +34,9 @@ class EncoderSettings:
             raise ValueError(f"sim.encoder.rate must be a finite number > 0 (Hz) or null, got {self.rate}")
         if not (math.isfinite(self.cutoff) and self.cutoff > 0):
             raise ValueError(f"sim.encoder.cutoff must be a finite number > 0 (rad/s), got {self.cutoff}")
+
+
+def check_noise_std(noise_std: list[float], m: int, n: int) -> None:
+    """``ValueError`` unless ``noise_std`` has one entry ``>= 0`` per measured position (``m + n``)."""
+    if len(noise_std) != m + n or any(v < 0 for v in noise_std):
+        raise ValueError(f"sensor noise_std needs {m + n} entries >= 0, got {list(noise_std)}")

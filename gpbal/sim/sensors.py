@@ -15,7 +15,7 @@ import math
 import torch
 from torch import Tensor
 
-from gpbal.sim.sensor_settings import EncoderSettings
+from gpbal.sim.sensor_settings import EncoderSettings, check_noise_std
 
 
 class Sensor:
@@ -60,8 +60,8 @@ class EncoderSensor(Sensor):
         super().__init__(m, n)
         if resolution.numel() != m + n:
             raise ValueError(f"encoder resolution needs {m + n} entries, got {resolution.numel()}")
-        if noise_std is not None and (noise_std.numel() != m + n or bool((noise_std < 0).any())):
-            raise ValueError(f"sensor noise_std needs {m + n} entries >= 0, got {noise_std.tolist()}")
+        if noise_std is not None:
+            check_noise_std(noise_std.reshape(-1).tolist(), m, n)
         self.noise_std = noise_std
         self.seed = seed
         self._gen = torch.Generator()

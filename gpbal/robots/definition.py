@@ -1,0 +1,122 @@
+"""What a robot is before any tensor exists: its dimensions, parameter class, mismatch presets and GP frames, and
+the parameter arithmetic of a plant (presets, gap scaling, plant-only overrides).
+
+Plain Python without torch: the config checks (:mod:`gpbal.pipeline.precheck`) validate ``robot.*`` with the same
+functions the robot classes call, before the heavy imports. Each robot keeps its parameters and presets in a
+module of its own (``gpbal/robots/<name>_params.py``) holding a :class:`RobotDefinition`; its robot class takes
+``name``, ``m``, ``n`` from there.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+from gpbal.sim.rig_effects import RIG_FIELDS, RigEffects, split_rig
+
+
+@dataclass(frozen=True)
+class RobotDefinition:
+    """A robot's torch-free facts.
+
+    Attributes:
+        name: registry name.
+        m, n: actuated and unactuated degrees of freedom.
+        params: the frozen parameter dataclass (its ``__post_init__`` checks the values).
+        mismatch: the plant presets, ``name -> {parameter or rig or delay_s: value}``.
+        frames: the GP input frames :meth:`Robot.input_frame <gpbal.robots.base.Robot.input_frame>` accepts.
+    """
+
+    name: str
+    m: int
+    n: int
+    params: type
+    mismatch: dict[str, dict]
+    frames: tuple[str, ...] = ("none",)
+
+    @property
+    def x_dim(self) -> int:
+        return 2 * self.m + 2 * self.n
+
+    def parameters(self, mismatch: str = "none", params: dict | None = None, gap: float | None = None,
+                   plant: dict | None = None) -> tuple[Any, Any, float, RigEffects]:
+        """``(nominal, plant, delay_s, rig)`` of the robot :func:`gpbal.robots.make_robot` builds from the same
+        arguments; ``ValueError`` naming the first bad value."""
+        nominal, full, delay_s, rig = robot_parameters(self.params, params, mismatch, self.mismatch, self.name)
+        if gap is not None or plant:
+            full, delay_s, rig, _ = scaled_plant(nominal, full, delay_s, rig, 1.0 if gap is None else gap, plant,
+                                                 self.name)
+        return nominal, full, delay_s, rig
+
+    def check_frame(self, frame: str) -> None:
+        """``ValueError`` unless the GPs can be learned in ``frame`` on this robot."""
+        if frame not in self.frames:
+            raise ValueError(frame_error(frame, self.name, self.frames))
+
+    def check_x0_std(self, x0_std: Sequence[float]) -> None:
+        """``ValueError`` unless ``x0_std`` has one entry per paper coordinate (``2m+2n``)."""
+        check_x0_std(len(x0_std), self.name, self.x_dim)
+
+
+def frame_error(frame: str, robot: str, frames: Sequence[str] = ("none",)) -> str:
+    """The message of a GP frame robot ``robot`` does not have (it has ``frames``)."""
+    choices = " or ".join(repr(f) for f in frames)
+    return f"gp.frame={frame!r} is not available for robot {robot!r}; use {choices}"
+
+
+def check_x0_std(entries: int, robot: str, x_dim: int) -> None:
+    """``ValueError`` unless an initial-state spread of ``entries`` values fits robot ``robot`` (``x_dim``)."""
+    if entries != x_dim:
+        raise ValueError(f"robot.x0_std has {entries} entries; {robot} needs 2m+2n = {x_dim}")
+
+
+def robot_parameters(params_cls, overrides: dict | None, mismatch: str, presets: dict[str, dict], robot: str):
+    """Nominal parameters with ``overrides`` and the plant's deviation preset ``mismatch``.
+
+    Returns ``(nominal, plant_params, delay_s, rig)``: the preset's engine-side keys (``delay_s`` and the
+    :class:`~gpbal.sim.rig_effects.RigEffects` fields) are split off the plant's parameters. Unknown override keys
+    or presets raise ``ValueError`` naming them.
+    """
+    if mismatch not in presets:
+        raise ValueError(f"robot.mismatch={mismatch!r} unknown for {robot}; choose from {sorted(presets)}")
+    try:
+        nominal = params_cls(**(overrides or {}))
+    except TypeError as err:
+        known = sorted(f.name for f in dataclasses.fields(params_cls))
+        raise ValueError(f"robot.params has an unknown key for {robot} ({err}); known keys: {known}") from err
+    gap = dict(presets[mismatch])
+    delay_s = float(gap.pop("delay_s", 0.0))
+    rig, gap = split_rig(gap)
+    return nominal, dataclasses.replace(nominal, **gap), delay_s, RigEffects(**rig)
+
+
+def scaled_plant(nominal, full, delay_s: float, rig: RigEffects, gap: float = 1.0, plant: dict | None = None,
+                 robot: str = "robot") -> tuple[Any, float, RigEffects, str]:
+    """The plant ``nominal + gap * (full - nominal)`` for every parameter the preset changes, then the plant-only
+    overrides ``plant`` (parameter names, ``delay_s`` and the :class:`RigEffects` fields).
+
+    Returns ``(plant parameters, delay_s, rig, label)``, the label ``" g=<gap>"`` plus the overrides, which
+    :meth:`Robot.scale_gap <gpbal.robots.base.Robot.scale_gap>` appends to the mismatch name.
+    """
+    if not (math.isfinite(gap) and gap >= 0):
+        raise ValueError(f"robot.gap must be a finite number >= 0, got {gap}")
+    overrides = dict(plant or {})
+    scaled = {f.name: getattr(nominal, f.name) + gap * (getattr(full, f.name) - getattr(nominal, f.name))
+              for f in dataclasses.fields(full) if getattr(full, f.name) != getattr(nominal, f.name)}
+    delay_s = float(overrides.pop("delay_s", delay_s))
+    if delay_s < 0:
+        raise ValueError(f"robot.plant.delay_s must be >= 0, got {delay_s}")
+    known = {f.name for f in dataclasses.fields(full)}
+    unknown = sorted(set(overrides) - known - RIG_FIELDS)
+    if unknown:
+        raise ValueError(f"robot.plant has unknown key(s) {unknown} for {robot}; known: "
+                         f"{sorted(known | RIG_FIELDS | {'delay_s'})}")
+    rig_overrides, params = split_rig(overrides)
+    rig = dataclasses.replace(rig, **rig_overrides)
+    params = dataclasses.replace(full, **{**scaled, **params})
+    extra = "".join(f",{k}={v:g}" for k, v in sorted(overrides.items()))
+    delay = f",delay_s={delay_s:g}" if "delay_s" in (plant or {}) else ""
+    return params, delay_s, rig, f" g={gap:g}{extra}{delay}"
