@@ -33,7 +33,7 @@ CASES = [
     ("evaluate.py", ["robot=bikebot", "trajectory=composite_sine"]),
     ("evaluate.py", ["controller=gpmpc", "controller.mpc.horizon=0"]),
     ("evaluate.py", ["controller=gpmpc", "controller.mpc.nu=-1"]),
-    ("evaluate.py", ["controller=gpmpc", "robot.mpc.solver.gradient=newton"]),
+    ("evaluate.py", ["controller=gpmpc", "+robot.mpc.solver.gradient=newton"]),  # the robot solver node omits it
     ("evaluate.py", ["controller=gpmpc", "robot.mpc.solver.max_iter=0"]),
     ("evaluate.py", ["robot.mismatch=vendor_gap", "robot.gap=1e9"]),
     ("evaluate.py", ["robot.gap=0.5"]),
@@ -70,7 +70,8 @@ def main() -> None:
     parser.add_argument("--root", default=os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
     parser.add_argument("--repeat", type=int, default=1)
     args = parser.parse_args()
-    rows = []
+    rows, load_start = [], os.getloadavg()[0]
+    started = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
     with tempfile.TemporaryDirectory() as tmp:
         for i, (script, overrides) in enumerate(CASES):
             runs = []
@@ -83,8 +84,9 @@ def main() -> None:
     cpus = [r["cpu_s"] for r in rows]
     commit = subprocess.run(["git", "-C", args.root, "rev-parse", "--short", "HEAD"], capture_output=True,
                             text=True).stdout.strip()
-    print(json.dumps({"root": args.root, "commit": commit, "host": platform.node(), "cpus": os.cpu_count(),
-                      "load_1min_at_end": os.getloadavg()[0], "median_s": statistics.median(walls),
+    print(json.dumps({"root": args.root, "commit": commit, "date_utc": started, "host": platform.node(),
+                      "cpus": os.cpu_count(), "load_1min_at_start": load_start, "load_1min_at_end": os.getloadavg()[0],
+                      "over_3s": sum(w > 3 for w in walls), "median_s": statistics.median(walls),
                       "max_s": max(walls), "median_cpu_s": statistics.median(cpus), "max_cpu_s": max(cpus),
                       "cases": rows}, indent=1))
 
