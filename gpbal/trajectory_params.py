@@ -8,6 +8,7 @@ a trajectory says so, a ``B``-tensor (one value per run); the checks here handle
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -16,7 +17,7 @@ def _all_positive(value: Any) -> bool:
     """``value > 0`` for a number, every entry of a list or a tensor."""
     if isinstance(value, (int, float)):
         return value > 0
-    if isinstance(value, (list, tuple)):
+    if isinstance(value, Sequence) and not isinstance(value, str):  # a list, or a config's ListConfig
         return all(_all_positive(v) for v in value)
     return bool((value > 0).all())
 
