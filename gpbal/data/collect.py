@@ -155,6 +155,7 @@ class OpenLoopCollector(OpenLoopSettings):
 
     def collect(self, robot: Robot, seed: int, progress: bool = True) -> Dataset:
         """Simulate the swings and return the sample pool."""
+        self.check_robot(robot.name, robot.m, robot.n)
         g = torch.Generator().manual_seed(seed)
         B, m, n = self.n_swings, robot.m, robot.n
         x0 = torch.zeros(B, robot.x_dim, dtype=torch.float64)
@@ -189,6 +190,7 @@ class TrackingTrialsCollector(TrackingTrialsSettings):
         return torch.tensor(self.per_trial(name), dtype=torch.float64)
 
     def collect(self, robot: Robot, seed: int, progress: bool = True) -> Dataset:
+        self.check_robot(robot.name, robot.m, robot.n)
         g = torch.Generator().manual_seed(seed)
         amps = torch.tensor(self.amplitudes, dtype=torch.float64)
         B = amps.numel()
@@ -199,14 +201,9 @@ class TrackingTrialsCollector(TrackingTrialsSettings):
         x0 = torch.zeros(B, robot.x_dim, dtype=torch.float64)
         x0[:, : robot.m], x0[:, robot.m : 2 * robot.m] = ref.pos[:, 0], ref.vel[:, 0]
         std = torch.tensor(self.x0_std, dtype=torch.float64)
-        if std.numel() != robot.x_dim:
-            raise ValueError(f"data.collector.x0_std needs {robot.x_dim} entries, got {std.numel()}")
         x0 = x0 + std * torch.randn(B, robot.x_dim, generator=g, dtype=torch.float64)
         ctrl = EICController(**(self.eic or {}))
         if self.dither_amplitudes is not None:
-            if len(self.dither_amplitudes) != robot.m:
-                raise ValueError(f"data.collector.dither_amplitudes has {len(self.dither_amplitudes)} channels, "
-                                 f"{robot.name} has m={robot.m} inputs")
             phase = 100.0 * torch.rand(B, generator=g, dtype=torch.float64)
             excitation = MultiSineExcitation([list(a) for a in self.dither_amplitudes],
                                              [list(w) for w in self.dither_frequencies], gate=math.inf, phase=phase)

@@ -7,6 +7,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from gpbal.sim.sensor_settings import check_noise_std
+
 __all__ = ["OpenLoopSettings", "TrackingTrialsSettings"]
 
 
@@ -49,6 +51,11 @@ class OpenLoopSettings:
         for name in ("n_swings", "max_duration", "gate", "log_dt", "plant_dt"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"data.collector.{name} must be > 0, got {getattr(self, name)}")
+
+    def check_robot(self, name: str, m: int, n: int) -> None:
+        """``ValueError`` unless these settings fit robot ``name`` (``m`` inputs, ``n`` unactuated)."""
+        if self.position_noise_std is not None:
+            check_noise_std([float(v) for v in self.position_noise_std], m, n)
 
 
 @dataclass
@@ -102,6 +109,16 @@ class TrackingTrialsSettings:
         if (self.dither_amplitudes is None) != (self.dither_frequencies is None):
             raise ValueError("data.collector.dither_amplitudes and dither_frequencies go together, got "
                              f"{self.dither_amplitudes} and {self.dither_frequencies}")
+
+    def check_robot(self, name: str, m: int, n: int) -> None:
+        """``ValueError`` unless these settings fit robot ``name`` (``m`` inputs, ``n`` unactuated)."""
+        if len(self.x0_std) != 2 * m + 2 * n:
+            raise ValueError(f"data.collector.x0_std needs {2 * m + 2 * n} entries, got {len(self.x0_std)}")
+        if self.dither_amplitudes is not None and len(self.dither_amplitudes) != m:
+            raise ValueError(f"data.collector.dither_amplitudes has {len(self.dither_amplitudes)} channels, "
+                             f"{name} has m={m} inputs")
+        if self.position_noise_std is not None:
+            check_noise_std([float(v) for v in self.position_noise_std], m, n)
 
     def per_trial(self, name: str) -> list[float]:
         """``name`` as one value per trial, a scalar broadcast; a list must have one entry per trial."""

@@ -18,6 +18,7 @@ from gpbal.gp import GPFitSettings, TrainedGP, load_gp
 from gpbal.gp.checkpoint import read_gp_checkpoint
 from gpbal.io import file_lock, write_json
 from gpbal.pipeline.common import collect_or_load
+from gpbal.pipeline.output_dir import check_input_file
 from gpbal.robots.base import Robot
 from gpbal.training import fit_control_gps, save_control_gps
 
@@ -107,8 +108,7 @@ def resolve_checkpoint(cfg: DictConfig, robot: Robot, n_train_key: str = "data.n
 
     ``n_train_key``: the key named when the pool is too small for ``data.n_train`` (checked before the fit)."""
     if cfg.get("checkpoint"):  # a train config has no checkpoint key (its gp.hypers=fixed reference comes here)
-        if not os.path.exists(cfg.checkpoint):
-            raise ValueError(f"checkpoint={cfg.checkpoint} does not exist")
+        check_input_file(cfg.checkpoint, "checkpoint")
         return cfg.checkpoint
     path = os.path.join(cfg.paths.cache_dir, f"{robot.name}-{cache_key(cfg)}", "gp.ckpt")
     if os.path.exists(path):

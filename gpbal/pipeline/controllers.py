@@ -4,7 +4,6 @@ checkpoint (given, cached, or trained now) or from the plant's analytic model (o
 from __future__ import annotations
 
 import logging
-import os
 
 from omegaconf import DictConfig, OmegaConf
 
@@ -13,6 +12,7 @@ from gpbal.control.learning import LearningController
 from gpbal.control.models import ControlModel, GPControlModel, OracleControlModel
 from gpbal.pipeline.checkpoint import resolve_checkpoint, trained_on
 from gpbal.pipeline.common import build, build_mpc_settings
+from gpbal.pipeline.output_dir import check_input_file
 from gpbal.robots.base import Robot
 
 log = logging.getLogger(__name__)
@@ -33,8 +33,7 @@ def warn_unused_checkpoint(cfg: DictConfig) -> None:
     """A GP checkpoint given to a controller without GPs: an error if missing, else a warning (not silent)."""
     if not cfg.checkpoint:
         return
-    if not os.path.exists(cfg.checkpoint):
-        raise ValueError(f"checkpoint={cfg.checkpoint} does not exist")
+    check_input_file(cfg.checkpoint, "checkpoint")
     log.warning("checkpoint=%s is ignored: controller=%s uses no GP", cfg.checkpoint, cfg.controller.get("name"))
 
 

@@ -1,5 +1,6 @@
 """A Hydra callback that creates the run (or sweep) directory itself, so an unwritable location is one clear
-line instead of Hydra's traceback (Hydra makes the directory before any task code runs)."""
+line instead of Hydra's traceback (Hydra makes the directory before any task code runs); the checks of the
+paths a run writes to and reads from."""
 
 from __future__ import annotations
 
@@ -24,6 +25,15 @@ def check_writable(path: str, key: str) -> None:
     except OSError as err:
         raise ValueError(f"output directory {path} is not writable ({err.strerror}); choose another with "
                          f"{key}=...") from err
+
+
+def check_input_file(path: str, key: str) -> None:
+    """``ValueError`` naming ``key`` unless ``path`` is an existing file (a run's input: ``checkpoint=``,
+    ``data.path``)."""
+    if not os.path.exists(path):
+        raise ValueError(f"{key}={path} does not exist")
+    if os.path.isdir(path):
+        raise ValueError(f"{key}={path} is a directory, not a file")
 
 
 def _exit_unless_writable(path: str, key: str) -> None:

@@ -1,8 +1,8 @@
 """The config's values checked with the library's own torch-free definitions, before the heavy stack loads.
 
 :func:`gpbal.config.schema.validate` checks what the schemas know. What the library knows (a robot's
-parameters, mismatch presets, gap and plant overrides, its dimensions against ``robot.x0_std``, the sensor's
-and the trajectory's, its GP frames, the MPC settings and the data collector) is checked here with the
+parameters, mismatch presets, gap and plant overrides, its dimensions against ``robot.x0_std``, the sensor's,
+the trajectory's and the data collector's, its GP frames, the MPC settings) is checked here with the
 definitions the library's classes derive from: :mod:`gpbal.robots.definition` and the robots' ``*_params``
 modules, :mod:`gpbal.trajectory_params`, :mod:`gpbal.data.collector_settings`, :mod:`gpbal.sim.sensor_settings`
 and :mod:`gpbal.control.settings`. None of them imports torch, so a config mistake is reported about a second
@@ -19,7 +19,7 @@ from typing import Any
 from omegaconf import DictConfig, OmegaConf
 
 from gpbal.pipeline.nodes import build, build_mpc_settings, uses_gp_cache
-from gpbal.pipeline.output_dir import check_writable
+from gpbal.pipeline.output_dir import check_input_file, check_writable
 from gpbal.robots import robot_definition
 from gpbal.robots.definition import RobotDefinition
 from gpbal.sim.sensor_settings import check_noise_std
@@ -97,15 +97,23 @@ def check_robot(cfg: DictConfig) -> RobotDefinition:
 
 
 def check_buildable(cfg: DictConfig) -> None:
-    """Check the robot, GP frame, sensor, data collector, trajectory, initial-state spread and controller settings
-    of ``cfg`` (a validated train or evaluate config; not modified) and the GP cache directory; raises
-    ``ValueError`` naming the first bad value. Imports no torch for the library's own classes."""
+    """Check the robot, GP frame, sensor, data collector (against the robot), trajectory, initial-state spread and
+    controller settings of ``cfg`` (a validated train or evaluate config; not modified), that ``data.path`` and
+    ``checkpoint`` exist, and that the GP cache directory is writable; raises ``ValueError`` naming the first bad
+    value. Imports no torch for the library's own classes."""
     robot = check_robot(cfg)
     if cfg.get("gp") is not None and cfg.gp.frame is not None:
         robot.check_frame(cfg.gp.frame)
     if cfg.sim.sensor == "encoder" and cfg.sim.encoder.noise_std is not None:
         check_noise_std(list(cfg.sim.encoder.noise_std), robot.m, robot.n)
-    check_node(cfg.data.collector, "data.collector")
+    collector = check_node(cfg.data.collector, "data.collector")
+    if cfg.data.path:
+        check_input_file(cfg.data.path, "data.path")
+    elif hasattr(collector, "check_robot"):
+        try:
+            collector.check_robot(robot.name, robot.m, robot.n)
+        except ValueError as err:
+            raise ValueError(f"data.collector: {err}") from err
     if cfg.get("trajectory") is not None:
         trajectory = check_node(cfg.trajectory, "trajectory")
         if trajectory is not None:
@@ -120,5 +128,7 @@ def check_buildable(cfg: DictConfig) -> None:
             node = OmegaConf.to_container(controller, resolve=True)
             node.pop("name", None)
             check_node(OmegaConf.create(node), "controller")
+    if cfg.get("checkpoint"):
+        check_input_file(cfg.checkpoint, "checkpoint")
     if uses_gp_cache(cfg):
         check_writable(cfg.paths.cache_dir, "paths.cache_dir")
