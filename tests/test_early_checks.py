@@ -86,6 +86,7 @@ TORCH_FREE_CASES = [
     ("evaluate", ["controller=gpmpc", "+robot.mpc.solver.gradient=newton"], "robot.mpc.solver: solver.gradient"),
     ("evaluate", ["sim=hardware", "sim.encoder.noise_std=[0.1]"], "sensor noise_std needs 2 entries >= 0"),
     ("evaluate", ["gp.frame=heading"], "gp.frame='heading' is not available for robot 'furuta'; use 'none'"),
+    ("train", ["robot.gp_inputs=[alpha,bogus]"], "robot.gp_inputs names unknown column(s) ['bogus']; the data has"),
     ("train", ["robot=bikebot", "data.collector.speed_period=[1,2]"], "data.collector: data.collector.speed_period"),
     ("train", ["data.collector.n_swings=0"], "data.collector: data.collector.n_swings must be > 0"),
     ("train", ["robot=bikebot", "data.collector.x0_std=[0.1]"], "data.collector: data.collector.x0_std needs 6"),
@@ -150,6 +151,7 @@ def test_each_torch_free_class_is_a_base_of_its_library_class():
         robot, definition = make_robot(name), robot_definition(name)
         assert (robot.name, robot.m, robot.n, type(robot.params)) == (name, definition.m, definition.n,
                                                                         definition.params)
+        assert robot.spec == definition.spec
         for frame in definition.frames:
             robot.input_frame(frame)
         for frame in {"none", "heading"} - set(definition.frames):

@@ -69,7 +69,7 @@ def rollout_to_dataset(robot: Robot, ro: Rollout, half_width: int = 3, meta: dic
         seg.append(np.full(d.shape[0], b))
         times.append(ro.t[k] + 0.5 * h)
     table = np.concatenate(rows) if rows else np.zeros((0, 3 * m + 4 * n + m))
-    x_names = spec.x_names + [f"{a}_ddot" for a in spec.alpha1] + list(spec.u_f)
+    x_names = spec.z_names
     d_x = len(x_names)
     return Dataset(
         robot=robot.name,

@@ -2,7 +2,7 @@
 
 :func:`gpbal.config.schema.validate` checks what the schemas know. What the library knows (a robot's
 parameters, mismatch presets, gap and plant overrides, its dimensions against ``robot.x0_std``, the sensor's,
-the trajectory's and the data collector's, its GP frames, the MPC settings) is checked here with the
+the trajectory's and the data collector's, its GP frames and input columns, the MPC settings) is checked here with the
 definitions the library's classes derive from: :mod:`gpbal.robots.definition` and the robots' ``*_params``
 modules, :mod:`gpbal.trajectory_params`, :mod:`gpbal.data.collector_settings`, :mod:`gpbal.sim.sensor_settings`
 and :mod:`gpbal.control.settings`. None of them imports torch, so a config mistake is reported about a second
@@ -104,6 +104,8 @@ def check_buildable(cfg: DictConfig) -> None:
     robot = check_robot(cfg)
     if cfg.get("gp") is not None and cfg.gp.frame is not None:
         robot.check_frame(cfg.gp.frame)
+    if cfg.robot.get("gp_inputs") is not None:
+        robot.check_gp_inputs(list(cfg.robot.gp_inputs))
     if cfg.sim.sensor == "encoder" and cfg.sim.encoder.noise_std is not None:
         check_noise_std(list(cfg.sim.encoder.noise_std), robot.m, robot.n)
     collector = check_node(cfg.data.collector, "data.collector")

@@ -25,7 +25,7 @@ import torch
 from torch import Tensor
 
 from gpbal.batched import small_matmul
-from gpbal.robots.definition import frame_error, scaled_plant
+from gpbal.robots.definition import StateSpec, frame_error, scaled_plant
 from gpbal.sim.rig_effects import RigEffects
 
 
@@ -198,22 +198,6 @@ class EICGains:
             value = getattr(self, f.name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise ValueError(f"controller.{f.name} must be a finite number > 0, got {value!r}")
-
-
-@dataclass(frozen=True)
-class StateSpec:
-    """Names of the paper-coordinate columns; used for datasets, plots and GP input selection."""
-
-    theta1: tuple[str, ...]
-    theta2: tuple[str, ...]
-    alpha1: tuple[str, ...]
-    alpha2: tuple[str, ...]
-    u_d: tuple[str, ...]
-    u_f: tuple[str, ...]
-
-    @property
-    def x_names(self) -> list[str]:
-        return [*self.theta1, *self.theta2, *self.alpha1, *self.alpha2]
 
 
 class Robot(abc.ABC):

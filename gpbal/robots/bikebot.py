@@ -50,7 +50,7 @@ import torch
 from torch import Tensor
 
 from gpbal.batched import small_matmul
-from gpbal.robots.base import DynamicsModel, EICGains, InputFrame, Robot, StateSpec
+from gpbal.robots.base import DynamicsModel, EICGains, InputFrame, Robot
 from gpbal.robots.bikebot_params import BIKEBOT, BIKEBOT_MISMATCH, BikebotParams  # noqa: F401 (re-exported)
 
 G = 9.81
@@ -221,7 +221,7 @@ class Bikebot(Robot):
         self.params = nominal
         self.nominal = BikebotModel(nominal)
         self.plant = BikebotModel(plant)
-        self.spec = StateSpec(("X", "Y"), ("X_dot", "Y_dot"), ("phi",), ("phi_dot",), ("steer",), ("v_dot",))
+        self.spec = BIKEBOT.spec
         self.u_low = torch.tensor([-nominal.steer_max, -nominal.accel_max], dtype=torch.float64)
         self.u_high = torch.tensor([nominal.steer_max, nominal.accel_max], dtype=torch.float64)
         self.fall_angle = math.radians(60.0)

@@ -6,7 +6,7 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass
 
-from gpbal.robots.definition import RobotDefinition
+from gpbal.robots.definition import RobotDefinition, StateSpec
 
 
 @dataclass(frozen=True)
@@ -86,6 +86,8 @@ BIKEBOT_MISMATCH: dict[str, dict] = {
 }
 
 
-#: the bikebot robot's torch-free facts (its robot class takes name, m and n from here)
+#: the bikebot robot's torch-free facts (its robot class takes name, m, n and spec from here)
 BIKEBOT = RobotDefinition(name="bikebot", m=2, n=1, params=BikebotParams, mismatch=BIKEBOT_MISMATCH,
+                          spec=StateSpec(("X", "Y"), ("X_dot", "Y_dot"), ("phi",), ("phi_dot",), ("steer",),
+                                         ("v_dot",)),
                           frames=("none", "heading"))

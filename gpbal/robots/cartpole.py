@@ -41,7 +41,7 @@ import math
 import torch
 from torch import Tensor
 
-from gpbal.robots.base import EICGains, Robot, StateSpec
+from gpbal.robots.base import EICGains, Robot
 from gpbal.robots.cartpole_params import CARTPOLE, CARTPOLE_MISMATCH, CartPoleParams  # noqa: F401 (re-exported)
 from gpbal.robots.lagrangian import OneInputLagrangian
 
@@ -113,7 +113,7 @@ class CartPole(Robot):
         self.params = nominal
         self.nominal = CartPoleModel(nominal)
         self.plant = CartPoleModel(plant)
-        self.spec = StateSpec(("x_c",), ("x_c_dot",), ("alpha",), ("alpha_dot",), ("V_m",), ())
+        self.spec = CARTPOLE.spec
         self.u_low = torch.tensor([-nominal.u_max], dtype=torch.float64)
         self.u_high = torch.tensor([nominal.u_max], dtype=torch.float64)
         self.fall_angle = math.pi / 2

@@ -6,7 +6,7 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass
 
-from gpbal.robots.definition import RobotDefinition
+from gpbal.robots.definition import RobotDefinition, StateSpec
 
 
 @dataclass(frozen=True)
@@ -56,5 +56,6 @@ CARTPOLE_MISMATCH: dict[str, dict] = {
 }
 
 
-#: the cartpole robot's torch-free facts (its robot class takes name, m and n from here)
-CARTPOLE = RobotDefinition(name="cartpole", m=1, n=1, params=CartPoleParams, mismatch=CARTPOLE_MISMATCH)
+#: the cartpole robot's torch-free facts (its robot class takes name, m, n and spec from here)
+CARTPOLE = RobotDefinition(name="cartpole", m=1, n=1, params=CartPoleParams, mismatch=CARTPOLE_MISMATCH,
+                           spec=StateSpec(("x_c",), ("x_c_dot",), ("alpha",), ("alpha_dot",), ("V_m",), ()))

@@ -19,12 +19,34 @@ from gpbal.sim.rig_effects import RIG_FIELDS, RigEffects, split_rig
 
 
 @dataclass(frozen=True)
+class StateSpec:
+    """Names of the paper-coordinate columns; used for datasets, plots and GP input selection."""
+
+    theta1: tuple[str, ...]
+    theta2: tuple[str, ...]
+    alpha1: tuple[str, ...]
+    alpha2: tuple[str, ...]
+    u_d: tuple[str, ...]
+    u_f: tuple[str, ...]
+
+    @property
+    def x_names(self) -> list[str]:
+        return [*self.theta1, *self.theta2, *self.alpha1, *self.alpha2]
+
+    @property
+    def z_names(self) -> list[str]:
+        """The columns of a dataset's GP inputs ``z``: ``x``, then ``alpha2_dot`` (``<alpha1>_ddot``), then ``u_f``."""
+        return [*self.x_names, *(f"{a}_ddot" for a in self.alpha1), *self.u_f]
+
+
+@dataclass(frozen=True)
 class RobotDefinition:
     """A robot's torch-free facts.
 
     Attributes:
         name: registry name.
         m, n: actuated and unactuated degrees of freedom.
+        spec: the names of its paper-coordinate columns and inputs.
         params: the frozen parameter dataclass (its ``__post_init__`` checks the values).
         mismatch: the plant presets, ``name -> {parameter or rig or delay_s: value}``.
         frames: the GP input frames :meth:`Robot.input_frame <gpbal.robots.base.Robot.input_frame>` accepts.
@@ -33,6 +55,7 @@ class RobotDefinition:
     name: str
     m: int
     n: int
+    spec: StateSpec
     params: type
     mismatch: dict[str, dict]
     frames: tuple[str, ...] = ("none",)
@@ -55,6 +78,12 @@ class RobotDefinition:
         """``ValueError`` unless the GPs can be learned in ``frame`` on this robot."""
         if frame not in self.frames:
             raise ValueError(frame_error(frame, self.name, self.frames))
+
+    def check_gp_inputs(self, inputs: Sequence[str]) -> None:
+        """``ValueError`` unless every name in ``inputs`` is a column of this robot's GP inputs (``spec.z_names``)."""
+        missing = [c for c in inputs if c not in self.spec.z_names]
+        if missing:
+            raise ValueError(f"robot.gp_inputs names unknown column(s) {missing}; the data has {self.spec.z_names}")
 
     def check_x0_std(self, x0_std: Sequence[float]) -> None:
         """``ValueError`` unless ``x0_std`` has one entry per paper coordinate (``2m+2n``)."""

@@ -19,7 +19,7 @@ import math
 import torch
 from torch import Tensor
 
-from gpbal.robots.base import Robot, StateSpec
+from gpbal.robots.base import Robot
 from gpbal.robots.furuta_params import FURUTA, FURUTA_MISMATCH, FurutaParams  # noqa: F401 (re-exported)
 from gpbal.robots.lagrangian import OneInputLagrangian
 
@@ -150,7 +150,7 @@ class Furuta(Robot):
         self.params = nominal
         self.nominal = FurutaModel(nominal)
         self.plant = FurutaModel(plant)
-        self.spec = StateSpec(("theta",), ("theta_dot",), ("alpha",), ("alpha_dot",), ("V_m",), ())
+        self.spec = FURUTA.spec
         self.u_low = torch.tensor([-nominal.u_max], dtype=torch.float64)
         self.u_high = torch.tensor([nominal.u_max], dtype=torch.float64)
         self.fall_angle = math.pi / 2

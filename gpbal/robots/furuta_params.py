@@ -6,7 +6,7 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass
 
-from gpbal.robots.definition import RobotDefinition
+from gpbal.robots.definition import RobotDefinition, StateSpec
 
 
 @dataclass(frozen=True)
@@ -59,5 +59,6 @@ FURUTA_MISMATCH: dict[str, dict] = {
 }
 
 
-#: the furuta robot's torch-free facts (its robot class takes name, m and n from here)
-FURUTA = RobotDefinition(name="furuta", m=1, n=1, params=FurutaParams, mismatch=FURUTA_MISMATCH)
+#: the furuta robot's torch-free facts (its robot class takes name, m, n and spec from here)
+FURUTA = RobotDefinition(name="furuta", m=1, n=1, params=FurutaParams, mismatch=FURUTA_MISMATCH,
+                         spec=StateSpec(("theta",), ("theta_dot",), ("alpha",), ("alpha_dot",), ("V_m",), ()))
