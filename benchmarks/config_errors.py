@@ -21,7 +21,8 @@ import sys
 import tempfile
 import time
 
-#: (script, overrides): value mistakes whose checks live in the library (robot, trajectory, MPC, sensor, gap)
+#: (script, overrides): value mistakes whose checks live in the library (robot, trajectory, MPC, sensor, gap,
+#: collector, input files)
 CASES = [
     ("evaluate.py", ["+robot.params.m_p=-1"]),
     ("evaluate.py", ["+robot.params.l_pp=0.3"]),
@@ -43,6 +44,14 @@ CASES = [
     ("evaluate.py", ["sim=hardware", "sim.encoder.noise_std=[0.1]"]),
     ("evaluate.py", ["gp.frame=heading"]),
     ("train.py", ["robot=bikebot", "data.collector.speed=-2"]),
+    # the collector against the robot, the input files and the GP columns
+    ("train.py", ["robot=bikebot", "data.collector.x0_std=[0.1]"]),
+    ("train.py", ["robot=bikebot", "data.collector.dither_amplitudes=[[0.1]]",
+                  "data.collector.dither_frequencies=[[1.0]]"]),
+    ("train.py", ["+data.collector.position_noise_std=[0.1]"]),
+    ("train.py", ["data.path=/nonexistent/dataset.npz"]),
+    ("evaluate.py", ["controller=gpmpc", "checkpoint=/nonexistent/gp.ckpt"]),
+    ("evaluate.py", ["controller=gpmpc", "robot.gp_inputs=[bogus]"]),
 ]
 
 
