@@ -1,10 +1,10 @@
-"""What a robot is before any tensor exists: its dimensions, parameter class, mismatch presets and GP frames, and
-the parameter arithmetic of a plant (presets, gap scaling, plant-only overrides).
+"""What a robot is before any tensor exists: its dimensions, column names, parameter class, mismatch presets and GP
+frames, and the parameter arithmetic of a plant (presets, gap scaling, plant-only overrides).
 
 Plain Python without torch: the config checks (:mod:`gpbal.pipeline.precheck`) validate ``robot.*`` with the same
 functions the robot classes call, before the heavy imports. Each robot keeps its parameters and presets in a
 module of its own (``gpbal/robots/<name>_params.py``) holding a :class:`RobotDefinition`; its robot class takes
-``name``, ``m``, ``n`` from there.
+``name``, ``m``, ``n`` and ``spec`` from there.
 """
 
 from __future__ import annotations
