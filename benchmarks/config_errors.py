@@ -42,6 +42,7 @@ CASES = [
     ("evaluate.py", ["+robot.plant.bogus=1"]),
     ("evaluate.py", ["sim=hardware", "sim.encoder.noise_std=[1e6,1e6]"]),
     ("evaluate.py", ["sim=hardware", "sim.encoder.noise_std=[0.1]"]),
+    ("evaluate.py", ["controller=gpmpc", "controller.mpc.q1=[1.0]"]),
     ("evaluate.py", ["gp.frame=heading"]),
     ("train.py", ["robot=bikebot", "data.collector.speed=-2"]),
     # the collector against the robot, the input files and the GP columns

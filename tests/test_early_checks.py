@@ -84,6 +84,8 @@ TORCH_FREE_CASES = [
     ("evaluate", ["trajectory=circle", "trajectory.radius=-1"], "trajectory: trajectory.radius must be > 0"),
     ("evaluate", ["+trajectory.a3=1"], "trajectory: CompositeSine() got an unexpected keyword argument 'a3'"),
     ("evaluate", ["controller=gpmpc", "+robot.mpc.solver.gradient=newton"], "robot.mpc.solver: solver.gradient"),
+    ("evaluate", ["controller=gpmpc", "controller.mpc.q1=[1.0]"], "controller.q1 / q3 need 2m = 2 entries"),
+    ("evaluate", ["robot=bikebot", "controller=gpmpc", "robot.mpc.q_alpha=[1.0]"], "controller.q2 / q_alpha need 2n"),
     ("evaluate", ["sim=hardware", "sim.encoder.noise_std=[0.1]"], "sensor noise_std needs 2 entries >= 0"),
     ("evaluate", ["gp.frame=heading"], "gp.frame='heading' is not available for robot 'furuta'; use 'none'"),
     ("train", ["robot.gp_inputs=[alpha,bogus]"], "robot.gp_inputs names unknown column(s) ['bogus']; the data has"),

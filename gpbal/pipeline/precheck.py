@@ -125,7 +125,7 @@ def check_buildable(cfg: DictConfig) -> None:
     controller = cfg.get("controller")
     if controller is not None:
         if "mpc" in controller:
-            build_mpc_settings(cfg)
+            build_mpc_settings(cfg).check_dimensions(robot.m, robot.n)
         else:
             node = OmegaConf.to_container(controller, resolve=True)
             node.pop("name", None)
