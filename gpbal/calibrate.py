@@ -15,12 +15,13 @@ from hydra.core.hydra_config import HydraConfig
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
-from gpbal.calibration import check_ranges, eic_cell, objective, summarise
+from gpbal.calibration import check_ranges, eic_cell, objective, register_warm_tpe, summarise
 from gpbal.cli import config_dir
 from gpbal.io import write_json
 from gpbal.sim.sensor_settings import EncoderSettings
 
 log = logging.getLogger("calibrate")
+register_warm_tpe()
 
 
 @hydra.main(version_base=None, config_path=config_dir(), config_name="calibrate")

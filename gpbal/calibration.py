@@ -148,6 +148,75 @@ def study_summary(root: str) -> tuple[dict, str]:
     return {"trials": trials, "best": best}, "\n".join(lines) + "\n"
 
 
+def prior_trials(calibration_yaml: str, prior: str) -> list:
+    """A finished study's trials (``prior``: a :func:`study_summary` JSON) as Optuna trials in the search space of
+    ``calibration_yaml`` (``hydra.sweeper.params``); a parameter the earlier study did not search is left out of
+    its trials (TPE samples it from the trials that have it)."""
+    import json
+
+    import optuna
+    from hydra_plugins.hydra_optuna_sweeper._impl import create_params_from_overrides
+    from omegaconf import OmegaConf
+
+    space = OmegaConf.to_container(OmegaConf.load(calibration_yaml).hydra.sweeper.params)
+    dists, _ = create_params_from_overrides([f"{k}={v}" for k, v in space.items()])
+    with open(prior) as fh:
+        trials = json.load(fh)["trials"]
+    out = []
+    for t in trials:
+        values = {("+" + k if k.startswith("encoder.") else "+twin." + k): v for k, v in t["twin"].items()}
+        params = {k: v for k, v in values.items() if k in dists}
+        out.append(optuna.trial.create_trial(params=params, distributions={k: dists[k] for k in params},
+                                             value=float(t["objective"])))
+    return out
+
+
+def warm_tpe_sampler(calibration: str, prior: str | None = None, **tpe_kwargs):
+    """Hydra's Optuna sweeper's ``sampler`` (``conf/calibration/*.yaml``): TPE, on a study that starts with the
+    trials of an earlier study ``prior`` (``hydra.sweeper.sampler.prior=docs/results/twin_calibration_furuta.json``;
+    none: plain TPE), so a new sweep continues it: the sweeper keeps studies in memory, and the trials are added
+    before the first sample. ``calibration``: the preset whose search space the trials are read in.
+    """
+    import os
+
+    import optuna
+
+    from gpbal.cli import config_dir
+
+    if prior is None:
+        return optuna.samplers.TPESampler(**tpe_kwargs)
+    if not os.path.isfile(prior):
+        raise ValueError(f"hydra.sweeper.sampler.prior={prior!r} is not a file (a study_summary JSON)")
+    calibration_yaml = os.path.join(config_dir(), "calibration", f"{calibration}.yaml")
+
+    class WarmTPESampler(optuna.samplers.TPESampler):
+        added = False
+
+        def infer_relative_search_space(self, study, trial):
+            if not self.added:
+                self.added = True
+                for t in prior_trials(calibration_yaml, prior):
+                    study.add_trial(t)
+            return super().infer_relative_search_space(study, trial)
+
+    return WarmTPESampler(**tpe_kwargs)
+
+
+def register_warm_tpe() -> None:
+    """Register ``hydra/sweeper/sampler=warm_tpe``: the sweeper's TPE settings plus :func:`warm_tpe_sampler`'s."""
+    from hydra.core.config_store import ConfigStore
+    from hydra_plugins.hydra_optuna_sweeper.config import TPESamplerConfig
+
+    @dataclass
+    class WarmTPESamplerConfig(TPESamplerConfig):
+        _target_: str = "gpbal.calibration.warm_tpe_sampler"
+        calibration: str = "furuta"
+        prior: str | None = None
+
+    ConfigStore.instance().store(group="hydra/sweeper/sampler", name="warm_tpe", node=WarmTPESamplerConfig,
+                                 provider="gpbal")
+
+
 if __name__ == "__main__":
     import sys
 

@@ -160,3 +160,94 @@ def test_ratio_interval_known_answers():
     pt, lo, hi = ratio_interval(np.array([1.0, 3.0] * 20), np.full(40, 2.0), n_boot=500)
     assert pt == pytest.approx(math.sqrt(5) / 2)
     assert lo < pt < hi
+
+
+def test_position_backlash_is_a_play_with_its_dead_band():
+    act = RigActuator(RigEffects(backlash=0.2), 1, 2, 1, (5,), position_input=True)
+    ramp = np.concatenate([np.linspace(0.0, 1.0, 11), np.linspace(0.9, 0.0, 10)])  # up to 1, back down to 0
+    out = [act.substep(torch.tensor([[v, 0.5]], dtype=torch.float64), 0.001)[0].tolist() for v in ramp]
+    fork = np.array([o[0] for o in out])
+    # engaged at the start (centred), then the play: rising, the fork trails by b/2 once 0.1 is taken up
+    expect_up = np.maximum(0.0, ramp[:11] - 0.1)
+    # reversing at 1 (fork 0.9): the fork holds for 0.2 of command, then leads by b/2
+    expect_down = np.minimum(0.9, ramp[11:] + 0.1)
+    assert np.allclose(fork[:11], expect_up) and np.allclose(fork[11:], expect_down)
+    assert all(o[1] == 0.5 for o in out)  # u_f untouched
+
+
+def test_gear_backlash_transmits_no_torque_until_the_gap_is_crossed():
+    robot = make_robot("furuta")
+    b, V, h = 0.004, 2.0, 1e-4
+    act = RigActuator(RigEffects(backlash=b), 1, 1, 1, (3,), plant=robot.plant)
+    s = torch.zeros(1, 4, dtype=torch.float64)
+    u = torch.full((1, 1), V, dtype=torch.float64)
+    tau = float(robot.plant.actuation(s[:, 1], u[:, 0]))
+    # at rest, the motor side crosses half the (centred) gap at tau / c: (b / 2) c / tau seconds without torque
+    dead = 0.5 * b * robot.plant.motor_damping / tau
+    steps = [float(act.substep(u, h, s)[0, 0]) for _ in range(int(2 * dead / h))]
+    first = next(i for i, v in enumerate(steps) if v == V)
+    assert steps[0] == 0.0 and first * h == pytest.approx(dead, abs=2 * h)
+    reverse = act.substep(-u, h, s)  # the torque reverses: the gap opens again
+    assert float(reverse[0, 0]) == 0.0
+
+
+def test_stiction_holds_the_joint_below_breakaway_and_releases_above():
+    from gpbal.control.base import ControlOutput
+
+    class Volts:
+        def __init__(self, v):
+            self.v = v
+
+        def reset(self, *a):
+            pass
+
+        def step(self, t, y):
+            u = torch.full((y.shape[0], 1), self.v, dtype=y.dtype)
+            return ControlOutput(u, torch.zeros(y.shape[0], 2, dtype=y.dtype), {})
+
+    s0 = torch.tensor([[0.0, 0.0, math.pi, 0.0]], dtype=torch.float64)  # hanging, at rest
+
+    def arm(volts, **plant):
+        robot = make_robot("furuta", plant=plant)
+        ro = simulate(robot, Volts(volts), Stationary(1), s0, 0.5, progress=False, fall_angle=10.0)
+        return ro.state[0, :, 0]
+
+    assert np.all(arm(0.3, stiction=0.4) == 0.0)  # held exactly: the arm never moves
+    assert arm(0.5, stiction=0.4)[-1] > 0.05  # beyond breakaway it turns
+    assert arm(0.3, stiction=0.4)[-1] != arm(0.3)[-1]
+
+
+def test_stiction_stops_the_joint_at_a_reversal():
+    robot = make_robot("furuta", plant={"stiction": 0.5})
+    act = RigActuator(robot.rig, 1, 1, 1, (3,), plant=robot.plant)
+    f = act.dynamics(robot.plant.dynamics)
+    prev = torch.tensor([[0.0, 1e-3, math.pi, 0.0]], dtype=torch.float64)
+    after = torch.tensor([[0.0, -1e-3, math.pi, 0.0]], dtype=torch.float64)
+    u = torch.zeros(1, 1, dtype=torch.float64)
+    assert float(act.project(prev, after, u)[0, 1]) == 0.0
+    assert float(f(act.project(prev, after, u), u)[0, 1]) == 0.0  # and stays at rest
+    assert float(act.project(prev, after, torch.full((1, 1), 3.0, dtype=torch.float64))[0, 1]) == -1e-3
+
+
+def test_stiction_and_torque_backlash_refuse_a_steering_servo():
+    with pytest.raises(ValueError, match="stiction"):
+        RigActuator(RigEffects(stiction=0.1), 2, 2, 1, (5,), position_input=True)
+
+
+def test_a_calibration_study_continues_from_an_earlier_studys_trials():
+    import optuna
+
+    from gpbal.calibration import warm_tpe_sampler
+
+    root = os.path.dirname(os.path.dirname(__file__))
+    prior = os.path.join(root, "docs", "results", "twin_calibration_furuta.json")
+    with open(prior) as fh:
+        recorded = json.load(fh)
+    study = optuna.create_study(sampler=warm_tpe_sampler("furuta", prior, seed=0, n_startup_trials=5))
+    study.ask()
+    done = [t for t in study.trials if t.state == optuna.trial.TrialState.COMPLETE]
+    assert len(done) == len(recorded["trials"])
+    assert study.best_value == pytest.approx(recorded["best"]["objective"])
+    assert study.best_params["+twin.eta"] == pytest.approx(recorded["best"]["twin"]["eta"])
+    with pytest.raises(ValueError, match="prior"):
+        warm_tpe_sampler("furuta", "no/such/file.json")

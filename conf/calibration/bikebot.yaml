@@ -7,6 +7,7 @@ defaults:
   - /trajectory@cells.sinusoid: sinusoid
   - /trajectory@cells.circle: circle
   - override /hydra/sweeper: optuna
+  - override /hydra/sweeper/sampler: warm_tpe   # TPE; hydra.sweeper.sampler.prior=<study_summary JSON> continues it
 
 robot: bikebot
 twin:
@@ -18,7 +19,8 @@ hydra:
     n_trials: 10
     n_jobs: 1
     sampler:
-      _target_: optuna.samplers.TPESampler
+      calibration: bikebot
+      prior: null
       seed: 0
       n_startup_trials: 5
     params:
@@ -30,4 +32,5 @@ hydra:
       +twin.alpha_dist_std: tag(log, interval(0.01, 1.0))
       +twin.alpha_bias_std: tag(log, interval(5e-4, 0.035))
       +twin.delay_s: choice(0.0, 0.02, 0.04)
+      +twin.backlash: tag(log, interval(1e-4, 0.017))
       +twin.alpha_noise_std: tag(log, interval(1e-4, 0.005))

@@ -9,6 +9,7 @@ defaults:
   - /trajectory@cells.composite_sine: composite_sine
   - /trajectory@cells.square_wave: square_wave
   - override /hydra/sweeper: optuna
+  - override /hydra/sweeper/sampler: warm_tpe   # TPE; hydra.sweeper.sampler.prior=<study_summary JSON> continues it
 
 robot: furuta
 twin:
@@ -20,7 +21,8 @@ hydra:
     n_trials: 12
     n_jobs: 1
     sampler:
-      _target_: optuna.samplers.TPESampler
+      calibration: furuta
+      prior: null
       seed: 0
       n_startup_trials: 5
     params:
@@ -32,4 +34,6 @@ hydra:
       +twin.ud_dist_std: tag(log, interval(0.005, 0.5))
       +twin.alpha_dist_std: tag(log, interval(0.01, 2.0))
       +twin.alpha_bias_std: tag(log, interval(1e-4, 0.009))
+      +twin.stiction: tag(log, interval(0.01, 0.6))
+      +twin.backlash: tag(log, interval(1e-4, 0.0087))
       +encoder.cutoff: tag(log, interval(50.0, 630.0))

@@ -251,6 +251,8 @@ class Robot(abc.ABC):
         delay_s: actuation delay in seconds (part of the mismatch preset); the engine rounds it to control periods.
         rig: the rig effects the engine applies (deadzone, actuator lag, disturbances, measurement bias and noise;
             :mod:`gpbal.sim.rig`), part of the mismatch preset; all off by default.
+        position_input: ``u_d`` commands a position (the bikebot's steering angle), not a torque or voltage: the
+            rig's backlash is then a play on it (:mod:`gpbal.sim.rig`).
         alpha_rate_index: the ``n`` columns of ``alpha2`` in the plant's internal state ``s`` (where the rig's
             internal-subsystem disturbance acts); default: ``s`` is ``x``.
         theta_metric, alpha_metric: ``(name, scale)`` of the reported RMSE of ``||e_theta1||`` and ``||e_alpha1||``
@@ -275,6 +277,7 @@ class Robot(abc.ABC):
     angle_resolution: Tensor
     delay_s: float = 0.0
     rig: RigEffects = RigEffects()
+    position_input: bool = False
     theta_metric: tuple[str, float] = ("rmse_theta", 1.0)
     alpha_metric: tuple[str, float] = ("rmse_alpha_deg", 180.0 / math.pi)
     eic_gains: EICGains = EICGains()

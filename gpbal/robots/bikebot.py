@@ -138,6 +138,8 @@ BIKEBOT_TWIN_RANGES: dict[str, tuple[float, float, str]] = {
     "steer_offset": (0.0, 0.02, "steering encoder zero-point error from mounting: up to ~1 deg"),
     "lag_s": (0.0, 0.08, "steering servo bandwidth 2-10 Hz (time constant 16-80 ms) under the fork's load"),
     "delay_s": (0.0, 0.04, "servo bus + amplifier latency: up to two 20 ms periods"),
+    "backlash": (0.0, 0.017, "steering play at the fork: servo gearhead (0.3-1 deg for planetary heads) plus the "
+                             "linkage; a position servo's stiction dead band adds to it: up to 1 deg"),
     "ud_dist_std": (0.0, 0.02, "steering disturbance from ground contact and trail torque on a position-"
                                "controlled fork: up to ~1 deg"),
     "uf_dist_std": (0.0, 0.5, "speed-loop error of the drive (hub motor under a speed controller): up to "
@@ -292,6 +294,7 @@ class Bikebot(Robot):
     gp_inputs = ("X_dot", "Y_dot", "phi", "phi_dot", "phi_ddot", "v_dot")  # invariant to (X, Y)
     twin_ranges = BIKEBOT_TWIN_RANGES
     alpha_rate_index = (5,)  # internal state [X, Y, psi, v_c, phi, phi_dot]
+    position_input = True  # u_d is the steering servo's angle command
 
     def __init__(self, mismatch: str = "none", params: dict | None = None) -> None:
         nominal, plant, self.delay_s, self.rig = robot_parameters(BikebotParams, params, mismatch, BIKEBOT_MISMATCH,

@@ -96,6 +96,10 @@ FURUTA_TWIN_RANGES: dict[str, tuple[float, float, str]] = {
                                  "unmodelled joint play): 2 rad/s^2 is ~1e-2 N m on J = 4.8e-3 kg m^2"),
     "alpha_bias_std": (0.0, 0.009, "the upright zero of the pendulum encoder, set by hand from the hanging "
                                    "position: within +-0.5 deg"),
+    "stiction": (0.0, 0.6, "breakaway of the SRV02 at rest (static friction of brushes and gears, 1-1.5x the "
+                           "Coulomb level): 1.5 x tau_c's 0.08 N m referred to volts, tau R_m / (k_g k_t) = 0.58 V"),
+    "backlash": (0.0, 0.0087, "play of the SRV02's spur-gear train at the arm: a few tenths of a degree for an "
+                              "instrument gearhead (Quanser gives no figure; 0.5 deg bounds it)"),
     "delay_s": (0.0, 0.02, "computation + amplifier delay: at most one 20 ms sample (DESIGN.md §3)"),
     "u_max": (5.0, 10.0, "amplifier / DAC limit: the Q2/Q8 DAC's 10 V; the paper bounds |V_m| <= 5 V"),
 }
@@ -126,6 +130,13 @@ class FurutaModel(OneInputLagrangian):
         if p.tau_c > 0:
             tau = tau - p.tau_c * torch.tanh(theta_dot / 0.05)
         return tau
+
+    @property
+    def motor_damping(self) -> float:
+        """The motor's speed-torque slope at the load (N m s/rad): back-EMF ``eta k_g^2 k_t k_m / R_m`` plus
+        ``B_eq`` (the rig's backlash: how fast the motor side crosses the gear gap)."""
+        p = self.p
+        return p.eta * p.k_g**2 * p.k_t * p.k_m / p.R_m + p.B_eq
 
     def inverse_actuation(self, theta_dot: Tensor, tau: Tensor) -> Tensor:
         """Inverse of :meth:`actuation`: the voltage that produces ``tau`` (``B``)."""

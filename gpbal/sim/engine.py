@@ -1,7 +1,8 @@
 """Closed-loop engine: controller every ``dt`` with zero-order hold, plant by RK4 sub-steps.
 
-The robot's rig effects (``robot.rig``, :mod:`gpbal.sim.rig`: deadzone, actuator lag, disturbances, measurement
-bias and noise) wrap the input, the plant and the sensor; with the default (all off) rig nothing changes.
+The robot's rig effects (``robot.rig``, :mod:`gpbal.sim.rig`: deadzone, actuator lag, backlash, stiction,
+disturbances, measurement bias and noise) wrap the input, the plant and the sensor; with the default (all off) rig
+nothing changes.
 
 ``B`` runs advance in one tensor. A run whose robot falls is *frozen*: its state is held at the instant of
 the fall, it receives no further input, and it is reported in ``failed`` (and kept out of the RMSEs by
@@ -120,7 +121,8 @@ def simulate(
     rig: RigEffects = getattr(robot, "rig", None) or RigEffects()
     if rig.measures:
         sensor = RigSensor(sensor, rig, robot.m, robot.n)
-    act = RigActuator(rig, B, robot.m, robot.n, robot.alpha_rate_index, s0.dtype) if rig.actuates else None
+    act = (RigActuator(rig, B, robot.m, robot.n, robot.alpha_rate_index, s0.dtype, plant=robot.plant,
+                       position_input=robot.position_input) if rig.actuates else None)
     dynamics = act.dynamics(robot.plant.dynamics) if act is not None else robot.plant.dynamics
     s = s0.clone()
     x = robot.to_x(s)
@@ -166,8 +168,11 @@ def simulate(
 
         s_next = s
         for _ in range(n_sub):
-            u_h = act.substep(u, h) if act is not None else u
-            s_next = rk4_step(dynamics, s_next, u_h, h)
+            if act is None:
+                s_next = rk4_step(dynamics, s_next, u, h)
+            else:
+                u_h = act.substep(u, h, s_next)
+                s_next = act.project(s_next, rk4_step(dynamics, s_next, u_h, h), u_h)
             if sensor.tracks_substeps:  # a sensor sampling faster than the control loop
                 sensor.track(torch.where(frozen[:, None], x, robot.to_x(s_next)), h)
         s = torch.where(frozen[:, None], s, s_next)
