@@ -104,12 +104,17 @@ def summarise(cells: list[CellResult]) -> list[dict]:
 
 
 
-def study_summary(root: str) -> tuple[dict, str]:
-    """A calibration sweep's trials (each ``<root>/<n>/calibration.json``), best first: ``(json, markdown)``."""
+def study_summary(root: str, prior: str | None = None) -> tuple[dict, str]:
+    """A calibration sweep's trials (each ``<root>/<n>/calibration.json``), best first: ``(json, markdown)``.
+
+    ``prior``: the summary JSON of the study this one continued (``hydra.sweeper.sampler.prior``); its trials are
+    listed too, numbered ``p<n>``. The cell table is the best trial's without a fall (the twin ``paper_rig``
+    takes: the paper's rig never fell), or the best trial's if every trial had one.
+    """
     import json
     import os
 
-    trials = []
+    trials: list[dict] = []
     for name in sorted(os.listdir(root), key=lambda s: (len(s), s)):
         path = os.path.join(root, name, "calibration.json")
         if os.path.exists(path):
@@ -126,25 +131,38 @@ def study_summary(root: str) -> tuple[dict, str]:
             trials.append(trial)
     if not trials:
         raise ValueError(f"no calibration.json under {root}")
+    new = len(trials)
+    if prior is not None:
+        with open(prior) as fh:
+            trials += [{**t, "trial": f"p{t['trial']}"} for t in json.load(fh)["trials"]]
     best = min(trials, key=lambda t: t["objective"])
-    lines = [f"{len(trials)} trials; best: trial {best['trial']}, objective {best['objective']:.3f} "
-             f"(a term <= 1 meets its target; within all targets: {best['within']})", "",
-             "| trial | objective | " + " | ".join(sorted(best["twin"])) + " |",
-             "|---|---|" + "---|" * len(best["twin"])]
+    upright = [t for t in trials if sum(r["falls"] for r in t["cells"][::2]) == 0]
+    chosen = min(upright, key=lambda t: t["objective"]) if upright else best
+    keys = sorted({k for t in trials for k in t["twin"]})
+    lines = [f"{new} trials" + (f" after the {len(trials) - new} of the study continued (p<n>)" if prior else "")
+             + f"; best: trial {best['trial']}, objective {best['objective']:.3f}; best without a fall: trial "
+             f"{chosen['trial']}, objective {chosen['objective']:.3f} (a term <= 1 meets its target; within all "
+             f"targets: {chosen['within']})", "",
+             "| trial | objective | falls | " + " | ".join(keys) + " |", "|---|---|---|" + "---|" * len(keys)]
     for t in sorted(trials, key=lambda t: t["objective"]):
-        lines.append(f"| {t['trial']} | {t['objective']:.3f} | "
-                     + " | ".join(f"{t['twin'].get(k, float('nan')):.4g}" for k in sorted(best["twin"])) + " |")
-    lines += ["", "Best trial against the paper (pooled statistic: RMS ± std of |e(t)|):", "",
-              "| trajectory | metric | twin | paper | mean / paper | ± / paper | falls |",
-              "|---|---|---|---|---|---|---|"]
+        falls = sum(r["falls"] for r in t["cells"][::2])  # one row per metric: count each cell once
+        lines.append(f"| {t['trial']} | {t['objective']:.3f} | {falls} | "
+                     + " | ".join(f"{t['twin'].get(k, float('nan')):.4g}" for k in keys) + " |")
+    best = chosen
+    lines += ["", f"Trial {best['trial']} against the paper (pooled statistic: RMS ± std of |e(t)|; distance: the "
+              "objective's terms, <= 1 meets the target):", "",
+              "| trajectory | metric | twin | paper | mean / paper | ± / paper | distance (mean, ±) | falls |",
+              "|---|---|---|---|---|---|---|---|"]
     for r in best["cells"]:
         if r["rms"] is None:  # every run fell
-            ours = ["all fell", "—", "—"]
+            ours = ["all fell", "—", "—", "—"]
         else:
+            dm, ds = (math.log(r["rms"] / r["paper_mean"]) / math.log(1 + MEAN_TOL)) ** 2, \
+                (math.log(r["std"] / r["paper_std"]) / math.log(1 + STD_TOL)) ** 2
             ours = [f"{r['rms']:.3g} ± {r['std']:.2g}", f"{r['rms'] / r['paper_mean']:.2f}",
-                    f"{r['std'] / r['paper_std']:.2f}"]
+                    f"{r['std'] / r['paper_std']:.2f}", f"{dm:.2f}, {ds:.2f}"]
         lines.append(f"| {r['trajectory']} | {r['metric']} | {ours[0]} | {r['paper_mean']} ± {r['paper_std']} | "
-                     f"{ours[1]} | {ours[2]} | {r['falls']}/{r['runs']} |")
+                     f"{ours[1]} | {ours[2]} | {ours[3]} | {r['falls']}/{r['runs']} |")
     return {"trials": trials, "best": best}, "\n".join(lines) + "\n"
 
 
@@ -220,4 +238,4 @@ def register_warm_tpe() -> None:
 if __name__ == "__main__":
     import sys
 
-    print(study_summary(sys.argv[1])[1])
+    print(study_summary(*sys.argv[1:3])[1])

@@ -4,4 +4,4 @@ defaults:
   - hardware
   - _self_
 encoder:
-  cutoff: 124.0   # the study's best, 123.9 rad/s
+  cutoff: 100.0   # the second study's best, 100.2 rad/s

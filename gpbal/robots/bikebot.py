@@ -126,10 +126,11 @@ BIKEBOT_MISMATCH: dict[str, dict] = {
     },
     # The twin of the paper's bikebot: only effects a robotised bicycle has, each inside BIKEBOT_TWIN_RANGES,
     # magnitudes calibrated to the paper's Table II EIC row (gpbal-calibrate; docs/results/twin_calibration.md).
-    # Best of the 10-trial study (trial 7, objective 14.3; rounded to 3 significant digits).
-    "paper_rig": {"h_b": 0.542, "steer_offset": 4.94e-4, "lag_s": 7.64e-3, "ud_dist_std": 0.0168,
-                  "uf_dist_std": 0.363, "alpha_dist_std": 0.359, "dist_tau": 0.5, "alpha_bias_std": 5.47e-4,
-                  "alpha_noise_std": 1.06e-4},
+    # Best trial without a fall of the second study (trial 2 of 9 continuing the first study's 10; objective 8.22;
+    # rounded to 3 significant digits).
+    "paper_rig": {"h_b": 0.570, "steer_offset": 4.84e-4, "lag_s": 2.06e-3, "ud_dist_std": 6.49e-4,
+                  "uf_dist_std": 0.446, "alpha_dist_std": 0.394, "dist_tau": 0.5, "alpha_bias_std": 8.74e-4,
+                  "alpha_noise_std": 2.08e-4, "backlash": 2.47e-4},
 }
 
 #: The twin's parameters: ``name: (low, high, source)``, the physical range the calibration searches.

@@ -73,9 +73,11 @@ FURUTA_MISMATCH: dict[str, dict] = {
     # The twin of the paper's rig: only effects a Quanser SRV02 + ROTPEN bench has, each inside FURUTA_TWIN_RANGES,
     # magnitudes calibrated to the paper's Table I EIC row (gpbal-calibrate; docs/results/twin_calibration.md). Use
     # it with sim=paper_rig_furuta (4096-count encoders, velocities differentiated at the 1 kHz servo rate).
-    # Best of the 12-trial study (trial 5, objective 8.08; rounded to 3 significant digits).
-    "paper_rig": {"eta": 0.985, "J_eq": 2.37e-5, "B_eq": 1.11e-4, "tau_c": 1.16e-3, "u_max": 9.54,
-                  "ud_dist_std": 0.0199, "alpha_dist_std": 0.919, "dist_tau": 0.2, "alpha_bias_std": 3.64e-4},
+    # Best of the second study (trial 5 of 6 continuing the first study's 12; objective 5.72, no fall; rounded to
+    # 3 significant digits).
+    "paper_rig": {"eta": 0.942, "J_eq": 3.21e-5, "B_eq": 1.84e-4, "tau_c": 1.09e-3, "u_max": 6.29,
+                  "ud_dist_std": 0.0113, "alpha_dist_std": 0.0362, "dist_tau": 0.2, "alpha_bias_std": 1.20e-3,
+                  "stiction": 0.0789, "backlash": 6.06e-4},
 }
 
 #: The twin's parameters: ``name: (low, high, source)``, the physical range the calibration searches
