@@ -1,4 +1,4 @@
-"""Tables I / II on the hardware twin: ``python -m gpbal.twin_report SWEEP_DIR [--n-boot 2000]``.
+"""Tables I / II on the hardware twin: ``python -m gpbal.twin_report SWEEP_DIR [--n-boot 2000] [--ablation]``.
 
 Per (mismatch, trajectory) group of a sweep's ``results.json``: every controller's cells in both statistics
 (mean ± std across runs of the per-run RMSE; the paper's pooled RMS ± std of |e(t)|), falls, and the GP/EIC
@@ -76,14 +76,46 @@ def report(root: str, n_boot: int = 2000, seed: int = 0) -> str:
     return "\n".join(out) + "\n"
 
 
+def ablation(root: str, n_boot: int = 2000, seed: int = 0) -> str:
+    """One row per (trajectory, plant variant) of a sweep over twin variants (``robot.plant.*`` overrides: the
+    mismatch label names them): EIC and GP pooled cells, GP/EIC ratios with 95 % intervals, falls."""
+    groups: dict[tuple, dict[str, dict]] = {}
+    for r in load_results(root):
+        groups.setdefault((r["robot"], TRAJ_KEYS.get(r["trajectory"], r["trajectory"]), r.get("mismatch", "")),
+                          {})[r["controller"]] = r
+    if not groups:
+        raise ValueError(f"no results.json under {root}")
+    robot = next(iter(groups))[0]
+    keys = METRICS.get(robot, ())
+    out = ["| trajectory | twin variant | EIC " + " / ".join(keys) + " | GP " + " / ".join(keys) + " | "
+           + " | ".join(f"GP/EIC {k} [95 % CI]" for k in keys) + " | falls (EIC, GP) |", "|---" * (5 + len(keys)) + "|"]
+    for (_, traj, mismatch), cells in sorted(groups.items()):
+        eic, gp = cells.get("eic"), cells.get("gpmpc")
+        if eic is None or gp is None:
+            continue
+
+        def pooled(r: dict) -> str:
+            cell = r["metrics_pooled"]
+            return " / ".join(f"{cell[k]['rms']:.3g} ± {cell[k]['std']:.2g}" for k in keys)
+
+        ratios = []
+        for k in keys:
+            pt, lo, hi = ratio_interval(_runs(gp, k), _runs(eic, k), n_boot, seed)
+            ratios.append(f"{pt:.2f} [{lo:.2f}, {hi:.2f}]")
+        out.append(f"| {traj} | {mismatch} | {pooled(eic)} | {pooled(gp)} | " + " | ".join(ratios)
+                   + f" | {eic['n_failed']}/{eic['n_runs']}, {gp['n_failed']}/{gp['n_runs']} |")
+    return "\n".join(out) + "\n"
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("sweep_dir")
     parser.add_argument("--n-boot", type=int, default=2000)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--ablation", action="store_true", help="one row per twin variant (GP/EIC only)")
     args = parser.parse_args(argv)
     try:
-        print(report(args.sweep_dir, args.n_boot, args.seed))
+        print((ablation if args.ablation else report)(args.sweep_dir, args.n_boot, args.seed))
     except ValueError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2

@@ -251,3 +251,20 @@ def test_a_calibration_study_continues_from_an_earlier_studys_trials():
     assert study.best_params["+twin.eta"] == pytest.approx(recorded["best"]["twin"]["eta"])
     with pytest.raises(ValueError, match="prior"):
         warm_tpe_sampler("furuta", "no/such/file.json")
+
+
+def test_ablation_table_has_a_row_per_twin_variant(tmp_path):
+    from gpbal.twin_report import ablation
+
+    for i, (ctrl, variant, scale) in enumerate([("eic", "paper_rig", 2.0), ("gpmpc", "paper_rig", 1.0),
+                                                 ("eic", "paper_rig g=1,stiction=0", 2.0),
+                                                 ("gpmpc", "paper_rig g=1,stiction=0", 0.5)]):
+        per_run = {"rmse_theta_deg": [scale] * 4, "rmse_alpha_deg": [scale] * 4, "failed": [False] * 4}
+        res = {"robot": "furuta", "controller": ctrl, "trajectory": "CompositeSine", "mismatch": variant,
+               "n_runs": 4, "n_failed": 0, "per_run": per_run, "metrics": {},
+               "metrics_pooled": {k: {"rms": scale, "std": 0.1} for k in ("rmse_theta_deg", "rmse_alpha_deg")}}
+        (tmp_path / str(i)).mkdir()
+        (tmp_path / str(i) / "results.json").write_text(json.dumps(res))
+    md = ablation(str(tmp_path), n_boot=50)
+    assert "| composite_sine | paper_rig | 2 ± 0.1 / 2 ± 0.1 | 1 ± 0.1 / 1 ± 0.1 | 0.50 [0.50, 0.50] |" in md
+    assert "| paper_rig g=1,stiction=0 |" in md and "0.25 [0.25, 0.25]" in md
