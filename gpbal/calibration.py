@@ -104,12 +104,17 @@ def summarise(cells: list[CellResult]) -> list[dict]:
 
 
 
-def study_summary(root: str) -> tuple[dict, str]:
-    """A calibration sweep's trials (each ``<root>/<n>/calibration.json``), best first: ``(json, markdown)``."""
+def study_summary(root: str, prior: str | None = None) -> tuple[dict, str]:
+    """A calibration sweep's trials (each ``<root>/<n>/calibration.json``), best first: ``(json, markdown)``.
+
+    ``prior``: the summary JSON of the study this one continued (``hydra.sweeper.sampler.prior``); its trials are
+    listed too, numbered ``p<n>``. The cell table is the best trial's without a fall (the twin ``paper_rig``
+    takes: the paper's rig never fell), or the best trial's if every trial had one.
+    """
     import json
     import os
 
-    trials = []
+    trials: list[dict] = []
     for name in sorted(os.listdir(root), key=lambda s: (len(s), s)):
         path = os.path.join(root, name, "calibration.json")
         if os.path.exists(path):
@@ -126,29 +131,111 @@ def study_summary(root: str) -> tuple[dict, str]:
             trials.append(trial)
     if not trials:
         raise ValueError(f"no calibration.json under {root}")
+    new = len(trials)
+    if prior is not None:
+        with open(prior) as fh:
+            trials += [{**t, "trial": f"p{t['trial']}"} for t in json.load(fh)["trials"]]
     best = min(trials, key=lambda t: t["objective"])
-    lines = [f"{len(trials)} trials; best: trial {best['trial']}, objective {best['objective']:.3f} "
-             f"(a term <= 1 meets its target; within all targets: {best['within']})", "",
-             "| trial | objective | " + " | ".join(sorted(best["twin"])) + " |",
-             "|---|---|" + "---|" * len(best["twin"])]
+    upright = [t for t in trials if sum(r["falls"] for r in t["cells"][::2]) == 0]
+    chosen = min(upright, key=lambda t: t["objective"]) if upright else best
+    keys = sorted({k for t in trials for k in t["twin"]})
+    lines = [f"{new} trials" + (f" after the {len(trials) - new} of the study continued (p<n>)" if prior else "")
+             + f"; best: trial {best['trial']}, objective {best['objective']:.3f}; best without a fall: trial "
+             f"{chosen['trial']}, objective {chosen['objective']:.3f} (a term <= 1 meets its target; within all "
+             f"targets: {chosen['within']})", "",
+             "| trial | objective | falls | " + " | ".join(keys) + " |", "|---|---|---|" + "---|" * len(keys)]
     for t in sorted(trials, key=lambda t: t["objective"]):
-        lines.append(f"| {t['trial']} | {t['objective']:.3f} | "
-                     + " | ".join(f"{t['twin'].get(k, float('nan')):.4g}" for k in sorted(best["twin"])) + " |")
-    lines += ["", "Best trial against the paper (pooled statistic: RMS ± std of |e(t)|):", "",
-              "| trajectory | metric | twin | paper | mean / paper | ± / paper | falls |",
-              "|---|---|---|---|---|---|---|"]
+        falls = sum(r["falls"] for r in t["cells"][::2])  # one row per metric: count each cell once
+        lines.append(f"| {t['trial']} | {t['objective']:.3f} | {falls} | "
+                     + " | ".join(f"{t['twin'].get(k, float('nan')):.4g}" for k in keys) + " |")
+    best = chosen
+    lines += ["", f"Trial {best['trial']} against the paper (pooled statistic: RMS ± std of |e(t)|; distance: the "
+              "objective's terms, <= 1 meets the target):", "",
+              "| trajectory | metric | twin | paper | mean / paper | ± / paper | distance (mean, ±) | falls |",
+              "|---|---|---|---|---|---|---|---|"]
     for r in best["cells"]:
         if r["rms"] is None:  # every run fell
-            ours = ["all fell", "—", "—"]
+            ours = ["all fell", "—", "—", "—"]
         else:
+            dm, ds = (math.log(r["rms"] / r["paper_mean"]) / math.log(1 + MEAN_TOL)) ** 2, \
+                (math.log(r["std"] / r["paper_std"]) / math.log(1 + STD_TOL)) ** 2
             ours = [f"{r['rms']:.3g} ± {r['std']:.2g}", f"{r['rms'] / r['paper_mean']:.2f}",
-                    f"{r['std'] / r['paper_std']:.2f}"]
+                    f"{r['std'] / r['paper_std']:.2f}", f"{dm:.2f}, {ds:.2f}"]
         lines.append(f"| {r['trajectory']} | {r['metric']} | {ours[0]} | {r['paper_mean']} ± {r['paper_std']} | "
-                     f"{ours[1]} | {ours[2]} | {r['falls']}/{r['runs']} |")
+                     f"{ours[1]} | {ours[2]} | {ours[3]} | {r['falls']}/{r['runs']} |")
     return {"trials": trials, "best": best}, "\n".join(lines) + "\n"
+
+
+def prior_trials(calibration_yaml: str, prior: str) -> list:
+    """A finished study's trials (``prior``: a :func:`study_summary` JSON) as Optuna trials in the search space of
+    ``calibration_yaml`` (``hydra.sweeper.params``); a parameter the earlier study did not search is left out of
+    its trials (TPE samples it from the trials that have it)."""
+    import json
+
+    import optuna
+    from hydra_plugins.hydra_optuna_sweeper._impl import create_params_from_overrides
+    from omegaconf import OmegaConf
+
+    space = OmegaConf.to_container(OmegaConf.load(calibration_yaml).hydra.sweeper.params)
+    dists, _ = create_params_from_overrides([f"{k}={v}" for k, v in space.items()])
+    with open(prior) as fh:
+        trials = json.load(fh)["trials"]
+    out = []
+    for t in trials:
+        values = {("+" + k if k.startswith("encoder.") else "+twin." + k): v for k, v in t["twin"].items()}
+        params = {k: v for k, v in values.items() if k in dists}
+        out.append(optuna.trial.create_trial(params=params, distributions={k: dists[k] for k in params},
+                                             value=float(t["objective"])))
+    return out
+
+
+def warm_tpe_sampler(calibration: str, prior: str | None = None, **tpe_kwargs):
+    """Hydra's Optuna sweeper's ``sampler`` (``conf/calibration/*.yaml``): TPE, on a study that starts with the
+    trials of an earlier study ``prior`` (``hydra.sweeper.sampler.prior=docs/results/twin_calibration_furuta.json``;
+    none: plain TPE), so a new sweep continues it: the sweeper keeps studies in memory, and the trials are added
+    before the first sample. ``calibration``: the preset whose search space the trials are read in.
+    """
+    import os
+
+    import optuna
+
+    from gpbal.cli import config_dir
+
+    if prior is None:
+        return optuna.samplers.TPESampler(**tpe_kwargs)
+    if not os.path.isfile(prior):
+        raise ValueError(f"hydra.sweeper.sampler.prior={prior!r} is not a file (a study_summary JSON)")
+    calibration_yaml = os.path.join(config_dir(), "calibration", f"{calibration}.yaml")
+
+    class WarmTPESampler(optuna.samplers.TPESampler):
+        added = False
+
+        def infer_relative_search_space(self, study, trial):
+            if not self.added:
+                self.added = True
+                for t in prior_trials(calibration_yaml, prior):
+                    study.add_trial(t)
+            return super().infer_relative_search_space(study, trial)
+
+    return WarmTPESampler(**tpe_kwargs)
+
+
+def register_warm_tpe() -> None:
+    """Register ``hydra/sweeper/sampler=warm_tpe``: the sweeper's TPE settings plus :func:`warm_tpe_sampler`'s."""
+    from hydra.core.config_store import ConfigStore
+    from hydra_plugins.hydra_optuna_sweeper.config import TPESamplerConfig
+
+    @dataclass
+    class WarmTPESamplerConfig(TPESamplerConfig):
+        _target_: str = "gpbal.calibration.warm_tpe_sampler"
+        calibration: str = "furuta"
+        prior: str | None = None
+
+    ConfigStore.instance().store(group="hydra/sweeper/sampler", name="warm_tpe", node=WarmTPESamplerConfig,
+                                 provider="gpbal")
 
 
 if __name__ == "__main__":
     import sys
 
-    print(study_summary(sys.argv[1])[1])
+    print(study_summary(*sys.argv[1:3])[1])

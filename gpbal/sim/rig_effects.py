@@ -24,6 +24,9 @@ class RigEffects:
         dist_tau: correlation time of the three disturbances (s).
         alpha_bias_std: std of the per-run constant bias of the measured ``alpha1`` (rad).
         alpha_noise_std: std of the white noise on the measured ``alpha1`` (rad).
+        stiction: breakaway level of the actuated joint at rest, beyond the holding input (input units: V on the
+            Furuta); 0: none.
+        backlash: total play of the actuator's gears (rad at the load: the Furuta's arm, the bikebot's fork).
         seed: seed of the disturbance / bias generator.
     """
 
@@ -35,6 +38,8 @@ class RigEffects:
     dist_tau: float = 0.2
     alpha_bias_std: float = 0.0
     alpha_noise_std: float = 0.0
+    stiction: float = 0.0
+    backlash: float = 0.0
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -49,7 +54,8 @@ class RigEffects:
     @property
     def actuates(self) -> bool:
         """Whether any input-side or plant-side effect is on."""
-        return any((self.deadzone, self.lag_s, self.ud_dist_std, self.uf_dist_std, self.alpha_dist_std))
+        return any((self.deadzone, self.lag_s, self.ud_dist_std, self.uf_dist_std, self.alpha_dist_std,
+                    self.stiction, self.backlash))
 
     @property
     def measures(self) -> bool:
