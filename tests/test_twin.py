@@ -235,7 +235,7 @@ def test_stiction_and_torque_backlash_refuse_a_steering_servo():
 
 
 def test_a_calibration_study_continues_from_an_earlier_studys_trials():
-    import optuna
+    optuna = pytest.importorskip("optuna", reason="the calibrate extra (pip install .[calibrate]) is not installed")
 
     from gpbal.calibration import warm_tpe_sampler
 
