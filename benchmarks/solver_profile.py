@@ -31,8 +31,8 @@ from control_latency import RecordingController  # noqa: E402
 from flops import load_average  # noqa: E402
 from mpc_solve import emit, git_state  # noqa: E402
 
+from gpbal.control.cost_terms import excess  # noqa: E402
 from gpbal.control.mpc import GPMPC  # noqa: E402
-from gpbal.control.problem import excess  # noqa: E402
 
 
 def _stats(v: list[float]) -> dict:

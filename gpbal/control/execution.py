@@ -68,11 +68,12 @@ class ExecutionPlan:
         small = B <= execution.parallel_rollout_max_batch
         linearised = solver is not None and solver.linearised
         parallel = linearised and not execution.compile and small
-        return cls(B=B, parallel_trials=parallel, trials=execution.damping_trials if parallel else 1,
+        trials = execution.damping_trials if parallel else 1
+        return cls(B=B, parallel_trials=parallel, trials=trials,
                    fused_jacobian=not small, triangular_sensitivities=small,
                    inference_mode=execution.inference_mode and linearised and not execution.compile,
                    query_rows=execution.damping_trials * execution.parallel_rollout_max_batch,
-                   memo=PathMemo(B, keep_sensitivities=parallel, slots=execution.damping_trials if parallel else 1)
+                   memo=PathMemo(B, keep_sensitivities=parallel, slots=trials)
                    if linearised else None)
 
     def record(self, z: Tensor, out: tuple[Tensor, Tensor]) -> tuple[Tensor, Tensor]:

@@ -18,7 +18,6 @@ import torch
 from torch import Tensor
 
 from gpbal.control import cost_terms as ct
-from gpbal.control.cost_terms import excess, signed_excess  # noqa: F401  (the bounds' residuals, re-exported)
 from gpbal.control.plan_context import PlanContext, implied_inputs, plan_inputs
 from gpbal.control.prediction import Prediction
 from gpbal.control.residuals import Constant, GradientOnly, assemble
@@ -139,11 +138,6 @@ class MPCProblem:
         theta, sigma, ad = self.pred.rollout(dec, theta0, alpha_dk, with_cov=self.with_cov, guess=guess, plan=plan)
         ctx = self.context(dec, theta, ad, theta0, alpha0, alpha_dk, ref, sigma=sigma)
         return self.value(ctx), theta, ad, ctx.known_kappa
-
-    def nu_penalty(self, z: Tensor) -> Tensor:
-        """``B``: the variance term of (33) without ``nu``, from the plan inputs ``z`` (``B x (H+1) x d``)."""
-        s = self.s
-        return ct.Variance(self.model, s.nu, s.nu_horizon, s.nu_scale, self.m).penalty(z)
 
     def plan_inputs(self, dec: Tensor, theta: Tensor, ad: Tensor, theta0: Tensor, alpha0: Tensor,
                     alpha_dk: Tensor) -> Tensor:
