@@ -11,8 +11,9 @@ the same config is skipped (:mod:`gpbal.pipeline.resume`), so an interrupted run
     gpbal-reproduce --only table1 fig10a --launcher joblib --n-jobs 2
 
 ``--quick`` keeps each experiment's structure and cuts its size: 2 runs per cell of one seed, Table I / II on
-their first trajectory without the vendor gap, fig10a on 2 draws x N = 50, 200 (fitted arm), fig10b on
-nu = 0, 1e4 (step horizon), closed loops of 2 s. Its numbers are a smoke test of the pipeline, not results.
+their first trajectory without the vendor gap (the oracle eager, not compiled), fig10a on 2 draws x N = 50,
+200 (fitted arm), fig10b on nu = 0, 1e4 (step horizon), closed loops of 2 s. Its numbers are a smoke test of
+the pipeline, not results.
 """
 
 from __future__ import annotations
@@ -48,13 +49,24 @@ class Experiment:
 
 
 _Q = ("eval.n_runs=2", "eval.seeds=[0]")
+# The quick tables run the oracle eager: its compiled cost (conf/controller/oracle.yaml) pays back over 96
+# x 10 s runs, not over 2 x 2 s, and compiling it took 16.6 of the quick Table I's 17.8 min and 7.7 of Table
+# II's 10.2 (load 4-6 on 2 cores).
+_EAGER_ORACLE = ("controller=oracle", "controller.mpc.execution.compile=false")
+
+
+def _quick_table(experiment: str, *cell: str) -> tuple[Step, ...]:
+    return (Step(experiment, (*_Q, "eval.duration=2.0", *cell, "controller=eic,gpmpc")),
+            Step(experiment, (*_Q, "eval.duration=2.0", *cell, *_EAGER_ORACLE)))
+
+
 EXPERIMENTS: dict[str, Experiment] = {
     "table1": Experiment(
         "table1", (Step("table1", ()),),
-        (Step("table1", (*_Q, "eval.duration=2.0", "robot.mismatch=none", "trajectory=composite_sine")),)),
+        _quick_table("table1", "robot.mismatch=none", "trajectory=composite_sine")),
     "table2": Experiment(
         "table2", (Step("table2", ()),),
-        (Step("table2", (*_Q, "eval.duration=2.0", "robot.mismatch=none", "trajectory=straight")),)),
+        _quick_table("table2", "robot.mismatch=none", "trajectory=straight")),
     "fig10a": Experiment(
         "fig10a",
         (Step("fig10a", ()), Step("fig10a", ("controller=eic",), multirun=False, subdir="eic")),

@@ -20,6 +20,12 @@ def test_plan_runs_every_experiment_as_its_sweep(tmp_path):
     quick = dict(plan(["fig10a"], quick=True, out=str(tmp_path), launcher="basic", n_jobs=1)[:1])
     assert "data.split_seed=0,1" in quick["fig10a"] and "eval.n_runs=2" in quick["fig10a"]
     assert not any(a.startswith("hydra/launcher") for a in quick["fig10a"])
+    # the quick tables run the oracle eager (its compile took 24 of the quick run's 30 min)
+    for name in ("table1", "table2"):
+        argvs = [a for _, a in plan([name], quick=True, out=str(tmp_path), launcher="basic", n_jobs=1)]
+        assert [a for a in argvs if "controller=oracle" in a] == \
+            [a for a in argvs if "controller.mpc.execution.compile=false" in a] != []
+        assert all("controller=eic,gpmpc" in a for a in argvs if "controller=oracle" not in a)
 
 
 def test_dry_run_prints_the_commands(capsys, tmp_path):

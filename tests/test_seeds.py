@@ -57,3 +57,15 @@ def test_root_seed_reaches_the_runs_and_is_recorded(cfg_of, tmp_path):
     assert b["seeds"]["eval"] == [1] and b["per_run"]["seed"] == [1, 1]
     assert a["per_run"]["rmse_theta_deg"] != b["per_run"]["rmse_theta_deg"]
     assert same["per_run"]["rmse_theta_deg"] == b["per_run"]["rmse_theta_deg"]  # eval.seeds overrides
+
+
+def test_cache_key_hashes_a_mismatch_preset_by_its_values(cfg_of, monkeypatch):
+    """A re-calibrated preset (same name, new values) must not reuse the GPs trained on the old plant."""
+    from gpbal.robots import robot_definition
+
+    key = lambda *o: cache_key(cfg_of("evaluate", ["controller=gpmpc", *o]))  # noqa: E731
+    nominal, twin = key(), key("robot.mismatch=paper_rig")
+    presets = robot_definition("furuta").mismatch
+    monkeypatch.setitem(presets, "paper_rig", {**presets["paper_rig"], "stiction": 0.05})
+    assert key("robot.mismatch=paper_rig") not in (twin, nominal)
+    assert key() == nominal  # the nominal plant's key has no preset values in it: unchanged

@@ -20,6 +20,7 @@ from gpbal.io import file_lock, write_json
 from gpbal.pipeline.common import collect_or_load
 from gpbal.pipeline.output_dir import check_input_file
 from gpbal.robots.base import Robot
+from gpbal.robots import robot_definition
 from gpbal.training import fit_control_gps, save_control_gps
 
 log = logging.getLogger(__name__)
@@ -89,6 +90,9 @@ def cache_key(cfg: DictConfig) -> str:
     for k, default in (("gap", None), ("plant", {})):  # at their defaults the plant is the preset's: same key
         if c["robot"].get(k, default) == default:
             c["robot"].pop(k, None)
+    preset = c["robot"].get("mismatch", "none")
+    if preset != "none":  # a preset by its values, not its name: a re-calibrated twin preset retrains its GPs
+        c["robot"]["mismatch_values"] = robot_definition(c["robot"]["name"]).mismatch.get(preset)
     for k in ("progress_bar", "num_threads"):  # how the fit is shown / run, not what it produces
         c["gp"]["fit"].pop(k, None)
     # a field at GPFitSettings' default is left out (the seed, an effective value, stays): listing a default
