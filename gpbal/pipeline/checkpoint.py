@@ -19,8 +19,8 @@ from gpbal.gp.checkpoint import read_gp_checkpoint
 from gpbal.io import file_lock, write_json
 from gpbal.pipeline.common import collect_or_load
 from gpbal.pipeline.output_dir import check_input_file
-from gpbal.robots.base import Robot
 from gpbal.robots import robot_definition
+from gpbal.robots.base import Robot
 from gpbal.training import fit_control_gps, save_control_gps
 
 log = logging.getLogger(__name__)
