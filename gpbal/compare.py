@@ -143,6 +143,48 @@ def eic_reference(root: str, r: dict, candidates: list[dict], notes: list[str]) 
     return None
 
 
+# keys the table shows as columns already, and keys that say how a point ran, not what it is
+_NOT_A_POINT = {"controller", "robot.mismatch", "trajectory", "experiment", "logger", "eval.progress",
+                "gp.fit.progress_bar", "hydra.launcher.n_jobs"}
+
+
+def _overrides(root: str, res: dict) -> dict[str, str]:
+    """``{key: value}`` of the point's command-line and sweep overrides (Hydra's ``.hydra/overrides.yaml``;
+    empty without it)."""
+    import yaml
+
+    path = os.path.join(root, res["_dir"], ".hydra", "overrides.yaml")
+    try:
+        with open(path) as fh:
+            items = yaml.safe_load(fh) or []
+    except (OSError, yaml.YAMLError):
+        return {}
+    pairs = (str(i).split("=", 1) for i in items if isinstance(i, str) and "=" in i)
+    return {k.lstrip("+~"): v for k, v in pairs}
+
+
+def point_labels(root: str, results: list[dict]) -> dict[str, str]:
+    """``{result dir: "k=v k=v"}``: the overrides whose values differ between the results of one controller in
+    one (robot, mismatch, trajectory) group (what a sweep varied beyond the table's columns: N, the draw, the
+    fit, nu), so its rows are told apart; ``""`` for a controller with one row in its group."""
+    groups: dict[tuple, dict[str, dict[str, str]]] = {}
+    for r in results:
+        key = (r["robot"], r.get("mismatch"), r["trajectory"], r["controller"])
+        groups.setdefault(key, {})[r["_dir"]] = _overrides(root, r)
+    labels = {}
+    for over in groups.values():
+        keys = sorted({k for o in over.values() for k in o} - _NOT_A_POINT)
+        varying = [k for k in keys if len({o.get(k) for o in over.values()}) > 1]
+        labels.update({d: " ".join(f"{k}={o[k]}" for k in varying if k in o) for d, o in over.items()})
+    return labels
+
+
+def _natural(name: str) -> tuple:
+    """Sort key that puts a sweep's job ``10_...`` after ``2_...``."""
+    head, _, tail = name.partition("_")
+    return (int(head), tail) if head.isdigit() else (float("inf"), name)
+
+
 def _fmt(mean, std) -> str:
     if mean is None:
         return "—"
@@ -155,7 +197,8 @@ def table_rows(results: list[dict], root: str = ".", notes: list[str] | None = N
     notes = [] if notes is None else notes
     order = {"eic": 0, "gpmpc": 1, "oracle": 2}
     results = sorted(results, key=lambda r: (r["robot"], r.get("mismatch", ""), r["trajectory"],
-                                             order.get(r["controller"], 9), r["_dir"]))
+                                             order.get(r["controller"], 9), _natural(r["_dir"])))
+    points = point_labels(root, results)
     eic: dict[tuple, list[dict]] = {}
     for r in results:
         if r["controller"] == "eic":
@@ -169,7 +212,8 @@ def table_rows(results: list[dict], root: str = ".", notes: list[str] | None = N
         paper = PAPER.get(r["robot"], {}).get((traj, r["controller"]), {})
         row = {
             "robot": r["robot"], "mismatch": r.get("mismatch", ""), "trajectory": traj,
-            "controller": r["controller"], "runs": r["n_runs"], "falls": r["n_failed"],
+            "controller": r["controller"], "point": points.get(r["_dir"], ""), "runs": r["n_runs"],
+            "falls": r["n_failed"],
         }
         for key in (th, al):
             m = r["metrics"].get(key) or {}
@@ -197,12 +241,14 @@ def markdown(rows: list[dict]) -> str:
     if not rows:
         return ""
     th, al = rows[0]["_metrics"]
-    head = ["mismatch", "trajectory", "controller", "falls", th, "× EIC", al, "× EIC", f"{th} pooled",
-            f"{al} pooled", f"paper {th}", f"paper {al}", "solve ms"]
+    point = any(r.get("point") for r in rows)  # a column of its own only where a sweep varied more
+    head = ["mismatch", "trajectory", "controller", *(["point"] if point else []), "falls", th, "× EIC", al,
+            "× EIC", f"{th} pooled", f"{al} pooled", f"paper {th}", f"paper {al}", "solve ms"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in rows:
         ratio = [f"{r[f'{k}_vs_eic']:.2f}" if r[f"{k}_vs_eic"] is not None else "—" for k in (th, al)]
-        cells = [r["mismatch"], r["trajectory"], r["controller"], f"{r['falls']}/{r['runs']}",
+        cells = [r["mismatch"], r["trajectory"], r["controller"], *([r.get("point") or "—"] if point else []),
+                 f"{r['falls']}/{r['runs']}",
                  _fmt(r[th], r[f"{th}_std"]), ratio[0], _fmt(r[al], r[f"{al}_std"]), ratio[1],
                  _fmt(r[f"{th}_pooled"], r[f"{th}_pooled_std"]), _fmt(r[f"{al}_pooled"], r[f"{al}_pooled_std"]),
                  _fmt(r[f"paper_{th}"], r[f"paper_{th}_std"]), _fmt(r[f"paper_{al}"], r[f"paper_{al}_std"]),

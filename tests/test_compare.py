@@ -2,7 +2,7 @@
 
 import json
 
-from gpbal.compare import compare, main, table_rows
+from gpbal.compare import compare, load_results, main, table_rows
 
 
 def result(controller, theta, duration=4.0, **extra):
@@ -43,8 +43,6 @@ def test_the_eic_reference_matches_the_gp_points_settings(tmp_path):
     write(tmp_path, "d_gp", result("gpmpc", 5.0, duration=8.0))
     write(tmp_path, "e_gp", result("gpmpc", 5.0, duration=2.0))
     md = compare(str(tmp_path), figures=False, theorem1=False)
-    from gpbal.compare import load_results
-
     notes: list[str] = []
     rows = {r["dir"]: r for r in table_rows(load_results(str(tmp_path)), str(tmp_path), notes)}
     assert rows["c_gp"]["rmse_theta_deg_vs_eic"] == 0.5  # 4 / 8, not 4 / 10 (the last in directory order)
@@ -121,3 +119,23 @@ def test_a_corrupt_stored_config_does_not_stop_the_table(tmp_path, capsys):
     assert main([str(tmp_path), "--no-figures", "--no-theorem1"]) == 0
     assert "| none | composite_sine | gpmpc | 0/2 | 4 ± 0.1 | 0.50 |" in (tmp_path / "table.md").read_text()
     assert "1_gp: its stored config is not readable" in capsys.readouterr().err
+
+
+def test_rows_of_one_controller_are_told_apart_by_what_the_sweep_varied(tmp_path):
+    """A fig10a-like sweep: several GP points per group get a ``point`` column (N and the draw), sorted as the
+    sweep ran them (job 10 after job 2); a table without such points has no such column."""
+    write(tmp_path, "eic", result("eic", 8.0))
+    for job, (n, draw) in enumerate([(50, 0), (200, 0), (50, 1)] + [(400, 1)] * 7 + [(800, 1)]):
+        name = f"{job}_data.n_train={n},data.split_seed={draw}"
+        write(tmp_path, name, result("gpmpc", 4.0))
+        (tmp_path / name / ".hydra").mkdir()
+        (tmp_path / name / ".hydra" / "overrides.yaml").write_text(
+            f"- data.n_train={n}\n- data.split_seed={draw}\n- experiment=fig10a\n- eval.n_runs=2\n")
+    rows = table_rows(load_results(str(tmp_path)), str(tmp_path))
+    gp = [r for r in rows if r["controller"] == "gpmpc"]
+    assert [r["point"] for r in gp][:3] == ["data.n_train=50 data.split_seed=0", "data.n_train=200 data.split_seed=0",
+                                            "data.n_train=50 data.split_seed=1"]
+    assert gp[-1]["point"] == "data.n_train=800 data.split_seed=1" and gp[-1]["dir"].startswith("10_")
+    assert "| eic | — | 0/2 |" in compare(str(tmp_path), figures=False, theorem1=False)
+    assert "point" not in compare(str(tmp_path / "10_data.n_train=800,data.split_seed=1"), figures=False,
+                                           theorem1=False)
