@@ -20,12 +20,15 @@ from __future__ import annotations
 
 import argparse
 import datetime as dt
+import json
 import os
 import shlex
 import subprocess
 import sys
 import time
 from dataclasses import dataclass, field
+
+from gpbal.provenance import code_commit
 
 __all__ = ["EXPERIMENTS", "Step", "plan", "main"]
 
@@ -100,18 +103,6 @@ def plan(names: list[str], quick: bool, out: str, launcher: str, n_jobs: int) ->
     return steps
 
 
-def _commit() -> str:
-    here = os.path.dirname(os.path.abspath(__file__))
-    try:
-        sha = subprocess.run(["git", "-C", here, "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
-                             check=True).stdout.strip()
-        dirty = subprocess.run(["git", "-C", here, "status", "--porcelain", "--untracked-files=no"],
-                               capture_output=True, text=True, check=True).stdout.strip()
-        return sha + ("+dirty" if dirty else "")
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
-
-
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--out", default="reproduce", help="output directory (default ./reproduce)")
@@ -121,9 +112,15 @@ def main(argv: list[str] | None = None) -> int:
                         help="Hydra launcher of the sweeps (default basic: one point at a time)")
     parser.add_argument("--n-jobs", type=int, default=2, help="parallel points (joblib / submitit)")
     parser.add_argument("--dry-run", action="store_true", help="print the commands, run nothing")
+    parser.add_argument("--publish", action="store_true",
+                        help="then write the tables into README.md and docs/results.md (gpbal.publish; not --quick)")
+    parser.add_argument("--readme", help="the README to publish into (default: this checkout's README.md)")
+    parser.add_argument("--results", help="the results document (default: this checkout's docs/results.md)")
     args = parser.parse_args(argv)
     if args.n_jobs < 1:
         parser.error(f"--n-jobs must be >= 1, got {args.n_jobs}")
+    if args.publish and args.quick:
+        parser.error("--publish writes results into the docs; a --quick run is a pipeline check, not results")
     out = os.path.abspath(args.out)
     steps = plan(args.only, args.quick, out, args.launcher, args.n_jobs)
     evaluate = [sys.executable, "-c", "from gpbal.cli import evaluate; evaluate()"]
@@ -134,7 +131,7 @@ def main(argv: list[str] | None = None) -> int:
             print("gpbal-evaluate " + shlex.join(a))
         return 0
     os.makedirs(out, exist_ok=True)
-    commit, started = _commit(), dt.datetime.now(dt.timezone.utc)
+    commit, started = code_commit(), dt.datetime.now(dt.timezone.utc)
     walls: dict[str, float] = {}
     for name, a in steps:
         print(f"[reproduce] {name}: gpbal-evaluate {shlex.join(a)}", flush=True)
@@ -144,22 +141,51 @@ def main(argv: list[str] | None = None) -> int:
             return 1
         walls[name] = walls.get(name, 0.0) + time.perf_counter() - t0
     from gpbal.compare import compare
+    from gpbal.io import atomic_write, write_json
 
     mode = "quick (a pipeline check, not results)" if args.quick else "full"
     cmd = "gpbal-reproduce " + shlex.join(argv if argv is not None else sys.argv[1:])
+    previous = _previous(out, args.quick)
     report = [f"# Reproduced at {commit}, {started:%Y-%m-%d %H:%M} UTC ({mode})", "", f"Command: `{cmd}`", ""]
+    experiments = dict(previous.get("experiments", {}))
     for name in args.only:
         root = os.path.join(out, name)
         md = compare(root, figures=True, n_boot=500 if args.quick else 2000)
-        report += [f"## {name} ({walls.get(name, 0.0) / 60:.1f} min)", "", f"Sweep directory: `{root}`", "", md, ""]
+        # a resumed sweep adds this invocation's time to the time its finished points took before
+        wall = walls.get(name, 0.0) / 60 + experiments.get(name, {}).get("wall_min", 0.0)
+        experiments[name] = {"sweep": root, "wall_min": wall, "markdown": md}
+        report += [f"## {name} ({wall:.1f} min)", "", f"Sweep directory: `{root}`", "", md, ""]
     report.append(f"Total wall time: {sum(walls.values()) / 60:.1f} min.")
-    from gpbal.io import atomic_write
-
     text = "\n".join(report) + "\n"
     atomic_write(os.path.join(out, "REPRODUCE.md"), lambda fh: fh.write(text.encode()))
+    write_json(os.path.join(out, "reproduce.json"),
+               {"commit": commit, "started": f"{started:%Y-%m-%d %H:%M}", "command": cmd, "quick": args.quick,
+                "experiments": experiments})
     print(text)
+    if args.publish:
+        from gpbal.publish import publish
+
+        repo = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+        try:
+            for line in publish(out, args.readme or os.path.join(repo, "README.md"),
+                                args.results or os.path.join(repo, "docs", "results.md")):
+                print(f"[reproduce] published {line}")
+        except (ValueError, OSError) as err:
+            print(f"error: {err}", file=sys.stderr)
+            return 2
     return 0
 
+
+def _previous(out: str, quick: bool) -> dict:
+    """The last ``reproduce.json`` in ``out`` if it is of the same mode (its experiments' wall times carry over
+    to a resumed run), else ``{}``."""
+    path = os.path.join(out, "reproduce.json")
+    try:
+        with open(path) as fh:
+            old = json.load(fh)
+    except (OSError, ValueError):
+        return {}
+    return old if bool(old.get("quick")) == quick else {}
 
 if __name__ == "__main__":
     sys.exit(main())

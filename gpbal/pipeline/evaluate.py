@@ -20,6 +20,7 @@ from gpbal.pipeline.controllers import build_controller
 from gpbal.pipeline.resume import mark_complete, run_config, should_skip, write_run_config
 from gpbal.pipeline.tracking import log_evaluation
 from gpbal.plots import rollout_figures
+from gpbal.provenance import provenance
 from gpbal.runtime import retain_freed_memory
 from gpbal.sim.engine import simulate
 from gpbal.sim.health import mark_numerical_failures
@@ -121,6 +122,7 @@ def run_evaluate(cfg: DictConfig, out_dir: str) -> dict:
         "duration_s": ev.duration,
         "steady_fraction": ev.steady_fraction,
         "dt": sim.dt,
+        "code": provenance(),  # the commit that produced these numbers (gpbal-reproduce's tables name it)
     }
     results.update(controller_diagnostics(ro))
     if ev.theorem1 and isinstance(getattr(controller, "model", None), GPControlModel):
