@@ -7,7 +7,8 @@ A document holds one block per experiment between two markers::
     ...generated, replaced on every publish...
     <!-- /gpbal-reproduce:table1 -->
 
-``publish(out)`` reads ``<out>/reproduce.json`` (written by :func:`gpbal.reproduce.main`), refuses a ``--quick``
+``python -m gpbal.publish <out>`` (or ``gpbal-reproduce ... --publish`` after a run) writes them:
+:func:`publish` reads ``<out>/reproduce.json`` (written by :func:`gpbal.reproduce.main`), refuses a ``--quick``
 reproduction (a pipeline check, not results), and replaces the blocks of the experiments that reproduction ran;
 blocks of other experiments are left as they are, so a document may hold tables of different commits, each
 block naming its own. The README gets a compact EIC → GP table per robot (Tables I and II), ``docs/results.md``
@@ -16,15 +17,17 @@ each experiment's full comparison (:func:`gpbal.compare.compare`'s markdown).
 
 from __future__ import annotations
 
+import argparse
 import csv
 import json
 import os
 import re
+import sys
 
 from gpbal.io import atomic_write
 from gpbal.paper import PAPER
 
-__all__ = ["publish", "readme_table", "replace_block"]
+__all__ = ["main", "publish", "readme_table", "replace_block"]
 
 #: the README's compact tables: which experiment, which robot, and the two metrics with their format
 README_TABLES = {"table1": ("furuta", ("rmse_theta_deg", "rmse_alpha_deg"), "{:.2f}", "{:.3g}"),
@@ -127,3 +130,23 @@ def publish(out: str, readme: str, results: str) -> list[str]:
     for doc, text in docs.items():  # every block was found: only now is anything written
         atomic_write(doc, lambda fh, t=text: fh.write(t.encode()))
     return written
+
+
+def main(argv: list[str] | None = None) -> int:
+    repo = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    parser = argparse.ArgumentParser(description="write a gpbal-reproduce output's tables into the docs")
+    parser.add_argument("out", help="the --out directory of a finished gpbal-reproduce run")
+    parser.add_argument("--readme", default=os.path.join(repo, "README.md"))
+    parser.add_argument("--results", default=os.path.join(repo, "docs", "results.md"))
+    args = parser.parse_args(argv)
+    try:
+        for line in publish(args.out, args.readme, args.results):
+            print(f"published {line}")
+    except (ValueError, OSError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

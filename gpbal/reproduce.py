@@ -163,16 +163,10 @@ def main(argv: list[str] | None = None) -> int:
                 "experiments": experiments})
     print(text)
     if args.publish:
-        from gpbal.publish import publish
+        from gpbal.publish import main as publish
 
-        repo = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-        try:
-            for line in publish(out, args.readme or os.path.join(repo, "README.md"),
-                                args.results or os.path.join(repo, "docs", "results.md")):
-                print(f"[reproduce] published {line}")
-        except (ValueError, OSError) as err:
-            print(f"error: {err}", file=sys.stderr)
-            return 2
+        return publish([out, *(["--readme", args.readme] if args.readme else []),
+                        *(["--results", args.results] if args.results else [])])
     return 0
 
 
