@@ -54,6 +54,9 @@ def test_root_seed_reaches_the_runs_and_is_recorded(cfg_of, tmp_path):
     b = run_evaluate(cfg_of("evaluate", [*SMALL, "seed=1"]), str(tmp_path / "b"))
     same = run_evaluate(cfg_of("evaluate", [*SMALL, "seed=5", "eval.seeds=[1]"]), str(tmp_path / "c"))
     assert a["seeds"] == {"root": 0, "data": 0, "split": 0, "fit": 0, "eval": [0]}
+    from gpbal.provenance import code_commit
+
+    assert a["code"]["commit"] == code_commit() != "" and a["code"]["utc"].endswith("Z")  # what produced it
     assert b["seeds"]["eval"] == [1] and b["per_run"]["seed"] == [1, 1]
     assert a["per_run"]["rmse_theta_deg"] != b["per_run"]["rmse_theta_deg"]
     assert same["per_run"]["rmse_theta_deg"] == b["per_run"]["rmse_theta_deg"]  # eval.seeds overrides
