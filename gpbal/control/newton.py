@@ -29,7 +29,7 @@ from torch import Tensor
 
 from gpbal.control.damping import damped_steps, direction, raised, rows_of
 from gpbal.control.optim import Objective, SolveResult, _evaluate, _value_and_grad, evaluate_rows
-from gpbal.control.solvers import GaussNewton
+from gpbal.control.solver_settings import GaussNewtonSettings
 
 #: ``curvature(x, rows)``: ``B' x D x D`` positive semi-definite Hessian approximations at the ``B' x D`` points
 Curvature = Callable[[Tensor, Tensor], Tensor]
@@ -95,14 +95,14 @@ def batched_gauss_newton(
     fun: Objective,
     curvature: Curvature,
     x0: Tensor,
-    max_iter: int = GaussNewton.max_iter,
-    gtol: float = GaussNewton.gtol,
-    ftol: float = GaussNewton.ftol,
+    max_iter: int = GaussNewtonSettings.max_iter,
+    gtol: float = GaussNewtonSettings.gtol,
+    ftol: float = GaussNewtonSettings.ftol,
     max_linesearch: int = 12,
     c1: float = 1e-4,
     damping: float = 1e-9,
     compact: bool = True,
-    final_gradient: bool = GaussNewton.final_gradient,
+    final_gradient: bool = GaussNewtonSettings.final_gradient,
     trust_radius: float = math.inf,
     damping0: Tensor | None = None,
     linearise: Linearisation | None = None,

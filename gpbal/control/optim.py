@@ -29,7 +29,7 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
-from gpbal.control.solvers import LBFGS
+from gpbal.control.solver_settings import LBFGSSettings
 
 #: ``fun(x, rows)``: costs (``B'``) of the ``B' x D`` points ``x``, which belong to problems ``rows`` (``B'`` indices)
 Objective = Callable[[Tensor, Tensor], Tensor]
@@ -107,10 +107,10 @@ def _backtrack(step: Tensor, slope: Tensor, rise: Tensor, finite: Tensor) -> Ten
 def batched_lbfgs(
     fun: Objective,
     x0: Tensor,
-    max_iter: int = LBFGS.max_iter,
-    history: int = LBFGS.history,
-    gtol: float = LBFGS.gtol,
-    ftol: float = LBFGS.ftol,
+    max_iter: int = LBFGSSettings.max_iter,
+    history: int = LBFGSSettings.history,
+    gtol: float = LBFGSSettings.gtol,
+    ftol: float = LBFGSSettings.ftol,
     max_linesearch: int = 20,
     c1: float = 1e-4,
     compact: bool = True,
