@@ -24,7 +24,8 @@ import torch
 sys.path[:0] = [str(Path(__file__).resolve().parents[1]), str(Path(__file__).resolve().parent)]
 from flops import load_average, machine_peaks  # noqa: E402
 from mpc_solve import emit, git_state  # noqa: E402
-from vector_env import cpu_model  # noqa: E402
+
+from gpbal.provenance import cpu_model  # noqa: E402
 
 
 def process_times(path: Path) -> dict:

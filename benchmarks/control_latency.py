@@ -42,11 +42,11 @@ import torch
 sys.path[:0] = [str(Path(__file__).resolve().parents[1]), str(Path(__file__).resolve().parent)]
 from flops import OpCounter, count_flops, dispatch_overhead, load_average, machine_peaks  # noqa: E402
 from mpc_solve import build_model, emit, git_state  # noqa: E402
-from vector_env import cpu_model  # noqa: E402
 
 from gpbal.control.learning import LearningController  # noqa: E402
 from gpbal.control.mpc import ExecutionSettings, MPCSettings  # noqa: E402
 from gpbal.control.solvers import LBFGS, GaussNewton  # noqa: E402
+from gpbal.provenance import cpu_model  # noqa: E402
 from gpbal.robots.furuta import Furuta  # noqa: E402
 from gpbal.runtime import retain_freed_memory  # noqa: E402
 from gpbal.sim.engine import simulate  # noqa: E402

@@ -12,7 +12,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import statistics
 import time
 
@@ -20,17 +19,7 @@ import numpy as np
 import torch
 from flops import load_average
 
-
-def cpu_model() -> str:
-    """The CPU's model name from ``/proc/cpuinfo`` (else ``platform.processor()``)."""
-    try:
-        with open("/proc/cpuinfo") as fh:
-            for line in fh:
-                if line.startswith("model name"):
-                    return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
+from gpbal.provenance import cpu_model
 
 
 def bench(env_id: str, num_envs: int, steps: int, repeats: int) -> dict:

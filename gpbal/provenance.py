@@ -5,9 +5,10 @@ from __future__ import annotations
 
 import datetime as dt
 import os
+import platform
 import subprocess
 
-__all__ = ["code_commit", "provenance"]
+__all__ = ["code_commit", "cpu_model", "host", "provenance"]
 
 
 def code_commit() -> str:
@@ -27,3 +28,22 @@ def code_commit() -> str:
 def provenance() -> dict[str, str]:
     """``{"commit": code_commit(), "utc": ISO time now}`` for a result file."""
     return {"commit": code_commit(), "utc": dt.datetime.now(dt.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ")}
+
+
+def cpu_model() -> str:
+    """The CPU's model name from ``/proc/cpuinfo`` (else ``platform.processor()``)."""
+    try:
+        with open("/proc/cpuinfo") as fh:
+            for line in fh:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown"
+
+
+def host() -> dict:
+    """``{"cpu", "cpus", "load_1min"}``: what a wall time was measured on, and how busy it was (other jobs share
+    the cores)."""
+    return {"cpu": cpu_model(), "cpus": os.cpu_count(),
+            "load_1min": round(os.getloadavg()[0], 2) if hasattr(os, "getloadavg") else None}

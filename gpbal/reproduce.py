@@ -28,7 +28,7 @@ import sys
 import time
 from dataclasses import dataclass, field
 
-from gpbal.provenance import code_commit
+from gpbal.provenance import code_commit, host
 
 __all__ = ["EXPERIMENTS", "Step", "plan", "main"]
 
@@ -131,7 +131,7 @@ def main(argv: list[str] | None = None) -> int:
             print("gpbal-evaluate " + shlex.join(a))
         return 0
     os.makedirs(out, exist_ok=True)
-    commit, started = code_commit(), dt.datetime.now(dt.timezone.utc)
+    commit, started, machine = code_commit(), dt.datetime.now(dt.timezone.utc), host()
     walls: dict[str, float] = {}
     for name, a in steps:
         print(f"[reproduce] {name}: gpbal-evaluate {shlex.join(a)}", flush=True)
@@ -160,7 +160,7 @@ def main(argv: list[str] | None = None) -> int:
     atomic_write(os.path.join(out, "REPRODUCE.md"), lambda fh: fh.write(text.encode()))
     write_json(os.path.join(out, "reproduce.json"),
                {"commit": commit, "started": f"{started:%Y-%m-%d %H:%M}", "command": cmd, "quick": args.quick,
-                "experiments": experiments})
+                "host": {**machine, "load_1min_at_end": host()["load_1min"]}, "experiments": experiments})
     print(text)
     if args.publish:
         from gpbal.publish import main as publish
