@@ -154,7 +154,8 @@ def main(argv: list[str] | None = None) -> int:
         # a resumed sweep adds this invocation's time to the time its finished points took before
         wall = walls.get(name, 0.0) / 60 + experiments.get(name, {}).get("wall_min", 0.0)
         experiments[name] = {"sweep": root, "wall_min": wall, "markdown": md}
-        report += [f"## {name} ({wall:.1f} min)", "", f"Sweep directory: `{root}`", "", md, ""]
+        report += [f"## {name} ({wall:.1f} min)", "", f"Sweep directory: `{name}/` (in the output directory)", "",
+                   md, ""]
     report.append(f"Total wall time: {sum(walls.values()) / 60:.1f} min.")
     text = "\n".join(report) + "\n"
     atomic_write(os.path.join(out, "REPRODUCE.md"), lambda fh: fh.write(text.encode()))
