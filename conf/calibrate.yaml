@@ -4,9 +4,13 @@ defaults:
   - calibration: furuta
   - _self_
 
-n_runs: 8          # runs per cell and trial (the study's budget; the final check uses more)
+# Runs per cell and trial: the evaluation's size (eval.n_runs=32 x 3 seeds = 96 runs per cell), so the fall check
+# (any fall is a hard penalty) sees what the evaluation will; a batch of 96 costs about what one of 8 does. The
+# seeds (the initial states, and the rig's disturbances, bias and noise) are not the evaluation's [0, 1, 2]: the
+# twin is checked on realisations the calibration has not seen.
+n_runs: 32
 duration: 10.0     # seconds per run
-seeds: [0]
+seeds: [10, 11, 12]
 sensor: encoder    # sim=hardware's sensor: quantised positions, velocities filtered at the 1 kHz servo rate
 encoder:
   rate: 1000.0

@@ -5,7 +5,9 @@ baseline does not, and no learning controller is looked at. Each cell of the pap
 sine and square wave; Table II: straight line, sinusoid, circle) is evaluated in the paper's statistic
 (:func:`gpbal.metrics.pooled_metrics`: RMS ± std of ``|e(t)|`` over time and runs) and compared in log space with
 the paper's, each term scaled by its tolerance (mean within 15 %, ± within 30 %): a cell term <= 1 meets its
-target. Falls cost a fixed penalty per fallen run. ``gpbal-calibrate`` (Hydra's Optuna sweeper) minimises the mean.
+target. A fall is a hard penalty: any fallen run adds :data:`FALL_FLOOR` (more than any fall-free trial's
+distance) plus :data:`FALL_PENALTY` per fallen fraction, so a trial that falls never beats one that does not, and
+among falling trials fewer falls rank better. ``gpbal-calibrate`` (Hydra's Optuna sweeper) minimises the sum.
 """
 
 from __future__ import annotations
@@ -27,8 +29,11 @@ from gpbal.trajectories import Trajectory
 
 #: tolerances of the targets: the mean within 15 %, the ± within 30 % of the paper's
 MEAN_TOL, STD_TOL = 0.15, 0.30
-#: objective cost of one fallen run (the paper's rig never fell)
-FALL_PENALTY = 10.0
+#: objective cost of a trial with any fallen run (the paper's rig never fell): above every fall-free trial's distance
+#: (a cell term is 100 where a statistic is missing; the trials' distances were 5-110)
+FALL_FLOOR = 1000.0
+#: further cost per fallen fraction of the runs, so that TPE sees fewer falls as better
+FALL_PENALTY = 1000.0
 
 
 @dataclass
@@ -63,8 +68,13 @@ def eic_cell(robot_name: str, trajectory_key: str, trajectory: Trajectory, plant
              duration: float, seeds: list[int], sensor: str = "encoder", encoder: EncoderSettings | None = None,
              dt: float = 0.02, plant_dt: float = 0.001, base: str = "none") -> CellResult:
     """Evaluate the EIC on one trajectory, on the plant ``base`` (the vendor model by default: a trial's twin is
-    exactly its parameters ``plant``) with the plant and rig overrides ``plant``."""
-    robot = make_robot(robot_name, base, plant=plant)
+    exactly its parameters ``plant``) with the plant and rig overrides ``plant``.
+
+    The rig's random effects (disturbances, bias, noise) are seeded with ``seeds[0]`` unless ``plant`` sets
+    ``seed``, as the sensor is: runs on other seeds than the evaluation's (``eval.seeds``, the rig's seed 0) are
+    other realisations of the twin, not the evaluation's own.
+    """
+    robot = make_robot(robot_name, base, plant={"seed": seeds[0], **plant})
     s0, _ = initial_states(robot, trajectory, None, n_runs, seeds)
     sens = make_sensor(sensor, robot.m, robot.n, robot.angle_resolution, dt, encoder, seed=seeds[0])
     ro = simulate(robot, EICController(), trajectory, s0, duration, dt=dt, plant_dt=plant_dt, sensor=sens,
@@ -74,10 +84,28 @@ def eic_cell(robot_name: str, trajectory_key: str, trajectory: Trajectory, plant
 
 
 def objective(cells: list[CellResult]) -> float:
-    """Mean tolerance-scaled squared log error over every cell and metric, plus the fall penalty."""
+    """Mean tolerance-scaled squared log error over every cell and metric, plus the fall penalty (any fall:
+    ``FALL_FLOOR + FALL_PENALTY * fallen fraction``)."""
     terms = [v for c in cells for v in c.terms().values()]
     falls = sum(c.falls for c in cells)
-    return float(np.mean(terms)) + FALL_PENALTY * falls / max(1, sum(c.runs for c in cells))
+    return float(np.mean(terms)) + fall_cost(falls, sum(c.runs for c in cells))
+
+
+def fall_cost(falls: int, runs: int) -> float:
+    """The objective's fall term: 0 without a fall, else ``FALL_FLOOR + FALL_PENALTY * falls / runs``."""
+    return FALL_FLOOR + FALL_PENALTY * falls / max(1, runs) if falls else 0.0
+
+
+def rescore(rows: list[dict]) -> float:
+    """:func:`objective` of a recorded trial (its :func:`summarise` rows, one per cell and metric): an earlier
+    study's trials scored by the current objective, so a study that continues it compares like with like."""
+    terms = []
+    for r in rows:
+        cell = CellResult(r["trajectory"], {r["metric"]: {"rms": r["rms"], "std": r["std"]}}, r["falls"], r["runs"],
+                          {r["metric"]: (r["paper_mean"], r["paper_std"])})
+        terms += cell.terms().values()
+    cells = {r["trajectory"]: r for r in rows}.values()  # one row per metric: count each cell's falls once
+    return float(np.mean(terms)) + fall_cost(sum(r["falls"] for r in cells), sum(r["runs"] for r in cells))
 
 
 def check_ranges(robot_name: str, plant: dict) -> None:
@@ -108,7 +136,7 @@ def study_summary(root: str, prior: str | None = None) -> tuple[dict, str]:
     """A calibration sweep's trials (each ``<root>/<n>/calibration.json``), best first: ``(json, markdown)``.
 
     ``prior``: the summary JSON of the study this one continued (``hydra.sweeper.sampler.prior``); its trials are
-    listed too, numbered ``p<n>``. The cell table is the best trial's without a fall (the twin ``paper_rig``
+    listed too, numbered ``p<n>`` and valued by the current objective (:func:`rescore`). The cell table is the best trial's without a fall (the twin ``paper_rig``
     takes: the paper's rig never fell), or the best trial's if every trial had one.
     """
     import json
@@ -134,7 +162,8 @@ def study_summary(root: str, prior: str | None = None) -> tuple[dict, str]:
     new = len(trials)
     if prior is not None:
         with open(prior) as fh:
-            trials += [{**t, "trial": f"p{t['trial']}"} for t in json.load(fh)["trials"]]
+            trials += [{**t, "trial": f"p{t['trial']}", "objective": rescore(t["cells"])}
+                       for t in json.load(fh)["trials"]]
     best = min(trials, key=lambda t: t["objective"])
     upright = [t for t in trials if sum(r["falls"] for r in t["cells"][::2]) == 0]
     chosen = min(upright, key=lambda t: t["objective"]) if upright else best
@@ -168,8 +197,9 @@ def study_summary(root: str, prior: str | None = None) -> tuple[dict, str]:
 
 def prior_trials(calibration_yaml: str, prior: str) -> list:
     """A finished study's trials (``prior``: a :func:`study_summary` JSON) as Optuna trials in the search space of
-    ``calibration_yaml`` (``hydra.sweeper.params``); a parameter the earlier study did not search is left out of
-    its trials (TPE samples it from the trials that have it)."""
+    ``calibration_yaml`` (``hydra.sweeper.params``), valued by the current objective (:func:`rescore`); a
+    parameter the earlier study did not search is left out of its trials (TPE samples it from the trials that
+    have it)."""
     import json
 
     import optuna
@@ -185,7 +215,7 @@ def prior_trials(calibration_yaml: str, prior: str) -> list:
         values = {("+" + k if k.startswith("encoder.") else "+twin." + k): v for k, v in t["twin"].items()}
         params = {k: v for k, v in values.items() if k in dists}
         out.append(optuna.trial.create_trial(params=params, distributions={k: dists[k] for k in params},
-                                             value=float(t["objective"])))
+                                             value=rescore(t["cells"])))
     return out
 
 
