@@ -136,8 +136,9 @@ def study_summary(root: str, prior: str | None = None) -> tuple[dict, str]:
     """A calibration sweep's trials (each ``<root>/<n>/calibration.json``), best first: ``(json, markdown)``.
 
     ``prior``: the summary JSON of the study this one continued (``hydra.sweeper.sampler.prior``); its trials are
-    listed too, numbered ``p<n>`` and valued by the current objective (:func:`rescore`). The cell table is the best trial's without a fall (the twin ``paper_rig``
-    takes: the paper's rig never fell), or the best trial's if every trial had one.
+    listed too, numbered ``p<n>`` and valued by the current objective (:func:`rescore`). The cell table is the best
+    trial's without a fall (the twin ``paper_rig`` takes: the paper's rig never fell), or the best trial's if every
+    trial had one.
     """
     import json
     import os

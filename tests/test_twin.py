@@ -268,3 +268,42 @@ def test_ablation_table_has_a_row_per_twin_variant(tmp_path):
     md = ablation(str(tmp_path), n_boot=50)
     assert "| composite_sine | paper_rig | 2 ± 0.1 / 2 ± 0.1 | 1 ± 0.1 / 1 ± 0.1 | 0.50 [0.50, 0.50] |" in md
     assert "| paper_rig g=1,stiction=0 |" in md and "0.25 [0.25, 0.25]" in md
+
+
+@pytest.mark.parametrize("robot_name, override, match", [
+    ("bikebot", "+robot.plant.stiction=0.1", "stiction"),       # a position servo: stiction is a dead band
+    ("cartpole", "+robot.plant.backlash=0.01", "motor_damping"),  # a torque-driven joint without a motor model
+    ("bikebot", "robot.mismatch=paper_rig", None),               # the twins themselves pass
+    ("furuta", "robot.mismatch=paper_rig", None),
+])
+def test_config_check_refuses_rig_effects_the_actuator_cannot_carry(robot_name, override, match):
+    from hydra import compose, initialize_config_dir
+
+    from gpbal.config.schema import register_configs, validate
+    from gpbal.pipeline.precheck import check_buildable
+
+    register_configs()
+    conf = os.path.join(os.path.dirname(os.path.dirname(__file__)), "conf")
+    with initialize_config_dir(config_dir=conf, version_base=None):
+        cfg = compose("evaluate", overrides=[f"robot={robot_name}", override, "logger=none"])
+    validate(cfg)
+    if match is None:
+        check_buildable(cfg)
+    else:
+        with pytest.raises(ValueError, match=match):
+            check_buildable(cfg)
+
+
+def test_rig_actuator_checks_need_no_torch():
+    import subprocess
+    import sys
+
+    code = ("import sys\nfrom gpbal.robots import robot_definition\n"
+            "try:\n    robot_definition('bikebot').parameters('none', plant={'stiction': 0.1})\n"
+            "except ValueError as err:\n    print('refused:', err)\n"
+            "print('torch loaded:', 'torch' in sys.modules)\n")
+    root = os.path.dirname(os.path.dirname(__file__))
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=root,
+                         env={**os.environ, "PYTHONPATH": root}).stdout
+    assert "refused: robot.plant.stiction=0.1" in out
+    assert "torch loaded: False" in out

@@ -216,7 +216,7 @@ class Bikebot(Robot):
     gp_inputs = ("X_dot", "Y_dot", "phi", "phi_dot", "phi_ddot", "v_dot")  # invariant to (X, Y)
     twin_ranges = BIKEBOT_TWIN_RANGES
     alpha_rate_index = (5,)  # internal state [X, Y, psi, v_c, phi, phi_dot]
-    position_input = True  # u_d is the steering servo's angle command
+    position_input = BIKEBOT.position_input  # u_d is the steering servo's angle command
 
     def __init__(self, mismatch: str = "none", params: dict | None = None) -> None:
         nominal, plant, self.delay_s, self.rig = BIKEBOT.parameters(mismatch, params)

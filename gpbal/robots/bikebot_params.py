@@ -91,4 +91,4 @@ BIKEBOT_MISMATCH: dict[str, dict] = {
 BIKEBOT = RobotDefinition(name="bikebot", m=2, n=1, params=BikebotParams, mismatch=BIKEBOT_MISMATCH,
                           spec=StateSpec(("X", "Y"), ("X_dot", "Y_dot"), ("phi",), ("phi_dot",), ("steer",),
                                          ("v_dot",)),
-                          frames=("none", "heading"))
+                          frames=("none", "heading"), position_input=True)

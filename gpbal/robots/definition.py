@@ -15,7 +15,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from gpbal.sim.rig_effects import RIG_FIELDS, RigEffects, split_rig
+from gpbal.sim.rig_effects import RIG_FIELDS, RigEffects, check_actuator, split_rig
 
 
 @dataclass(frozen=True)
@@ -50,6 +50,9 @@ class RobotDefinition:
         params: the frozen parameter dataclass (its ``__post_init__`` checks the values).
         mismatch: the plant presets, ``name -> {parameter or rig or delay_s: value}``.
         frames: the GP input frames :meth:`Robot.input_frame <gpbal.robots.base.Robot.input_frame>` accepts.
+        position_input: ``u_d`` commands a position (``Robot.position_input``: the bikebot's steering servo).
+        motor_damping: its plant has a motor speed-torque slope (``plant.motor_damping``: a torque-driven joint's
+            backlash needs it).
     """
 
     name: str
@@ -59,6 +62,8 @@ class RobotDefinition:
     params: type
     mismatch: dict[str, dict]
     frames: tuple[str, ...] = ("none",)
+    position_input: bool = False
+    motor_damping: bool = False
 
     @property
     def x_dim(self) -> int:
@@ -67,11 +72,13 @@ class RobotDefinition:
     def parameters(self, mismatch: str = "none", params: dict | None = None, gap: float | None = None,
                    plant: dict | None = None) -> tuple[Any, Any, float, RigEffects]:
         """``(nominal, plant, delay_s, rig)`` of the robot :func:`gpbal.robots.make_robot` builds from the same
-        arguments; ``ValueError`` naming the first bad value."""
+        arguments; ``ValueError`` naming the first bad value (the rig's stiction and backlash included: what the
+        engine's :class:`~gpbal.sim.rig.RigActuator` would refuse)."""
         nominal, full, delay_s, rig = robot_parameters(self.params, params, mismatch, self.mismatch, self.name)
         if gap is not None or plant:
             full, delay_s, rig, _ = scaled_plant(nominal, full, delay_s, rig, 1.0 if gap is None else gap, plant,
                                                  self.name)
+        check_actuator(rig, self.m, self.position_input, self.motor_damping)
         return nominal, full, delay_s, rig
 
     def check_frame(self, frame: str) -> None:

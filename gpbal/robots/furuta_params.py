@@ -63,4 +63,5 @@ FURUTA_MISMATCH: dict[str, dict] = {
 
 #: the furuta robot's torch-free facts (its robot class takes name, m, n and spec from here)
 FURUTA = RobotDefinition(name="furuta", m=1, n=1, params=FurutaParams, mismatch=FURUTA_MISMATCH,
-                         spec=StateSpec(("theta",), ("theta_dot",), ("alpha",), ("alpha_dot",), ("V_m",), ()))
+                         spec=StateSpec(("theta",), ("theta_dot",), ("alpha",), ("alpha_dot",), ("V_m",), ()),
+                         motor_damping=True)

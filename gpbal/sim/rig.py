@@ -48,7 +48,7 @@ import math
 import torch
 from torch import Tensor
 
-from gpbal.sim.rig_effects import RIG_FIELDS, RigEffects, split_rig
+from gpbal.sim.rig_effects import RIG_FIELDS, RigEffects, check_actuator, split_rig
 from gpbal.sim.sensors import Sensor
 
 __all__ = ["RigEffects", "RigActuator", "RigSensor", "RIG_FIELDS", "split_rig"]
@@ -74,14 +74,9 @@ class RigActuator:
         self.dtype = dtype
         self.plant, self.position_input, self.ti = plant, position_input, theta_rate_index
         needs_joint = rig.stiction > 0 or (rig.backlash > 0 and not position_input)
-        if needs_joint and (m != 1 or position_input):
-            raise ValueError(f"robot.plant.stiction={rig.stiction} needs a torque-driven one-input robot (the Furuta); "
-                             "a position-commanded actuator's stiction is a dead band: use robot.plant.backlash")
         if needs_joint and plant is None:
             raise ValueError("stiction / torque-driven backlash need the plant model (RigActuator(plant=...))")
-        if rig.backlash > 0 and not position_input and not hasattr(plant, "motor_damping"):
-            raise ValueError(f"robot.plant.backlash={rig.backlash}: the plant {type(plant).__name__} has no "
-                             "motor_damping (the motor's speed-torque slope the gap crossing needs)")
+        check_actuator(rig, m, position_input, hasattr(plant, "motor_damping"))
         self._lag: Tensor | None = None  # B x n, the actuator's output
         self._play: Tensor | None = None  # position input: B x n, the load's angle; torque: B, the gap
         std = torch.tensor([rig.ud_dist_std] * n + [rig.uf_dist_std] * (m - n) + [rig.alpha_dist_std] * n,

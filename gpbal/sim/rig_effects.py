@@ -8,7 +8,7 @@ import dataclasses
 import math
 from dataclasses import dataclass
 
-__all__ = ["RIG_FIELDS", "RigEffects", "split_rig"]
+__all__ = ["RIG_FIELDS", "RigEffects", "check_actuator", "split_rig"]
 
 
 @dataclass(frozen=True)
@@ -61,6 +61,28 @@ class RigEffects:
     def measures(self) -> bool:
         """Whether any measurement effect is on."""
         return bool(self.alpha_bias_std or self.alpha_noise_std)
+
+
+def check_actuator(rig: RigEffects, m: int, position_input: bool, motor_damping: bool) -> None:
+    """``ValueError`` unless a robot's actuator can carry ``rig``'s stiction and backlash (the checks
+    :class:`~gpbal.sim.rig.RigActuator` makes, here before torch loads: the config checks call it).
+
+    Args:
+        rig: the effects. m: the robot's number of inputs. position_input: ``u_d`` commands a position
+            (``Robot.position_input``: backlash is then a play on the command, stiction not modelled).
+        motor_damping: the plant has a motor speed-torque slope (``plant.motor_damping``), which a torque-driven
+            joint's backlash needs to cross its gap.
+    """
+    if rig.stiction > 0 and (m != 1 or position_input):
+        raise ValueError(f"robot.plant.stiction={rig.stiction} needs a torque-driven one-input robot (the Furuta); "
+                         "a position-commanded actuator's stiction is a dead band: use robot.plant.backlash")
+    if rig.backlash > 0 and not position_input:
+        if m != 1:
+            raise ValueError(f"robot.plant.backlash={rig.backlash}: a torque-driven joint's backlash needs a "
+                             f"one-input robot, this one has {m} inputs")
+        if not motor_damping:
+            raise ValueError(f"robot.plant.backlash={rig.backlash}: the plant has no motor_damping (the motor's "
+                             "speed-torque slope the gap crossing needs; the Furuta's SRV02 has one)")
 
 
 #: names a mismatch preset or ``robot.plant`` may set on the rig
