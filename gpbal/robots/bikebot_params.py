@@ -78,12 +78,13 @@ BIKEBOT_MISMATCH: dict[str, dict] = {
         "delay_s": 0.02,
     },
     # The twin of the paper's bikebot: only effects a robotised bicycle has, each inside BIKEBOT_TWIN_RANGES,
-    # magnitudes calibrated to the paper's Table II EIC row (gpbal-calibrate; docs/results/twin_calibration.md).
-    # Best trial without a fall of the second study (trial 2 of 9 continuing the first study's 10; objective 8.22;
-    # rounded to 3 significant digits).
-    "paper_rig": {"h_b": 0.570, "steer_offset": 4.84e-4, "lag_s": 2.06e-3, "ud_dist_std": 6.49e-4,
-                  "uf_dist_std": 0.446, "alpha_dist_std": 0.394, "dist_tau": 0.5, "alpha_bias_std": 8.74e-4,
-                  "alpha_noise_std": 2.08e-4, "backlash": 2.47e-4},
+    # magnitudes calibrated to the paper's Table II EIC row (gpbal-calibrate; docs/results/twin_calibration.md,
+    # docs/results/twin_round3.md). Best trial of the third study (trial 12 of 18 continuing the second study's 19;
+    # objective 21.9; rounded to 3 significant digits), whose fall check is the evaluation's size: no fall in
+    # 288 EIC runs (96 per path) on seeds other than the evaluation's.
+    "paper_rig": {"h_b": 0.544, "steer_offset": 1.81e-4, "lag_s": 3.46e-3, "ud_dist_std": 8.49e-4,
+                  "uf_dist_std": 0.238, "alpha_dist_std": 0.112, "dist_tau": 0.5, "alpha_bias_std": 8.52e-3,
+                  "alpha_noise_std": 1.01e-4, "backlash": 5.62e-3},
 }
 
 
