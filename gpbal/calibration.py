@@ -137,8 +137,8 @@ def study_summary(root: str, prior: str | None = None) -> tuple[dict, str]:
 
     ``prior``: the summary JSON of the study this one continued (``hydra.sweeper.sampler.prior``); its trials are
     listed too, numbered ``p<n>`` and valued by the current objective (:func:`rescore`). The cell table is the best
-    trial's without a fall (the twin ``paper_rig`` takes: the paper's rig never fell), or the best trial's if every
-    trial had one.
+    trial's without a fall in as many runs per cell as this study's trials ran (the twin ``paper_rig`` takes: the
+    paper's rig never fell), or the best trial's if none.
     """
     import json
     import os
@@ -166,13 +166,16 @@ def study_summary(root: str, prior: str | None = None) -> tuple[dict, str]:
             trials += [{**t, "trial": f"p{t['trial']}", "objective": rescore(t["cells"])}
                        for t in json.load(fh)["trials"]]
     best = min(trials, key=lambda t: t["objective"])
-    upright = [t for t in trials if sum(r["falls"] for r in t["cells"][::2]) == 0]
+    # fall-free: no fall at this study's check size (a continued study's smaller checks do not count)
+    size = min(r["runs"] for t in trials[:new] for r in t["cells"])
+    upright = [t for t in trials if sum(r["falls"] for r in t["cells"][::2]) == 0
+               and min(r["runs"] for r in t["cells"]) >= size]
     chosen = min(upright, key=lambda t: t["objective"]) if upright else best
     keys = sorted({k for t in trials for k in t["twin"]})
     lines = [f"{new} trials" + (f" after the {len(trials) - new} of the study continued (p<n>)" if prior else "")
-             + f"; best: trial {best['trial']}, objective {best['objective']:.3f}; best without a fall: trial "
-             f"{chosen['trial']}, objective {chosen['objective']:.3f} (a term <= 1 meets its target; within all "
-             f"targets: {chosen['within']})", "",
+             + f"; best: trial {best['trial']}, objective {best['objective']:.3f}; best without a fall in {size} "
+             f"runs per cell: trial {chosen['trial']}, objective {chosen['objective']:.3f} (a term <= 1 meets its "
+             f"target; within all targets: {chosen['within']})", "",
              "| trial | objective | falls | " + " | ".join(keys) + " |", "|---|---|---|" + "---|" * len(keys)]
     for t in sorted(trials, key=lambda t: t["objective"]):
         falls = sum(r["falls"] for r in t["cells"][::2])  # one row per metric: count each cell once
@@ -267,6 +270,12 @@ def register_warm_tpe() -> None:
 
 
 if __name__ == "__main__":
+    # python -m gpbal.calibration SWEEP_DIR [PRIOR_JSON [OUT_JSON]]: the markdown; OUT_JSON the summary to continue
     import sys
 
-    print(study_summary(*sys.argv[1:3])[1])
+    from gpbal.io import write_json
+
+    summary, text = study_summary(*sys.argv[1:3])
+    if len(sys.argv) > 3:
+        write_json(sys.argv[3], summary)
+    print(text)

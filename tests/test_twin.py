@@ -307,3 +307,15 @@ def test_rig_actuator_checks_need_no_torch():
                          env={**os.environ, "PYTHONPATH": root}).stdout
     assert "refused: robot.plant.stiction=0.1" in out
     assert "torch loaded: False" in out
+
+
+def test_a_fall_costs_more_than_any_fall_free_distance_and_recorded_trials_rescore_alike():
+    from gpbal.calibration import CellResult, objective, rescore, summarise
+
+    paper = {"rmse_roll_deg": (2.3, 1.2)}
+    far = CellResult("straight", {"rmse_roll_deg": {"rms": 0.23, "std": 0.12}}, 0, 96, paper)  # 10x off, upright
+    near_but_fell = CellResult("straight", {"rmse_roll_deg": {"rms": 2.3, "std": 1.2}}, 1, 96, paper)
+    fell_twice = CellResult("straight", near_but_fell.stats, 2, 96, paper)
+    assert objective([fell_twice]) > objective([near_but_fell]) > objective([far]) > 200
+    for cells in ([far], [near_but_fell], [far, near_but_fell]):
+        assert rescore(summarise(cells)) == pytest.approx(objective(cells))
