@@ -314,7 +314,7 @@ def test_a_fall_costs_more_than_any_fall_free_distance_and_recorded_trials_resco
 
     paper = {"rmse_roll_deg": (2.3, 1.2)}
     far = CellResult("straight", {"rmse_roll_deg": {"rms": 0.23, "std": 0.12}}, 0, 96, paper)  # 10x off, upright
-    near_but_fell = CellResult("straight", {"rmse_roll_deg": {"rms": 2.3, "std": 1.2}}, 1, 96, paper)
+    near_but_fell = CellResult("sinusoid", {"rmse_roll_deg": {"rms": 2.3, "std": 1.2}}, 1, 96, paper)
     fell_twice = CellResult("straight", near_but_fell.stats, 2, 96, paper)
     assert objective([fell_twice]) > objective([near_but_fell]) > objective([far]) > 100
     for cells in ([far], [near_but_fell], [far, near_but_fell]):
