@@ -176,10 +176,11 @@ def study_summary(root: str, prior: str | None = None) -> tuple[dict, str]:
              + f"; best: trial {best['trial']}, objective {best['objective']:.3f}; best without a fall in {size} "
              f"runs per cell: trial {chosen['trial']}, objective {chosen['objective']:.3f} (a term <= 1 meets its "
              f"target; within all targets: {chosen['within']})", "",
-             "| trial | objective | falls | " + " | ".join(keys) + " |", "|---|---|---|" + "---|" * len(keys)]
+             "| trial | objective | falls/runs | " + " | ".join(keys) + " |", "|---|---|---|" + "---|" * len(keys)]
     for t in sorted(trials, key=lambda t: t["objective"]):
-        falls = sum(r["falls"] for r in t["cells"][::2])  # one row per metric: count each cell once
-        lines.append(f"| {t['trial']} | {t['objective']:.3f} | {falls} | "
+        cells = t["cells"][::2]  # one row per metric: count each cell once
+        falls, runs = sum(r["falls"] for r in cells), sum(r["runs"] for r in cells)
+        lines.append(f"| {t['trial']} | {t['objective']:.3f} | {falls}/{runs} | "
                      + " | ".join(f"{t['twin'].get(k, float('nan')):.4g}" for k in keys) + " |")
     best = chosen
     lines += ["", f"Trial {best['trial']} against the paper (pooled statistic: RMS ± std of |e(t)|; distance: the "
