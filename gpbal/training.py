@@ -78,7 +78,8 @@ def fit_control_gps(robot: Robot, ds: Dataset, n_train: int = 800, n_test: int =
                     inputs: list[str] | None = None, frame: str | None = None,
                     settings: GPFitSettings | None = None, logger: Any = None,
                     reference: dict[str, TrainedGP] | None = None,
-                    progress: bool | None = None) -> tuple[dict[str, TrainedGP], dict]:
+                    progress: bool | None = None,
+                    extra_train: Dataset | None = None) -> tuple[dict[str, TrainedGP], dict]:
     """Split ``ds`` by segment, fit gp_alpha and gp_theta, score them on the held-out segments.
 
     Args:
@@ -93,6 +94,8 @@ def fit_control_gps(robot: Robot, ds: Dataset, n_train: int = 800, n_test: int =
             only conditioned on its data; ``gp.hypers=fixed``).
         progress: one bar over both fits (None: ``settings.progress_bar``); Lightning's own per-epoch bars and
             start-up lines are never shown.
+        extra_train: samples added to the ``n_train`` of the split (the closed-loop data,
+            :mod:`gpbal.data.closed_loop`); the held-out set is unchanged.
 
     Returns:
         ``({"gp_alpha": TrainedGP, "gp_theta": TrainedGP}, metrics)``; ``metrics[name]`` holds the held-out
@@ -103,6 +106,8 @@ def fit_control_gps(robot: Robot, ds: Dataset, n_train: int = 800, n_test: int =
     settings = settings or GPFitSettings()
     inputs = list(inputs or robot.gp_inputs or ds.x_names)
     train, test = ds.split(int(n_train), int(n_test), seed=int(split_seed))
+    if extra_train is not None:
+        train = train.concat(extra_train)
     tr = gp_training_arrays(robot, train, inputs, frame)
     te = gp_training_arrays(robot, test, tr["gp_alpha"][2], frame, drop_constant=False)
     gps, metrics = {}, {}

@@ -9,6 +9,9 @@
 # supports, has the better likelihood (0.31926 against 0.31969 nats per datum) and is what
 # gp.fit.mode_starts=true finds (with gp.fit.prior=saas too): add gp.fit.mode_starts=true for a fixed-"off" arm.
 # Each point: 16 initial conditions, two periods of the reference (the second is the steady window).
+# Beyond the paper, the closed-loop-data arm (covariate shift; docs/results/fig10a_closed_loop.md): add
+# data.closed_loop.fraction=0.5: of the N points, N/2 are the draw's first open-loop points, N/2 are drawn from
+# 4 closed-loop runs (seed 1000, apart from eval.seeds) of the GP-MPC fitted on those N/2 alone, on this reference.
 #   python evaluate.py -m experiment=fig10a hydra/launcher=joblib hydra.launcher.n_jobs=2
 #   python evaluate.py experiment=fig10a controller=eic hydra.run.dir=<sweep dir>/eic    (the EIC's point)
 #   python -m gpbal.compare <sweep dir>
@@ -26,6 +29,8 @@ data:
   collector:
     n_swings: 300                                # 7814 samples; the 70 % training swings hold ~5500
     position_noise_std: [0.0030680, 0.0030680]   # 2 counts of the 4096-count encoders, on top of quantisation
+  closed_loop:  # off unless fraction > 0 (gpbal.data.closed_loop_settings.ClosedLoopData)
+    duration: ${eval.duration}                   # two periods: ~1250 samples per run at the pool's 100 Hz
 gp:
   reference_n_train: 400
   fit:

@@ -23,7 +23,8 @@ class Point:
         dir: its directory relative to the sweep root; results: the parsed ``results.json``.
         n_train: GP training-set size (None for controllers without GPs); nu: the MPC's variance weight (None
             without an MPC); split_seed: ``data.split_seed`` (which N samples were drawn); hypers: ``gp.hypers``
-            (``fit`` by marginal likelihood, ``fixed`` from a reference GP).
+            (``fit`` by marginal likelihood, ``fixed`` from a reference GP); closed_loop: the share of closed-loop
+            training data (``data.closed_loop.fraction``, 0: open-loop only).
         e_ss: ``B`` per-run steady-state error (SI) with falls set to ``+inf`` (a fall ranks worse than any
             steady error); failed: ``B`` bool.
         parts: ``{"e_ss_theta1": B, "e_ss_alpha1": B}`` the position parts of e_ss (the axes of Fig. 10(a)),
@@ -48,13 +49,16 @@ class Point:
     notes: list[str] = field(default_factory=list)
     hypers: str = "fit"
     nu_term: str = "raw/step"
+    closed_loop: float = 0.0
 
     @property
     def arm(self) -> str:
         """What separates experiments that share (robot, mismatch, trajectory) but are never replicates: the
-        hyper-parameter arm and the form of the nu-term (``controller.mpc.nu_scale/nu_horizon``)."""
+        hyper-parameter arm, the form of the nu-term (``controller.mpc.nu_scale/nu_horizon``) and the share of
+        closed-loop training data."""
         parts = [f"gp.hypers={self.hypers}"] if self.hypers != "fit" else []
         parts += [f"nu term {self.nu_term}"] if self.nu_term != "raw/step" else []
+        parts += [f"closed-loop data {self.closed_loop:g}"] if self.closed_loop else []
         return ", ".join(parts)
 
     @property
@@ -144,6 +148,7 @@ def load_point(root: str, res: dict, scales: tuple[float, float] | None = None) 
                   "split_seed", _select(cfg, "data.split_seed") if cfg is not None and n_train is not None else None),
               e_ss=e_ss, failed=failed, parts=parts, steady_fraction=float(frac) if frac is not None else 0.25,
               notes=notes, hypers=str((info.get("data") or {}).get("hypers", "fit")),
+              closed_loop=float((info.get("data") or {}).get("closed_loop_fraction", 0.0)),
               nu_term="/".join(str((info.get("mpc") or {}).get(k) or (_select(cfg, f"controller.mpc.{k}") if cfg
                                                                         is not None else None) or d)
                                for k, d in (("nu_scale", "raw"), ("nu_horizon", "step"))))

@@ -102,6 +102,9 @@ def check_ranges(cfg: DictConfig, obj: Any) -> None:
     """Cross-field and range checks on a composed config ``cfg`` and its typed object ``obj``."""
     check_robot_plant(obj.robot)
     check_noise(cfg)
+    from gpbal.pipeline.closed_loop_data import check_closed_loop  # torch-free; the schema imports this module
+
+    check_closed_loop(cfg)
     check_sensor(obj.sim)
     if obj.sim.dt > MAX_CONTROL_PERIOD:
         raise ValueError(f"sim.dt={obj.sim.dt} is a {1 / obj.sim.dt:.3g} Hz control loop; balance control needs "

@@ -27,6 +27,7 @@ from omegaconf import MISSING, DictConfig, OmegaConf
 from gpbal.config.checks import check_finite, check_ranges, fit_settings_class
 from gpbal.control.settings import CostWeights, ExecutionSettings, MPCSettings  # torch-free, as .solvers
 from gpbal.control.solvers import LBFGS, GaussNewton
+from gpbal.data.closed_loop_settings import ClosedLoopData
 from gpbal.sim.sensor_settings import EncoderSettings
 
 #: fewer GP training points than this are not a model of anything (5-9 inputs per GP)
@@ -242,6 +243,8 @@ class DataConfig:
     split_seed: int | None = None
     #: reuse a previously written dataset.npz instead of collecting
     path: str | None = None
+    #: closed-loop training data (gpbal.data.closed_loop): off unless ``data.closed_loop.fraction > 0``
+    closed_loop: ClosedLoopData = field(default_factory=ClosedLoopData)
 
     def __post_init__(self) -> None:
         if not isinstance(self.n_train, int) or self.n_train < MIN_TRAIN_POINTS:

@@ -141,7 +141,7 @@ def _simulate_with_bar(robot: Robot, ctrl, traj, s0: Tensor, duration: float, dt
         shown.close()
 
 
-def _sensor(robot: Robot, dt: float, quantize: bool, noise_std: tuple | None = None, seed: int = 0) -> Sensor:
+def collection_sensor(robot: Robot, dt: float, quantize: bool, noise_std: tuple | None = None, seed: int = 0) -> Sensor:
     """The data-collection sensor: encoders (``quantize``) and/or white position noise, else ideal."""
     if noise_std is None and not quantize:
         return Sensor(robot.m, robot.n)
@@ -166,7 +166,7 @@ class OpenLoopCollector(OpenLoopSettings):
         ctrl = MultiSineExcitation([list(a) for a in self.amplitudes], [list(w) for w in self.frequencies],
                                    gate=self.gate, phase=phase)
         log.info("collecting %d open-loop swings (max %.1f s each)", B, self.max_duration)
-        sensor = _sensor(robot, self.log_dt, self.quantize, self.position_noise_std, seed)
+        sensor = collection_sensor(robot, self.log_dt, self.quantize, self.position_noise_std, seed)
         ro = _simulate_with_bar(robot, ctrl, Stationary(m), robot.from_x(x0), self.max_duration, self.log_dt,
                                 self.plant_dt, sensor, self.gate, progress, "swings")
         durations = np.where(ro.failed, ro.fail_time, self.max_duration)
@@ -210,7 +210,7 @@ class TrackingTrialsCollector(TrackingTrialsSettings):
             ctrl = DitheredController(ctrl, excitation, self._per_trial("dither_scale"))
         log.info("collecting %d EIC tracking trials of %.1f s", B, self.duration)
         ro = _simulate_with_bar(robot, ctrl, traj, robot.from_x(x0), self.duration, self.log_dt, self.plant_dt,
-                                _sensor(robot, self.log_dt, self.quantize, self.position_noise_std, seed), None,
-                                progress, "trials")
+                                collection_sensor(robot, self.log_dt, self.quantize, self.position_noise_std, seed),
+                                None, progress, "trials")
         meta = {"collector": "tracking_trials", "trials": B, "trials_fallen": int(ro.failed.sum()), "seed": seed}
         return rollout_to_dataset(robot, ro, half_width=self.diff_half_width, meta=meta)

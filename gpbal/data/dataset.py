@@ -90,6 +90,27 @@ class Dataset:
             meta=dict(self.meta),
         )
 
+    def concat(self, other: Dataset) -> Dataset:
+        """This dataset's rows followed by ``other``'s (same robot and columns); ``meta`` is this one's.
+
+        Segment ids are kept as they are: give ``other`` ids apart from this one's where they must not merge."""
+        if (other.robot, other.x_names, other.y_alpha_names, other.y_theta_names) != (
+                self.robot, self.x_names, self.y_alpha_names, self.y_theta_names):
+            raise ValueError(f"cannot concatenate {other.robot} data with columns {other.x_names} to {self.robot} "
+                             f"data with columns {self.x_names}")
+        return Dataset(
+            robot=self.robot,
+            x=np.concatenate([self.x, other.x]),
+            y_alpha=np.concatenate([self.y_alpha, other.y_alpha]),
+            y_theta=np.concatenate([self.y_theta, other.y_theta]),
+            segment=np.concatenate([self.segment, other.segment]),
+            t=np.concatenate([self.t, other.t]),
+            x_names=list(self.x_names),
+            y_alpha_names=list(self.y_alpha_names),
+            y_theta_names=list(self.y_theta_names),
+            meta=dict(self.meta),
+        )
+
     def split(self, n_train: int, n_test: int, seed: int, test_fraction: float = 0.3,
               n_train_key: str = "data.n_train") -> tuple[Dataset, Dataset]:
         """Train/test split by segment: test points come from segments never used for training.

@@ -13,10 +13,12 @@ import os
 from omegaconf import DictConfig, OmegaConf, open_dict
 
 from gpbal.config.seeds import effective_seeds
+from gpbal.data.closed_loop_settings import strip_if_off
 from gpbal.data.dataset import Dataset
 from gpbal.gp import GPFitSettings, TrainedGP, load_gp
 from gpbal.gp.checkpoint import read_gp_checkpoint
 from gpbal.io import file_lock, write_json
+from gpbal.pipeline.closed_loop_data import closed_loop_record, fit_closed_loop
 from gpbal.pipeline.common import collect_or_load
 from gpbal.pipeline.output_dir import check_input_file
 from gpbal.robots.base import Robot
@@ -30,14 +32,24 @@ def fit_models(cfg: DictConfig, robot: Robot, ds: Dataset, logger=None,
     """:func:`~gpbal.training.fit_control_gps` with the values of ``cfg`` (data split, inputs, frame, fit);
     ``reference`` (``gp.hypers=fixed``): reuse those GPs' hyper-parameters instead of fitting."""
     settings = GPFitSettings.from_dict(OmegaConf.to_container(cfg.gp.fit, resolve=True))
-    return fit_control_gps(robot, ds, cfg.data.n_train, cfg.data.n_test, cfg.data.split_seed,
-                           list(cfg.robot.gp_inputs or []) or None, cfg.gp.frame, settings, logger,
-                           reference=reference)
+
+    def fit(pool: Dataset, n_train: int, extra_train: Dataset | None = None) -> tuple[dict[str, TrainedGP], dict]:
+        return fit_control_gps(robot, pool, n_train, cfg.data.n_test, cfg.data.split_seed,
+                               list(cfg.robot.gp_inputs or []) or None, cfg.gp.frame, settings, logger,
+                               reference=reference, extra_train=extra_train)
+
+    if closed_loop_record(cfg) is not None:  # data.closed_loop: a first fit, its closed loop, the refit
+        return fit_closed_loop(cfg, robot, ds, fit)
+    return fit(ds, cfg.data.n_train)
 
 
 def checkpoint_config(cfg: DictConfig) -> dict:
     """The part of the config that determines the GPs (stored in, and hashed for, the checkpoint)."""
-    return OmegaConf.to_container(OmegaConf.masked_copy(cfg, ["robot", "data", "gp", "sim"]), resolve=True)
+    c = strip_if_off(OmegaConf.to_container(OmegaConf.masked_copy(cfg, ["robot", "data", "gp", "sim"]), resolve=True))
+    record = closed_loop_record(cfg)
+    if record is not None:  # the loop's controller, reference, sensor and spread shape the GPs too
+        c["data"]["closed_loop"] = record
+    return c
 
 
 def train_and_save(cfg: DictConfig, robot: Robot, ds: Dataset, path: str, logger=None,
@@ -54,7 +66,7 @@ def train_and_save(cfg: DictConfig, robot: Robot, ds: Dataset, path: str, logger
 def trained_on(source: dict) -> dict:
     """What the GPs of a control model were trained on, read from its checkpoint's stored config (not from the
     run's config, which ``checkpoint=PATH`` overrides): ``n_train`` (counted), ``seed``, ``split_seed``,
-    ``fit_seed``, ``hypers``, ``fit_prior``, ``mode_starts``;
+    ``fit_seed``, ``hypers``, ``fit_prior``, ``mode_starts`` (and ``closed_loop_fraction`` with closed-loop data);
     ``source`` is the model's :attr:`~gpbal.control.models.GPControlModel.source`."""
     stored = read_gp_checkpoint(source["checkpoint"])["config"]
     data, gp = stored.get("data") or {}, stored.get("gp") or {}
@@ -65,6 +77,8 @@ def trained_on(source: dict) -> dict:
            "fit_prior": str(fit.get("prior", "none")), "mode_starts": bool(fit.get("mode_starts", False))}
     if out["hypers"] == "fixed":
         out.update(reference_n_train=gp.get("reference_n_train"), reference_split_seed=gp.get("reference_split_seed"))
+    if (data.get("closed_loop") or {}).get("fraction"):  # data.closed_loop: its own arm (only when on)
+        out["closed_loop_fraction"] = float(data["closed_loop"]["fraction"])
     return out
 
 

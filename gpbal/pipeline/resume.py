@@ -28,6 +28,7 @@ from typing import Any
 
 from omegaconf import DictConfig, OmegaConf
 
+from gpbal.data.closed_loop_settings import strip_if_off
 from gpbal.io import atomic_write, write_json
 
 log = logging.getLogger(__name__)
@@ -46,7 +47,7 @@ _HYDRA_FILES = ("config.yaml", "overrides.yaml")
 
 def run_config(cfg: DictConfig) -> dict[str, Any]:
     """The resolved config of a run without the :data:`RUN_INDEPENDENT` keys (a plain nested dict)."""
-    c = OmegaConf.to_container(cfg, resolve=True)
+    c = strip_if_off(OmegaConf.to_container(cfg, resolve=True))  # an unused data.closed_loop changes no run
     for dotted in RUN_INDEPENDENT:
         *parents, leaf = dotted.split(".")
         node = c

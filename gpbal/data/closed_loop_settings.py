@@ -1,0 +1,85 @@
+"""Settings of the closed-loop data step (``data.closed_loop``), without torch: the config schema types the node
+with :class:`ClosedLoopData`, so a bad value fails at validation, before the pool is collected.
+
+Off by default (``fraction = 0``): a config that does not set it trains on the open-loop pool alone, and its cache
+key, checkpoint and stored run config are those it had before the step existed (:func:`strip_if_off`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+__all__ = ["ClosedLoopData", "split_counts", "strip_if_off"]
+
+
+@dataclass
+class ClosedLoopData:
+    """After a first fit on the open-loop points, add samples of the balanced closed loop and refit.
+
+    The training set keeps its size: of the ``N = data.n_train`` points, ``N - n_closed`` are the first open-loop
+    points of the draw (the nested training sets of ``data.split_seed``) and ``n_closed = round(N * fraction)``
+    are drawn from the closed loop of the GP controller built from the fit on those open-loop points alone.
+
+    Args:
+        fraction: share of the ``N`` training points taken from the closed loop, in ``[0, 1)``; 0: off.
+        n_runs: closed-loop runs (one batch), started from initial states drawn with ``seed``.
+        duration: seconds per run.
+        seed: initial states, the controller's sensor noise, the data sensor's noise and which samples are kept;
+            must differ from the evaluation's ``eval.seeds`` (the training runs would start where the evaluated
+            ones start).
+        trajectory: the reference tracked (a trajectory node with ``_target_``); None: the run's own
+            ``trajectory`` (an evaluate config's; a train config has none and must give one).
+    """
+
+    fraction: float = 0.0
+    n_runs: int = 4
+    duration: float = 10.0
+    seed: int = 1000
+    trajectory: Any = None
+
+    def __post_init__(self) -> None:
+        if isinstance(self.fraction, bool) or not isinstance(self.fraction, (int, float)) \
+                or not 0 <= self.fraction < 1:
+            raise ValueError(f"data.closed_loop.fraction must be in [0, 1), got {self.fraction!r} (the first fit "
+                             "needs open-loop points; 0 turns the closed-loop data off)")
+        if isinstance(self.n_runs, bool) or not isinstance(self.n_runs, int) or self.n_runs < 1:
+            raise ValueError(f"data.closed_loop.n_runs must be an integer >= 1, got {self.n_runs!r}")
+        if not (isinstance(self.duration, (int, float)) and math.isfinite(self.duration) and self.duration > 0):
+            raise ValueError(f"data.closed_loop.duration must be a finite number > 0, got {self.duration!r}")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+            raise ValueError(f"data.closed_loop.seed must be a non-negative integer, got {self.seed!r}")
+
+    @property
+    def on(self) -> bool:
+        return self.fraction > 0
+
+    def check_counts(self, n_train: int, samples_per_run: int, min_open: int, key: str = "data.n_train") -> None:
+        """``ValueError`` unless ``n_train`` points split into at least ``min_open`` open-loop points and a
+        closed-loop share the runs can supply (``samples_per_run`` each when none falls)."""
+        n_open, n_closed = split_counts(n_train, self.fraction)
+        if n_open < min_open:
+            raise ValueError(f"data.closed_loop.fraction={self.fraction:g} of {key}={n_train} leaves {n_open} "
+                             f"open-loop points for the first fit (< {min_open}): lower the fraction or raise {key}")
+        if n_closed > self.n_runs * samples_per_run:
+            raise ValueError(f"data.closed_loop: {n_closed} closed-loop points wanted ({key}={n_train} x fraction "
+                             f"{self.fraction:g}) but {self.n_runs} runs of {self.duration:g} s give at most "
+                             f"{self.n_runs * samples_per_run}: raise data.closed_loop.n_runs or duration")
+
+
+def split_counts(n_train: int, fraction: float) -> tuple[int, int]:
+    """``(n_open, n_closed)`` with ``n_open + n_closed = n_train`` and ``n_closed = round(n_train * fraction)``."""
+    n_closed = int(round(n_train * fraction))
+    return n_train - n_closed, n_closed
+
+
+def strip_if_off(config: dict) -> dict:
+    """``config`` (a plain run or checkpoint config, changed in place and returned) without ``data.closed_loop``
+    when the step is off, so configs that do not use it keep their cache keys and stored run configs."""
+    data = config.get("data")
+    if isinstance(data, dict) and "closed_loop" in data:
+        node = data["closed_loop"] or {}
+        if not node.get("fraction"):
+            data.pop("closed_loop")
+    return config
