@@ -30,7 +30,7 @@ data:
     n_swings: 300                                # 7814 samples; the 70 % training swings hold ~5500
     position_noise_std: [0.0030680, 0.0030680]   # 2 counts of the 4096-count encoders, on top of quantisation
   closed_loop:  # off unless fraction > 0 (gpbal.data.closed_loop_settings.ClosedLoopData)
-    duration: ${eval.duration}                   # two periods: ~1250 samples per run at the pool's 100 Hz
+    duration: 12.566370614359172  # as eval.duration, two periods: ~1250 samples per run at the pool's 100 Hz
 gp:
   reference_n_train: 400
   fit:
