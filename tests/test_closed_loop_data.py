@@ -1,0 +1,155 @@
+"""Closed-loop training data (``data.closed_loop``): the samples are balanced and labelled as the open-loop pool
+is, the refit keeps N with the stated split, bad settings fail before any work, and configs that do not use the
+step keep their GP cache keys and stored run configs."""
+
+import numpy as np
+import pytest
+import torch
+
+from gpbal.config.schema import validate
+from gpbal.config.seeds import resolve_seeds
+from gpbal.control.eic import EICController
+from gpbal.data.closed_loop import collect_closed_loop
+from gpbal.data.collector_settings import OpenLoopSettings
+from gpbal.data.derivatives import midpoint_stencil
+from gpbal.pipeline.checkpoint import cache_key, checkpoint_config, fit_models
+from gpbal.pipeline.common import build_robot, collect_or_load
+from gpbal.pipeline.resume import run_config
+from gpbal.robots.furuta import Furuta
+from gpbal.sim.initial import initial_states
+from gpbal.sim.sensors import Sensor
+from gpbal.trajectories import CompositeSine
+
+NOISE = 0.003068  # fig10a's position noise: 2 counts of the 4096-count encoders
+
+
+@pytest.fixture(scope="module")
+def eic_loops():
+    """The same two EIC runs (1.5 s, Fig. 10's reference) labelled through an exact sensor and through fig10a's."""
+    torch.set_default_dtype(torch.float64)
+    robot, traj = Furuta(), CompositeSine(a1=0.6, w1=1.0, a2=0.4, w2=4.0)
+    s0, _ = initial_states(robot, traj, None, 2, [1000])
+    out = {}
+    for name, data in (("exact", OpenLoopSettings(quantize=False)),
+                       ("noisy", OpenLoopSettings(position_noise_std=(NOISE, NOISE)))):
+        out[name] = collect_closed_loop(robot, EICController(), traj, s0, 1.5, 0.02, 0.001, Sensor(1, 1), data,
+                                        seed=1000, segment_offset=500, progress=False)
+    return robot, out
+
+
+def _plant_labels(robot, ds):
+    """The plant's theta2_dot and kappa_alpha at each sample's (estimated) inputs and applied input."""
+    x = torch.tensor(ds.x)
+    u = torch.tensor(ds.y_alpha) + x[:, 4:5]  # y_alpha = u_d - alpha2_dot
+    return (robot.plant.f_theta(x[:, :4], u).numpy()[:, 0],
+            robot.plant.kappa_alpha(x[:, :4], x[:, 4:5], x[:, 5:]).numpy()[:, 0])
+
+
+def test_closed_loop_samples_are_balanced_and_labelled_as_the_pool_is(eic_loops):
+    robot, loops = eic_loops
+    exact, noisy = loops["exact"], loops["noisy"]
+    # 2 runs x 1.5 s at the pool's 100 Hz, minus the 6-sample stencil; none fell; segments kept apart
+    assert len(exact) == len(noisy) == 2 * (150 - 5)
+    assert exact.meta["runs_fallen"] == 0 and set(np.unique(exact.segment)) == {500, 501}
+    assert exact.x_names == robot.spec.z_names and exact.y_theta_names == ["theta_ddot"]  # the pool's columns
+    # balanced: |alpha| stays near upright (the falling swings run out to pi/3 = 1.05 rad)
+    assert np.abs(noisy.columns(["alpha"])).max() < 0.2
+    # exact positions: the labels are the plant's (u_k paired with its ZOH interval; a shift by one log sample
+    # puts kappa_alpha off by ~30 % of its spread)
+    theta, kappa = _plant_labels(robot, exact)
+    assert np.sqrt(np.mean((kappa - exact.y_alpha[:, 0]) ** 2)) < 0.02 * exact.y_alpha.std()
+    # fig10a's sensor: the label noise is the position noise through the stencil, sqrt(s^2 + q^2/12) ||C_2||
+    q = float(robot.angle_resolution[0])
+    level = np.sqrt(NOISE**2 + q**2 / 12) * np.linalg.norm(midpoint_stencil(0.01, 3)[2])
+    noise = noisy.y_theta[:, 0] - exact.y_theta[:, 0]
+    assert 0.8 < np.sqrt(np.mean(noise**2)) / level < 1.25
+    theta, _ = _plant_labels(robot, noisy)
+    assert np.sqrt(np.mean((theta - noisy.y_theta[:, 0]) ** 2)) < 1.6 * level
+
+
+SMALL = ["robot=furuta", "controller=gpmpc", "trajectory=composite_sine", "data.collector.n_swings=20",
+         "data.n_train=40", "data.n_test=20", "gp.fit.lbfgs_max_iter=3", "gp.fit.progress_bar=false",
+         "eval.progress=false", "logger=none"]
+
+
+def test_refit_has_n_points_with_the_stated_split(cfg_of):
+    cfg = cfg_of("evaluate", SMALL + ["data.closed_loop.fraction=0.25", "data.closed_loop.n_runs=2",
+                                      "data.closed_loop.duration=0.3"])
+    resolve_seeds(cfg)
+    validate(cfg)
+    robot = build_robot(cfg)
+    ds = collect_or_load(cfg, robot, None, progress=False)
+    gps, metrics = fit_models(cfg, robot, ds)
+    cl = metrics["closed_loop"]
+    assert (cl["n_open"], cl["n_closed"]) == (30, 10) and metrics["split"]["n_train"] == 40
+    for gp in gps.values():
+        assert gp.train_x.shape[0] == 40
+    # the first 30 are the draw's first 30 open-loop points (the nested split), in the GPs' input columns
+    inputs = metrics["split"]["inputs"]
+    open_part = ds.split(30, 20, seed=int(cfg.data.split_seed))[0].columns(inputs)
+    x = gps["gp_theta"].train_x.numpy()
+    np.testing.assert_array_equal(x[:30], open_part)
+    # the other 10 are from the closed loop: balanced, and none is a pool sample
+    alpha = x[30:, inputs.index("alpha")]
+    assert np.abs(alpha).max() < 0.3 and cl["alpha_abs_max"] == pytest.approx(np.abs(alpha).max())
+    pool = ds.columns(inputs)
+    assert not any((pool == row).all(1).any() for row in x[30:])
+    assert cl["first_fit"]["gp_theta"]["heldout"] and cl["runs_fallen"] == 0
+
+
+@pytest.mark.parametrize("overrides, message", [
+    (["data.closed_loop.fraction=1.0"], "data.closed_loop.fraction must be in [0, 1), got 1.0"),
+    (["data.closed_loop.fraction=-0.1"], "data.closed_loop.fraction must be in [0, 1), got -0.1"),
+    (["data.closed_loop.fraction=0.5", "data.closed_loop.n_runs=0"], "data.closed_loop.n_runs must be"),
+    (["data.closed_loop.fraction=0.5", "eval.seeds=[1000]"], "data.closed_loop.seed=1000 is one of eval.seeds"),
+    (["data.closed_loop.fraction=0.9"], "leaves 4 open-loop points"),
+    (["data.closed_loop.fraction=0.5", "data.n_train=400", "data.closed_loop.n_runs=1",
+      "data.closed_loop.duration=1.0"], "200 closed-loop points wanted"),
+])
+def test_bad_closed_loop_settings_fail_at_validation(cfg_of, overrides, message):
+    cfg = cfg_of("evaluate", SMALL + overrides)
+    resolve_seeds(cfg)
+    with pytest.raises(ValueError) as err:
+        validate(cfg)
+    assert message in str(err.value)
+
+
+def test_a_train_config_has_no_controller_for_the_closed_loop(cfg_of):
+    cfg = cfg_of("train", ["data.closed_loop.fraction=0.5"])
+    resolve_seeds(cfg)
+    with pytest.raises(ValueError, match="needs a GP-MPC controller"):
+        validate(cfg)
+
+
+#: GP cache keys of configs without closed-loop data, as computed before the step existed (4305c8a)
+KEYS = [("evaluate", ["experiment=fig10a", "data.n_train=400", "data.split_seed=1"], "38dac6ff11f6c4c1"),
+        ("evaluate", ["experiment=fig10a", "gp.hypers=fixed", "data.n_train=100"], "d1429d93a399d33e"),
+        ("evaluate", ["robot=bikebot", "controller=gpmpc"], "bc19e4eee5c0065d"),
+        ("train", [], "8102a4a465c7ca75"),
+        ("train", ["robot=cartpole"], "dbe55db391134d49")]
+
+
+@pytest.mark.parametrize("name, overrides, key", KEYS)
+def test_configs_without_closed_loop_data_keep_their_cache_keys(cfg_of, name, overrides, key):
+    for extra in ([], ["data.closed_loop.fraction=0"]):  # unset or set to off: the same key, no record
+        cfg = cfg_of(name, overrides + extra)
+        resolve_seeds(cfg)
+        validate(cfg)
+        assert cache_key(cfg) == key
+        assert "closed_loop" not in checkpoint_config(cfg)["data"] and "closed_loop" not in run_config(cfg)["data"]
+
+
+def test_closed_loop_data_get_their_own_key_recording_the_loop(cfg_of):
+    base = ["experiment=fig10a", "data.n_train=400", "data.split_seed=1"]
+    keys, records = set(), []
+    for extra in ([], ["data.closed_loop.fraction=0.5"], ["data.closed_loop.fraction=0.5", "controller.mpc.nu=2"],
+                  ["data.closed_loop.fraction=0.5", "trajectory.a1=0.3"]):
+        cfg = cfg_of("evaluate", base + extra)
+        resolve_seeds(cfg)
+        validate(cfg)
+        keys.add(cache_key(cfg))
+        records.append(checkpoint_config(cfg)["data"].get("closed_loop"))
+    assert len(keys) == 4  # the loop's controller and reference shape the GPs: neither may share a checkpoint
+    assert records[0] is None and records[1]["fraction"] == 0.5 and records[1]["seed"] == 1000
+    assert records[2]["controller"]["mpc"]["nu"] == 2 and records[3]["trajectory"]["a1"] == 0.3
+    assert "execution" not in records[1]["controller"]["mpc"]  # speed only
