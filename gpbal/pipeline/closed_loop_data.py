@@ -33,9 +33,12 @@ def _trajectory_node(cfg: DictConfig, closed: ClosedLoopData):
 
 
 def _collector_value(cfg: DictConfig, name: str):
-    from gpbal.data.collector_settings import OpenLoopSettings
+    """``data.collector.<name>``, else the default of its settings class (a collector of the library's)."""
+    from gpbal.data.collector_settings import OpenLoopSettings, TrackingTrialsSettings
 
-    return cfg.data.collector.get(name, getattr(OpenLoopSettings, name))
+    node = cfg.data.collector
+    settings = TrackingTrialsSettings if "TrackingTrials" in str(node.get("_target_", "")) else OpenLoopSettings
+    return node.get(name, getattr(settings, name))
 
 
 def check_closed_loop(cfg: DictConfig) -> None:
