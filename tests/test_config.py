@@ -276,3 +276,13 @@ def test_schemas_are_not_offered_as_group_options():
         compose("evaluate", overrides=["robot=robot_schema"])
     with pytest.raises((ConfigCompositionException, ConfigKeyError), match="mismach"):
         compose("evaluate", overrides=["robot.mismach=none"])  # still typed by the schema
+
+
+def test_generated_schemas_pickle_by_reference():
+    """hydra/launcher=joblib sends the schemas to its workers by pickle: a class pickled by value there
+    (RobotMPC, built by make_dataclass) was "not a subclass of RobotMPC" and every joblib sweep failed."""
+    import pickle
+
+    from gpbal.config.schema import RobotMPC
+
+    assert pickle.loads(pickle.dumps(RobotMPC)) is RobotMPC

@@ -61,7 +61,12 @@ def _robot_mpc_schema() -> type:
              if f.name not in diagonals]
     spec += [(k, float, field(default=defaults[k])) for k in ("k_p", "k_d", "eps")]
     spec.append(("solver", Any, field(default_factory=lambda: {"_target_": "gpbal.control.solvers.LBFGS"})))
-    return dataclasses.make_dataclass("RobotMPC", spec)
+    cls = dataclasses.make_dataclass("RobotMPC", spec)
+    # importable by name: a sweep's workers (hydra/launcher=joblib) unpickle the schema by reference; under the
+    # module make_dataclass gives it (``types`` before Python 3.12) cloudpickle copied the class by value, and
+    # the copy "is not a subclass of RobotMPC" when the worker merges it into the config it composed
+    cls.__module__ = __name__
+    return cls
 
 
 #: a robot's ``mpc:`` node (see :func:`_robot_mpc_schema`)
