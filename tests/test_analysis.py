@@ -247,4 +247,4 @@ def test_fit_compare_summary_is_the_geometric_mean_over_draws():
             for d, (h, e) in enumerate([(1.0, 0.1), (4.0, 0.4)])]
     md = summarise(rows)
     assert "| saas_modes | 400 | 2 | 0.2 | 2 |" in md
-    assert OPTIONS["saas_modes"] == {"restarts": 4, "prior": "saas", "mode_starts": True}
+    assert OPTIONS["saas_modes"] == {"restarts": 4, "prior": "saas", "mode_starts": True, "screen_n": 300}

@@ -87,3 +87,41 @@ def test_prior_settings_are_checked():
         GPFitSettings(prior_scale=0.0)
     with pytest.raises(ValueError, match="mode_starts"):
         GPFitSettings(mode_starts=1)
+
+
+def test_screening_on_a_subset_runs_the_starts_there_and_keeps_the_full_data_optimum(monkeypatch):
+    """``screen_n``: the 1 + 3 random + 8 pattern starts run on 50 of 200 points; only ``screen_keep`` of them and
+    the continuation see all 200, and the fit ends where the full-data screening ends (same mode, same likelihood)."""
+    import gpbal.gp.fit as fit_mod
+
+    g = torch.Generator().manual_seed(0)
+    x = torch.rand(200, 3, generator=g, dtype=D64) * 4.0 - 2.0
+    x[:, 2] = x[:, 0] + 0.5 * torch.randn(200, generator=g, dtype=D64)
+    y = (torch.sin(1.5 * x[:, 0]) + 0.5 * x[:, 1] + 0.1 * torch.randn(200, generator=g, dtype=D64)).reshape(-1, 1)
+    base = dict(progress_bar=False, restarts=4, mode_starts=True)
+    full = fit_gp(x, y, ["a", "b", "c"], ["f"], GPFitSettings(**base))
+    sizes: list[int] = []
+    inner = fit_mod._fit_module
+    monkeypatch.setattr(fit_mod, "_fit_module", lambda xt, *a, **k: sizes.append(xt.shape[0]) or inner(xt, *a, **k))
+    gp = fit_gp(x, y, ["a", "b", "c"], ["f"], GPFitSettings(**base, screen_n=50, screen_keep=2))
+    assert sizes == [50] * 12 + [200] * 3  # 12 starts on the subset, 2 kept + the continuation on all 200
+    assert all(r["screen_n"] == 50 for r in gp.restarts)
+    kept = [r for r in gp.restarts if "neg_mll_full" in r]
+    assert len(kept) == 2 and [r for r in gp.restarts if r["chosen"]] == [min(kept, key=lambda r: r["neg_mll_full"])]
+    assert max(r["neg_mll"] for r in kept) <= min(r["neg_mll"] for r in gp.restarts if r not in kept)
+    assert gp.input_modes() == full.input_modes() and gp.input_modes()["f"]["c"] == "off"
+    assert gp.log_marginal_likelihood()[0] == pytest.approx(full.log_marginal_likelihood()[0], abs=1e-5)
+
+
+def test_screen_subset_is_seeded_and_only_below_n():
+    from gpbal.gp.fit import screen_subset
+
+    s = GPFitSettings(screen_n=30, seed=3)
+    a, b = screen_subset(100, s), screen_subset(100, s)
+    assert torch.equal(a, b) and a.numel() == 30 and torch.equal(a, torch.sort(a).values) and len(set(a.tolist())) == 30
+    assert not torch.equal(a, screen_subset(100, GPFitSettings(screen_n=30, seed=4)))
+    assert screen_subset(30, s) is None and screen_subset(100, GPFitSettings()) is None
+    with pytest.raises(ValueError, match="screen_n"):
+        GPFitSettings(screen_n=1)
+    with pytest.raises(ValueError, match="screen_keep"):
+        GPFitSettings(screen_keep=0)

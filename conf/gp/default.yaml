@@ -30,3 +30,5 @@ fit:                      # GPFitSettings (gpbal/gp/settings.py); an unknown key
   mode_starts: false      # true: also start from every input on / off pattern (2^d, capped)
   max_mode_starts: 16
   off_lengthscale: 1000.0 # an "off" input's start (standardised)
+  screen_n: null          # an int: screen the starts on a seeded subset of that many points (null: all N)
+  screen_keep: 2          # starts continued on all N after a subset screening

@@ -9,8 +9,9 @@ does not depend on the fit being scored)::
     python -m gpbal.analysis.fit_compare --path <run>/rollouts.npz --n 100 400 1600 --draws 0 1 \\
         --out fit_compare.json -- experiment=fig10a
 
-Options compared (``--options``): ``ml`` (the default fit), ``ml4`` (4 restarts), ``modes`` (4 restarts and the
-on/off start patterns), ``saas`` (the SAAS prior, 4 restarts), ``saas_modes`` (both). Everything after ``--`` is
+Options compared (``--options``): ``ml`` (the config's fit), ``ml4`` (4 restarts), ``modes`` (4 restarts and the
+on/off start patterns, screened on 300 points), ``saas`` (the SAAS prior, 4 restarts), ``saas_modes`` (both);
+``modes_full`` / ``saas_modes_full`` screen the starts on all N. Everything after ``--`` is
 a Hydra override of the ``evaluate`` config (robot, data, experiment), as on the command line.
 """
 
@@ -34,9 +35,11 @@ __all__ = ["OPTIONS", "compare_fits", "path_inputs", "summarise"]
 OPTIONS: dict[str, dict[str, Any]] = {
     "ml": {},
     "ml4": {"restarts": 4},
-    "modes": {"restarts": 4, "mode_starts": True},
+    "modes": {"restarts": 4, "mode_starts": True, "screen_n": 300},
     "saas": {"restarts": 4, "prior": "saas"},
-    "saas_modes": {"restarts": 4, "prior": "saas", "mode_starts": True},
+    "saas_modes": {"restarts": 4, "prior": "saas", "mode_starts": True, "screen_n": 300},
+    "modes_full": {"restarts": 4, "mode_starts": True, "screen_n": None},
+    "saas_modes_full": {"restarts": 4, "prior": "saas", "mode_starts": True, "screen_n": None},
 }
 
 

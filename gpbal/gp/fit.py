@@ -35,7 +35,7 @@ from gpbal.gp.settings import GPFitSettings
 from gpbal.gp.trained import EXACT_SIZE, TrainedGP, as_tensor
 from gpbal.gp.transforms import Standardizer
 
-__all__ = ["GPFitSettings", "MLLModule", "fit_gp", "mode_patterns"]
+__all__ = ["GPFitSettings", "MLLModule", "fit_gp", "mode_patterns", "screen_subset"]
 
 
 class _Diverged(RuntimeError):
@@ -228,7 +228,7 @@ def fit_gp(
     try:
         many = settings.restarts > 1 or settings.mode_starts
         starts = _screen_starts(xt, yt, x_t, y_t, settings, logger, name) if many else []
-        best = min((s for s in starts if s["_state"] is not None), key=lambda s: s["neg_mll"]) if starts else None
+        best = _best_start(starts, xt, yt, x_t, y_t, settings, logger, name) if starts else None
         module = _fit_module(xt, yt, x_t, y_t, settings, logger, name, state=best and best.pop("_state"))
     finally:
         torch.set_num_threads(threads)
@@ -248,14 +248,48 @@ def fit_gp(
     )  # fmt: skip
 
 
+def screen_subset(n: int, settings: GPFitSettings) -> Tensor | None:
+    """Indices (sorted) of the seeded random subset the starts are screened on, or None for the full data
+    (``screen_n`` unset or ``n <= screen_n``). Seeded by ``settings.seed``, so a fit is reproducible."""
+    if settings.screen_n is None or n <= settings.screen_n:
+        return None
+    gen = torch.Generator().manual_seed(settings.seed + 7919)  # not the restarts' stream: same starts either way
+    return torch.sort(torch.randperm(n, generator=gen)[: settings.screen_n]).values
+
+
+def _best_start(starts: list[dict], xt: Tensor, yt: Tensor, x_t: Standardizer, y_t: Standardizer,
+                settings: GPFitSettings, logger: Any, name: str) -> dict:
+    """The start to continue to convergence. Screened on the full data: the best screened one. Screened on a
+    subset: the ``screen_keep`` best run ``restart_epochs`` more L-BFGS epochs on the full data (``neg_mll_full``),
+    and the best of those."""
+    ok = sorted((s for s in starts if s["_state"] is not None), key=lambda s: s["neg_mll"])
+    if screen_subset(xt.shape[0], settings) is None:
+        return ok[0]
+    short = dataclasses.replace(settings, optimizer="lbfgs", lbfgs_max_iter=settings.restart_epochs)
+    kept = ok[: settings.screen_keep]
+    for s in kept:
+        module = _fit_module(xt, yt, x_t, y_t, short, logger, f"{name}[start {s['start']}, full]", state=s["_state"])
+        s["neg_mll_full"], s["_state"] = float(module.best_loss), module.best_state
+    for s in ok[settings.screen_keep:]:
+        s["_state"] = None
+    return min(kept, key=lambda s: s["neg_mll_full"])
+
+
 def _screen_starts(xt: Tensor, yt: Tensor, x_t: Standardizer, y_t: Standardizer, settings: GPFitSettings,
                    logger: Any, name: str) -> list[dict]:
     """Run every start for ``restart_epochs`` L-BFGS epochs; per start its marginal likelihood, lengthscales and
     final state (``_state``, for the continuation of the best).
 
-    A random start whose kernel cannot be factorised at any jitter (seen once in 96 fits at N = 1600) is recorded
-    with its error and ``neg_mll = None`` and skipped; start 0, the default initialisation, must succeed."""
+    With ``settings.screen_n`` below N the starts run on that seeded subset (in the full data's standardised
+    units, so a state carries over to the full data) and each records ``screen_n``; its ``neg_mll`` is the
+    subset's. A random start whose kernel cannot be factorised at any jitter (seen once in 96 fits at N = 1600)
+    is recorded with its error and ``neg_mll = None`` and skipped; start 0, the default initialisation, must
+    succeed."""
     short = dataclasses.replace(settings, optimizer="lbfgs", lbfgs_max_iter=settings.restart_epochs)
+    subset = screen_subset(xt.shape[0], settings)
+    sub = {} if subset is None else {"screen_n": int(subset.numel())}
+    if subset is not None:
+        xt, yt = xt[subset], yt[subset]
     gen = torch.Generator().manual_seed(settings.seed)
     lo, hi = (math.log(v) for v in settings.restart_lengthscale_range)
     p, d = yt.shape[1], xt.shape[1]
@@ -275,11 +309,11 @@ def _screen_starts(xt: Tensor, yt: Tensor, x_t: Standardizer, y_t: Standardizer,
             if r == 0:
                 raise
             out.append({"start": r, "neg_mll": None, "error": str(err)[:200],
-                        "lengthscale_std": init.reshape(p, d).tolist(), "_state": None})
+                        "lengthscale_std": init.reshape(p, d).tolist(), "_state": None, **sub})
             continue
         ls = module.model.lengthscale.detach()  # the last parameters the short run reached
         out.append({"start": r, "neg_mll": float(module.best_loss), "lengthscale_std": ls.tolist(),
-                    "_state": module.best_state, **({"pattern": pattern} if pattern else {})})
+                    "_state": module.best_state, **({"pattern": pattern} if pattern else {}), **sub})
     return out
 
 

@@ -56,6 +56,13 @@ class GPFitSettings:
             N = 400: theta_dot / alpha_dot on at 37 / 26 standardised, off 4e-4 nats per datum better). Every
             pattern shares one pattern for all ``p`` outputs of the GP; the best summed objective wins.
         max_mode_starts: cap on the pattern starts.
+        screen_n: screen the starts on a seeded random subset of this many training points (None, or
+            N <= ``screen_n``: on the full data), then run the ``screen_keep`` best ``restart_epochs`` more
+            epochs on the full data and continue the best of those. The start's cost is cubic in N, and which
+            basin a start falls into shows on a few hundred points: Furuta gp_theta, N = 1600, 20 starts
+            (4 random, 16 patterns) on 300 points pick the "off" mode the full-data screening picks.
+        screen_keep: starts continued on the full data after a subset screening (the best by the subset's
+            objective).
         off_lengthscale: standardised lengthscale of an "off" input at its start (the kernel then changes by
             5e-6 across +-3 standard deviations; its gradient is too weak for L-BFGS to bring it on unless
             the data demand it).
@@ -88,6 +95,8 @@ class GPFitSettings:
     mode_starts: bool = False
     max_mode_starts: int = 16
     off_lengthscale: float = 1000.0
+    screen_n: int | None = None
+    screen_keep: int = 2
 
     def __post_init__(self) -> None:
         if self.optimizer not in _OPTIMIZERS:
@@ -97,7 +106,7 @@ class GPFitSettings:
         if not isinstance(self.mode_starts, bool):
             raise ValueError(f"GPFitSettings.mode_starts must be a bool, got {self.mode_starts!r}")
         for name in ("max_iter", "lbfgs_max_iter", "lbfgs_inner_iter", "patience", "restarts", "restart_epochs",
-                     "max_mode_starts"):
+                     "max_mode_starts", "screen_keep"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ValueError(f"GPFitSettings.{name} must be a positive int, got {value!r}")
@@ -106,6 +115,10 @@ class GPFitSettings:
         for name in ("lr", "lbfgs_lr", "init_outputscale", "init_noise", "noise_lower_bound", "prior_scale",
                      "off_lengthscale"):
             _positive(name, getattr(self, name))
+        if self.screen_n is not None and (
+            isinstance(self.screen_n, bool) or not isinstance(self.screen_n, int) or self.screen_n < 2
+        ):
+            raise ValueError(f"GPFitSettings.screen_n must be None or an int >= 2, got {self.screen_n!r}")
         if self.init_lengthscale is not None:
             _positive("init_lengthscale", self.init_lengthscale)
         if not _real(self.min_delta) or self.min_delta < 0:
