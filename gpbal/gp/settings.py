@@ -58,9 +58,10 @@ class GPFitSettings:
         max_mode_starts: cap on the pattern starts.
         screen_n: screen the starts on a seeded random subset of this many training points (None, or
             N <= ``screen_n``: on the full data), then run the ``screen_keep`` best ``restart_epochs`` more
-            epochs on the full data and continue the best of those. The start's cost is cubic in N, and which
-            basin a start falls into shows on a few hundred points: Furuta gp_theta, N = 1600, 20 starts
-            (4 random, 16 patterns) on 300 points pick the "off" mode the full-data screening picks.
+            epochs on the full data and continue the best of those. A start's cost is cubic in N, and which
+            basin a start falls into shows on a few hundred points: Furuta gp_theta (fig10a's pool, N = 400,
+            draw 0), 20 starts (4 random, 16 patterns) screened on 300 points end "off" at the full-data
+            screening's -log ML (0.31926 per datum).
         screen_keep: starts continued on the full data after a subset screening (the best by the subset's
             objective).
         off_lengthscale: standardised lengthscale of an "off" input at its start (the kernel then changes by
