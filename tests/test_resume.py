@@ -145,5 +145,6 @@ def test_results_record_the_checkpoints_data_not_the_configs(cfg_of, trained, tm
                                            "data.n_train=800", "data.split_seed=7", "gp.fit.prior=saas",
                                            "eval.theorem1=false"]), str(tmp_path))
     assert res["controller_info"]["data"] == {"n_train": 60, "seed": 0, "split_seed": 0, "fit_seed": 0,
-                                              "hypers": "fit", "fit_prior": "none", "mode_starts": False}
+                                              "hypers": "fit", "fit_prior": "none", "mode_starts": False,
+                                              "screen_n": None}
     assert (res["seeds"]["split"], res["seeds"]["data"]) == (0, 0)

@@ -18,16 +18,17 @@ a Hydra override of the ``evaluate`` config (robot, data, experiment), as on the
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import os
 import time
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 import torch
 
 from gpbal.gp import GPFitSettings
+from gpbal.io import write_json
 
 __all__ = ["OPTIONS", "compare_fits", "path_inputs", "summarise"]
 
@@ -57,9 +58,11 @@ def path_inputs(robot, npz_path: str) -> torch.Tensor:
 
 
 def compare_fits(robot, ds, base: GPFitSettings, options: list[str], ns: list[int], draws: list[int], n_test: int,
-                 z_path: torch.Tensor, inputs: list[str] | None = None, frame: str | None = None) -> list[dict]:
+                 z_path: torch.Tensor, inputs: list[str] | None = None, frame: str | None = None,
+                 on_row: Callable[[list[dict]], None] | None = None) -> list[dict]:
     """One row per (option, N, draw): held-out RMSE per GP output, mean / max path error per GP, the modes, the
-    data log likelihood per datum and the fit time."""
+    data log likelihood per datum and the fit time. ``on_row(rows)`` after each (a long comparison stopped
+    part-way keeps what it finished)."""
     from gpbal.control.models import GPControlModel
     from gpbal.theory.estimate import path_gp_errors
     from gpbal.training import fit_control_gps
@@ -81,7 +84,10 @@ def compare_fits(robot, ds, base: GPFitSettings, options: list[str], ns: list[in
                     "path_error_max": {g: path[f"gp_error_path_{g[3:]}"]["max"] for g in gps},
                     "modes": {g: gp.input_modes() for g, gp in gps.items()},
                     "log_ml_per_datum": {g: gp.log_marginal_likelihood() for g, gp in gps.items()},
+                    "gp_fit_seconds": {g: gp.fit_seconds for g, gp in gps.items()},
                 })
+                if on_row is not None:
+                    on_row(rows)
     return rows
 
 
@@ -134,11 +140,13 @@ def main(argv: list[str] | None = None) -> None:
     base = GPFitSettings.from_dict({**OmegaConf.to_container(cfg.gp.fit, resolve=True),
                                     "seed": int(cfg.gp.fit.seed if cfg.gp.fit.seed is not None else cfg.seed)})
     z = path_inputs(robot, args.path)
+    def save(rows: list[dict]) -> None:
+        write_json(args.out, {"overrides": args.overrides, "path": args.path, "path_samples": int(z.shape[0]),
+                              "rows": rows})
+
     rows = compare_fits(robot, ds, base, args.options, args.n, args.draws, int(cfg.data.n_test), z,
-                        list(cfg.robot.gp_inputs or []) or None, cfg.gp.frame)
-    with open(args.out, "w") as f:
-        json.dump({"overrides": args.overrides, "path": args.path, "path_samples": int(z.shape[0]), "rows": rows},
-                  f, indent=1)
+                        list(cfg.robot.gp_inputs or []) or None, cfg.gp.frame, on_row=save)
+    save(rows)
     print(summarise(rows))
 
 

@@ -54,7 +54,7 @@ def train_and_save(cfg: DictConfig, robot: Robot, ds: Dataset, path: str, logger
 def trained_on(source: dict) -> dict:
     """What the GPs of a control model were trained on, read from its checkpoint's stored config (not from the
     run's config, which ``checkpoint=PATH`` overrides): ``n_train`` (counted), ``seed``, ``split_seed``,
-    ``fit_seed``, ``hypers``, ``fit_prior``, ``mode_starts``;
+    ``fit_seed``, ``hypers``, ``fit_prior``, ``mode_starts``, ``screen_n``;
     ``source`` is the model's :attr:`~gpbal.control.models.GPControlModel.source`."""
     stored = read_gp_checkpoint(source["checkpoint"])["config"]
     data, gp = stored.get("data") or {}, stored.get("gp") or {}
@@ -62,7 +62,8 @@ def trained_on(source: dict) -> dict:
     out = {"n_train": int(source["n_train"]), "seed": data.get("seed"), "split_seed": data.get("split_seed"),
            "fit_seed": fit.get("seed"), "hypers": str(gp.get("hypers", "fit")),
            # a checkpoint written before these fields existed was fitted by plain marginal likelihood
-           "fit_prior": str(fit.get("prior", "none")), "mode_starts": bool(fit.get("mode_starts", False))}
+           "fit_prior": str(fit.get("prior", "none")), "mode_starts": bool(fit.get("mode_starts", False)),
+           "screen_n": fit.get("screen_n")}
     if out["hypers"] == "fixed":
         out.update(reference_n_train=gp.get("reference_n_train"), reference_split_seed=gp.get("reference_split_seed"))
     return out
