@@ -9,7 +9,7 @@ does not depend on the fit being scored)::
     python -m gpbal.analysis.fit_compare --path <run>/rollouts.npz --n 100 400 1600 --draws 0 1 \\
         --out fit_compare.json -- experiment=fig10a
 
-Options compared (``--options``): ``ml`` (the config's fit), ``ml4`` (4 restarts), ``modes`` (4 restarts and the
+Options compared (``--options``): ``ml`` (one start, no prior, no patterns), ``ml4`` (4 restarts), ``modes`` (4 restarts and the
 on/off start patterns, screened on 300 points), ``saas`` (the SAAS prior, 4 restarts), ``saas_modes`` (both);
 ``modes_full`` / ``saas_modes_full`` screen the starts on all N. Everything after ``--`` is
 a Hydra override of the ``evaluate`` config (robot, data, experiment), as on the command line.
@@ -32,14 +32,16 @@ from gpbal.io import write_json
 
 __all__ = ["OPTIONS", "compare_fits", "path_inputs", "summarise"]
 
-#: name -> GPFitSettings fields on top of the config's ``gp.fit``
+_ML = {"prior": "none", "mode_starts": False, "screen_n": None}
+#: name -> GPFitSettings fields on top of the config's ``gp.fit`` (each option spells out the fields that tell the
+#: options apart, so an option means the same fit whatever the defaults are)
 OPTIONS: dict[str, dict[str, Any]] = {
-    "ml": {},
-    "ml4": {"restarts": 4},
-    "modes": {"restarts": 4, "mode_starts": True, "screen_n": 300},
-    "saas": {"restarts": 4, "prior": "saas"},
+    "ml": {**_ML, "restarts": 1},
+    "ml4": {**_ML, "restarts": 4},
+    "modes": {**_ML, "restarts": 4, "mode_starts": True, "screen_n": 300},
+    "saas": {**_ML, "restarts": 4, "prior": "saas"},
     "saas_modes": {"restarts": 4, "prior": "saas", "mode_starts": True, "screen_n": 300},
-    "modes_full": {"restarts": 4, "mode_starts": True, "screen_n": None},
+    "modes_full": {**_ML, "restarts": 4, "mode_starts": True},
     "saas_modes_full": {"restarts": 4, "prior": "saas", "mode_starts": True, "screen_n": None},
 }
 
