@@ -9,10 +9,10 @@ does not depend on the fit being scored)::
     python -m gpbal.analysis.fit_compare --path <run>/rollouts.npz --n 100 400 1600 --draws 0 1 \\
         --out fit_compare.json -- experiment=fig10a
 
-Options compared (``--options``): ``ml`` (one start, no prior, no patterns), ``ml4`` (4 restarts), ``modes`` (4 restarts and the
-on/off start patterns, screened on 300 points), ``saas`` (the SAAS prior, 4 restarts), ``saas_modes`` (both);
-``modes_full`` / ``saas_modes_full`` screen the starts on all N. Everything after ``--`` is
-a Hydra override of the ``evaluate`` config (robot, data, experiment), as on the command line.
+Options compared (``--options``): ``ml`` (one start, no prior, no patterns), ``ml4`` (4 restarts), ``modes``
+(4 restarts and the on/off start patterns, screened on 300 points), ``saas`` (the SAAS prior, 4 restarts),
+``saas_modes`` (both); ``modes_full`` / ``saas_modes_full`` screen the starts on all N. Everything after ``--``
+is a Hydra override of the ``evaluate`` config (robot, data, experiment), as on the command line.
 """
 
 from __future__ import annotations
