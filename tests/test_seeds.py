@@ -45,8 +45,21 @@ def test_cache_key_ignores_fit_fields_at_their_defaults(cfg_of):
     key = lambda *o: cache_key(cfg_of("evaluate", ["controller=gpmpc", *o]))  # noqa: E731
     base = key()
     # every GPFitSettings field is in conf/gp/default.yaml, so it is set without '+'; a default spelt out is no change
-    assert key("gp.fit.restarts=1", "gp.fit.lr=0.05", "gp.fit.jitter=[1e-6,1e-4,1e-2]") == base
-    assert len({base, key("gp.fit.restarts=4"), key("gp.fit.init_noise=0.1")}) == 3
+    assert key("gp.fit.restarts=4", "gp.fit.lr=0.05", "gp.fit.jitter=[1e-6,1e-4,1e-2]") == base
+    assert len({base, key("gp.fit.restarts=8"), key("gp.fit.init_noise=0.1")}) == 3
+
+
+def test_a_changed_fit_default_changes_the_key_and_the_old_value_keeps_its_own(cfg_of):
+    """The default fit became 4 restarts + screened on/off patterns: a checkpoint cached under the old default
+    (one start, no patterns; its key omitted those fields) must not serve a config at the new default, and the
+    old fit spelt out keeps the key it always had."""
+    from gpbal.pipeline.checkpoint import KEYED_FIT_DEFAULTS
+
+    key = lambda *o: cache_key(cfg_of("evaluate", ["controller=gpmpc", *o]))  # noqa: E731
+    old = key("gp.fit.restarts=1", "gp.fit.mode_starts=false", "gp.fit.screen_n=null")
+    assert key() != old
+    with_keyed = {f"gp.fit.{k}={'null' if v is None else str(v).lower()}" for k, v in KEYED_FIT_DEFAULTS.items()}
+    assert key(*sorted(with_keyed)) == old
 
 
 def test_root_seed_reaches_the_runs_and_is_recorded(cfg_of, tmp_path):

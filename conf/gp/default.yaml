@@ -20,15 +20,15 @@ fit:                      # GPFitSettings (gpbal/gp/settings.py); an unknown key
   init_noise: 0.05
   noise_lower_bound: 1.0e-06
   jitter: [1.0e-06, 1.0e-04, 1.0e-02]
-  restarts: 1             # marginal-likelihood starts (gp.fit.restarts=4: the fig10 sweeps, the cart-pole vendor gap)
+  restarts: 4             # marginal-likelihood starts (docs/results/fit_default.md: the measured default)
   restart_epochs: 3
   restart_lengthscale_range: [0.3, 30.0]
   progress_bar: true
   num_threads: 1          # the fit's ops are small: extra threads only wait on each other
   prior: none             # none: maximum likelihood; saas: MAP under half-Cauchy priors on 1 / lengthscale^2
   prior_scale: 0.1        # saas's half-Cauchy scale tau (standardised inputs)
-  mode_starts: false      # true: also start from every input on / off pattern (2^d, capped)
+  mode_starts: true       # also start from every input on / off pattern (2^d, capped)
   max_mode_starts: 16
   off_lengthscale: 1000.0 # an "off" input's start (standardised)
-  screen_n: null          # an int: screen the starts on a seeded subset of that many points (null: all N)
+  screen_n: 300           # screen the starts on a seeded subset of this many points (null: all N)
   screen_keep: 2          # starts continued on all N after a subset screening

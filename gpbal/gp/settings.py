@@ -37,7 +37,9 @@ class GPFitSettings:
         noise_lower_bound: ``GreaterThan`` bound on the noise variance (standardised).
         jitter: escalating Cholesky jitters tried after GPyTorch's default fails.
         progress_bar: show Lightning's progress bar.
-        restarts: marginal-likelihood starts. Start 0 begins at ``init_lengthscale``; the others at ARD
+        restarts: marginal-likelihood starts (default 4 with ``mode_starts`` and ``screen_n = 300``: chosen over one
+            start by the project's GP closed-loop cells, docs/results/fit_default.md). Start 0 begins at
+            ``init_lengthscale``; the others at ARD
             lengthscales drawn log-uniformly in ``restart_lengthscale_range`` (standardised units), aimed at
             the modes seen on noisy Furuta data: an input switched on (lengthscale ~1-3) or off (~1e6); they
             often miss the "off" one (``mode_starts`` starts there on purpose). Each start runs
@@ -87,16 +89,16 @@ class GPFitSettings:
     noise_lower_bound: float = 1e-6
     jitter: tuple[float, ...] = (1e-6, 1e-4, 1e-2)
     progress_bar: bool = True
-    restarts: int = 1
+    restarts: int = 4
     restart_epochs: int = 3
     restart_lengthscale_range: tuple[float, float] = (0.3, 30.0)
     num_threads: int | None = 1
     prior: str = "none"
     prior_scale: float = 0.1
-    mode_starts: bool = False
+    mode_starts: bool = True
     max_mode_starts: int = 16
     off_lengthscale: float = 1000.0
-    screen_n: int | None = None
+    screen_n: int | None = 300
     screen_keep: int = 2
 
     def __post_init__(self) -> None:

@@ -69,6 +69,12 @@ def trained_on(source: dict) -> dict:
     return out
 
 
+#: GPFitSettings fields whose default changed after cache keys were first written, at the value keys were written
+#: under: a config at the new default keys the field, so a checkpoint cached under the old default is not reused
+#: for a fit it did not make (and one with the old value spelt out keeps its key)
+KEYED_FIT_DEFAULTS: dict[str, object] = {"restarts": 1, "mode_starts": False, "screen_n": None}
+
+
 def _plain(value):
     """JSON-plain form (tuples as lists) so a config value and a dataclass default compare by value."""
     return json.loads(json.dumps(value))
@@ -92,9 +98,9 @@ def cache_key(cfg: DictConfig) -> str:
             c["robot"].pop(k, None)
     for k in ("progress_bar", "num_threads"):  # how the fit is shown / run, not what it produces
         c["gp"]["fit"].pop(k, None)
-    # a field at GPFitSettings' default is left out (the seed, an effective value, stays): listing a default
-    # in conf/gp/default.yaml or setting it on the command line gives the key the field's absence gives
-    defaults = GPFitSettings().to_dict()
+    # a field at its keyed default is left out (the seed, an effective value, stays): listing a default in
+    # conf/gp/default.yaml or setting it on the command line gives the key the field's absence gives
+    defaults = {**GPFitSettings().to_dict(), **KEYED_FIT_DEFAULTS}
     c["gp"]["fit"] = {k: v for k, v in c["gp"]["fit"].items()
                       if k == "seed" or k not in defaults or _plain(v) != _plain(defaults[k])}
     if c["gp"].get("hypers", "fit") == "fit":  # the reference GP only matters to gp.hypers=fixed
