@@ -12,7 +12,9 @@ import torch
 from gpbal.gp import GPFitSettings, fit_gp
 
 D64 = torch.float64
-QUIET = GPFitSettings(progress_bar=False)
+#: one start, no on/off patterns: the single-start fit these tests are about (the default adds both)
+ONE = {"restarts": 1, "mode_starts": False}
+QUIET = GPFitSettings(progress_bar=False, **ONE)
 
 
 
@@ -59,7 +61,7 @@ def test_other_optimizers_run(optimizer: str) -> None:
         y,
         ["a", "b", "c"],
         ["f"],
-        GPFitSettings(optimizer=optimizer, max_iter=40, lr=0.1, progress_bar=False),
+        GPFitSettings(optimizer=optimizer, max_iter=40, lr=0.1, progress_bar=False, **ONE),
     )
     assert gp.mll_history[-1] > gp.mll_history[0]
     assert gp.settings["optimizer"] == optimizer
@@ -71,7 +73,7 @@ def test_multi_output_and_csv_logger(tmp_path) -> None:
     x, y = known_function(60, seed=4)
     y2 = torch.cat([y, 10 * x[:, :1] ** 2], dim=1)
     logger = CSVLogger(str(tmp_path), name="gp")
-    gp = fit_gp(x, y2, ["a", "b", "c"], ["f", "g"], GPFitSettings(lbfgs_max_iter=3, progress_bar=False),
+    gp = fit_gp(x, y2, ["a", "b", "c"], ["f", "g"], GPFitSettings(lbfgs_max_iter=3, progress_bar=False, **ONE),
                 logger=logger, name="gp_theta")  # fmt: skip
     mean, var = gp.predict(x[:5])
     assert mean.shape == (5, 2) and var.shape == (5, 2) and (var > 0).all()
@@ -148,7 +150,7 @@ def _fail_cholesky(monkeypatch, failures: int | None) -> list[float]:
 def test_cholesky_failure_raises_naming_gp_and_jitter(monkeypatch) -> None:
     x, y = known_function(30, seed=6)
     _fail_cholesky(monkeypatch, failures=None)
-    settings = GPFitSettings(jitter=(1e-6, 1e-3), progress_bar=False)
+    settings = GPFitSettings(jitter=(1e-6, 1e-3), progress_bar=False, **ONE)
     with pytest.raises(RuntimeError, match=r"GP 'gp_alpha': Cholesky .* \[1e-06, 0.001\]"):
         fit_gp(x, y, ["a", "b", "c"], ["f"], settings, name="gp_alpha")
 
@@ -157,7 +159,7 @@ def test_cholesky_failure_escalates_then_succeeds(monkeypatch) -> None:
     x, y = known_function(30, seed=6)
     # GPyTorch tries 1 + cholesky_max_tries (3) factorisations per level: fail the default level only.
     _fail_cholesky(monkeypatch, failures=4)
-    gp = fit_gp(x, y, ["a", "b", "c"], ["f"], GPFitSettings(lbfgs_max_iter=2, progress_bar=False))
+    gp = fit_gp(x, y, ["a", "b", "c"], ["f"], GPFitSettings(lbfgs_max_iter=2, progress_bar=False, **ONE))
     assert gp.mll_history[-1] > gp.mll_history[0]
 
 
@@ -176,7 +178,7 @@ def test_divergent_step_is_recovered(monkeypatch) -> None:
     monkeypatch.setattr(fit_module.MLLModule, "loss", flaky)
     x, y = known_function(40, seed=7)
     with pytest.warns(RuntimeWarning, match="GP 'f': lbfgs step diverged at epoch 0.*restored the best"):
-        gp = fit_gp(x, y, ["a", "b", "c"], ["f"], GPFitSettings(lbfgs_max_iter=4, progress_bar=False))
+        gp = fit_gp(x, y, ["a", "b", "c"], ["f"], GPFitSettings(lbfgs_max_iter=4, progress_bar=False, **ONE))
     assert all(torch.isfinite(torch.tensor(gp.mll_history)))
     assert gp.mll_history[-1] > gp.mll_history[0]
 
@@ -185,7 +187,7 @@ def test_num_threads_is_restored() -> None:
     x, y = known_function(30, seed=8)
     torch.set_num_threads(2)
     try:
-        settings = GPFitSettings(num_threads=1, lbfgs_max_iter=2, progress_bar=False)
+        settings = GPFitSettings(num_threads=1, lbfgs_max_iter=2, progress_bar=False, **ONE)
         fit_gp(x, y, ["a", "b", "c"], ["f"], settings)
         assert torch.get_num_threads() == 2
     finally:
@@ -198,7 +200,7 @@ def test_restarts_keep_the_best_start_and_name_the_mode() -> None:
     g = torch.Generator().manual_seed(7)
     x = torch.rand(150, 3, generator=g, dtype=D64) * 4.0 - 2.0
     y = (torch.sin(1.5 * x[:, 0] + x[:, 1]) + 0.05 * torch.randn(150, generator=g, dtype=D64)).reshape(-1, 1)
-    settings = GPFitSettings(progress_bar=False, restarts=3, restart_epochs=2)
+    settings = GPFitSettings(progress_bar=False, restarts=3, restart_epochs=2, mode_starts=False)
     gp = fit_gp(x, y, ["a", "b", "c"], ["f"], settings, name="gp_restarts")
     assert [r["start"] for r in gp.restarts] == [0, 1, 2]
     best_screened = min(r["neg_mll"] for r in gp.restarts)
@@ -223,7 +225,8 @@ def test_a_start_that_cannot_be_factorised_is_recorded_and_skipped(monkeypatch) 
 
     monkeypatch.setattr(fit_module, "_fit_module", failing_second_start)
     x, y = known_function(80, seed=4)
-    gp = fit_gp(x, y, ["a", "b", "c"], ["f"], GPFitSettings(progress_bar=False, restarts=3, restart_epochs=2))
+    gp = fit_gp(x, y, ["a", "b", "c"], ["f"], GPFitSettings(progress_bar=False, restarts=3, restart_epochs=2,
+                                                                   mode_starts=False))
     assert gp.restarts[1]["neg_mll"] is None and "Cholesky" in gp.restarts[1]["error"]
     assert gp.restarts[0]["neg_mll"] is not None and gp.restarts[2]["neg_mll"] is not None
 
@@ -244,5 +247,5 @@ def test_a_step_into_an_unfactorisable_kernel_is_undone(monkeypatch) -> None:
     monkeypatch.setattr(fit_module.MLLModule, "loss", flaky)
     x, y = known_function(60, seed=2)
     with pytest.warns(RuntimeWarning, match="Cholesky"):
-        gp = fit_gp(x, y, ["a", "b", "c"], ["f"], GPFitSettings(progress_bar=False, lbfgs_max_iter=5))
+        gp = fit_gp(x, y, ["a", "b", "c"], ["f"], GPFitSettings(progress_bar=False, lbfgs_max_iter=5, **ONE))
     assert gp.mll_history and all(math.isfinite(v) for v in gp.mll_history)

@@ -56,9 +56,9 @@ def _correlated_nuisance(seed: int = 4, n: int = 80) -> tuple[torch.Tensor, torc
 
 def test_saas_with_mode_starts_switches_an_irrelevant_input_off():
     x, y = _correlated_nuisance()
-    ml = fit_gp(x, y, ["a", "b", "c"], ["f"], GPFitSettings(progress_bar=False, restarts=4))
+    ml = fit_gp(x, y, ["a", "b", "c"], ["f"], GPFitSettings(progress_bar=False, restarts=4, mode_starts=False))
     assert ml.input_modes()["f"]["c"] == "on"  # the ML optimum uses the nuisance input
-    settings = GPFitSettings(progress_bar=False, prior="saas", mode_starts=True, restart_epochs=2)
+    settings = GPFitSettings(progress_bar=False, prior="saas", mode_starts=True, restart_epochs=2, restarts=1)
     gp = fit_gp(x, y, ["a", "b", "c"], ["f"], settings)
     assert gp.input_modes()["f"] == {"a": "on", "b": "on", "c": "off"}
     assert gp.input_relevance()["f"]["c"]["swing"] < 0.05
