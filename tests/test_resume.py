@@ -90,7 +90,8 @@ def test_a_damaged_finished_run_is_named_and_run_again(cfg_of, tmp_path, caplog,
 
 
 TRAIN = ["logger=none", "data.collector.n_swings=12", "data.n_train=60", "data.n_test=20",
-         "gp.fit.progress_bar=false", "gp.fit.restarts=1"]
+         "gp.fit.progress_bar=false", "gp.fit.restarts=1",
+         "gp.fit.mode_starts=false"]
 
 
 @pytest.fixture(scope="module")
@@ -146,5 +147,5 @@ def test_results_record_the_checkpoints_data_not_the_configs(cfg_of, trained, tm
                                            "eval.theorem1=false"]), str(tmp_path))
     assert res["controller_info"]["data"] == {"n_train": 60, "seed": 0, "split_seed": 0, "fit_seed": 0,
                                               "hypers": "fit", "fit_prior": "none", "mode_starts": False,
-                                              "screen_n": None}
+                                              "screen_n": 300}
     assert (res["seeds"]["split"], res["seeds"]["data"]) == (0, 0)
