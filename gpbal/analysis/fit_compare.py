@@ -9,34 +9,40 @@ does not depend on the fit being scored)::
     python -m gpbal.analysis.fit_compare --path <run>/rollouts.npz --n 100 400 1600 --draws 0 1 \\
         --out fit_compare.json -- experiment=fig10a
 
-Options compared (``--options``): ``ml`` (the default fit), ``ml4`` (4 restarts), ``modes`` (4 restarts and the
-on/off start patterns), ``saas`` (the SAAS prior, 4 restarts), ``saas_modes`` (both). Everything after ``--`` is
-a Hydra override of the ``evaluate`` config (robot, data, experiment), as on the command line.
+Options compared (``--options``): ``ml`` (one start, no prior, no patterns), ``ml4`` (4 restarts), ``modes``
+(4 restarts and the on/off start patterns, screened on 300 points), ``saas`` (the SAAS prior, 4 restarts),
+``saas_modes`` (both); ``modes_full`` / ``saas_modes_full`` screen the starts on all N. Everything after ``--``
+is a Hydra override of the ``evaluate`` config (robot, data, experiment), as on the command line.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import os
 import time
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 import torch
 
 from gpbal.gp import GPFitSettings
+from gpbal.io import write_json
 
 __all__ = ["OPTIONS", "compare_fits", "path_inputs", "summarise"]
 
-#: name -> GPFitSettings fields on top of the config's ``gp.fit``
+_ML = {"prior": "none", "mode_starts": False, "screen_n": None}
+#: name -> GPFitSettings fields on top of the config's ``gp.fit`` (each option spells out the fields that tell the
+#: options apart, so an option means the same fit whatever the defaults are)
 OPTIONS: dict[str, dict[str, Any]] = {
-    "ml": {},
-    "ml4": {"restarts": 4},
-    "modes": {"restarts": 4, "mode_starts": True},
-    "saas": {"restarts": 4, "prior": "saas"},
-    "saas_modes": {"restarts": 4, "prior": "saas", "mode_starts": True},
+    "ml": {**_ML, "restarts": 1},
+    "ml4": {**_ML, "restarts": 4},
+    "modes": {**_ML, "restarts": 4, "mode_starts": True, "screen_n": 300},
+    "saas": {**_ML, "restarts": 4, "prior": "saas"},
+    "saas_modes": {"restarts": 4, "prior": "saas", "mode_starts": True, "screen_n": 300},
+    "modes_full": {**_ML, "restarts": 4, "mode_starts": True},
+    "saas_modes_full": {"restarts": 4, "prior": "saas", "mode_starts": True, "screen_n": None},
 }
 
 
@@ -54,9 +60,11 @@ def path_inputs(robot, npz_path: str) -> torch.Tensor:
 
 
 def compare_fits(robot, ds, base: GPFitSettings, options: list[str], ns: list[int], draws: list[int], n_test: int,
-                 z_path: torch.Tensor, inputs: list[str] | None = None, frame: str | None = None) -> list[dict]:
+                 z_path: torch.Tensor, inputs: list[str] | None = None, frame: str | None = None,
+                 on_row: Callable[[list[dict]], None] | None = None) -> list[dict]:
     """One row per (option, N, draw): held-out RMSE per GP output, mean / max path error per GP, the modes, the
-    data log likelihood per datum and the fit time."""
+    data log likelihood per datum and the fit time. ``on_row(rows)`` after each (a long comparison stopped
+    part-way keeps what it finished)."""
     from gpbal.control.models import GPControlModel
     from gpbal.theory.estimate import path_gp_errors
     from gpbal.training import fit_control_gps
@@ -78,7 +86,10 @@ def compare_fits(robot, ds, base: GPFitSettings, options: list[str], ns: list[in
                     "path_error_max": {g: path[f"gp_error_path_{g[3:]}"]["max"] for g in gps},
                     "modes": {g: gp.input_modes() for g, gp in gps.items()},
                     "log_ml_per_datum": {g: gp.log_marginal_likelihood() for g, gp in gps.items()},
+                    "gp_fit_seconds": {g: gp.fit_seconds for g, gp in gps.items()},
                 })
+                if on_row is not None:
+                    on_row(rows)
     return rows
 
 
@@ -131,11 +142,13 @@ def main(argv: list[str] | None = None) -> None:
     base = GPFitSettings.from_dict({**OmegaConf.to_container(cfg.gp.fit, resolve=True),
                                     "seed": int(cfg.gp.fit.seed if cfg.gp.fit.seed is not None else cfg.seed)})
     z = path_inputs(robot, args.path)
+    def save(rows: list[dict]) -> None:
+        write_json(args.out, {"overrides": args.overrides, "path": args.path, "path_samples": int(z.shape[0]),
+                              "rows": rows})
+
     rows = compare_fits(robot, ds, base, args.options, args.n, args.draws, int(cfg.data.n_test), z,
-                        list(cfg.robot.gp_inputs or []) or None, cfg.gp.frame)
-    with open(args.out, "w") as f:
-        json.dump({"overrides": args.overrides, "path": args.path, "path_samples": int(z.shape[0]), "rows": rows},
-                  f, indent=1)
+                        list(cfg.robot.gp_inputs or []) or None, cfg.gp.frame, on_row=save)
+    save(rows)
     print(summarise(rows))
 
 

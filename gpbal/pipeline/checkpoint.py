@@ -67,7 +67,8 @@ def train_and_save(cfg: DictConfig, robot: Robot, ds: Dataset, path: str, logger
 def trained_on(source: dict) -> dict:
     """What the GPs of a control model were trained on, read from its checkpoint's stored config (not from the
     run's config, which ``checkpoint=PATH`` overrides): ``n_train`` (counted), ``seed``, ``split_seed``,
-    ``fit_seed``, ``hypers``, ``fit_prior``, ``mode_starts`` (and ``closed_loop_fraction`` with closed-loop data);
+    ``fit_seed``, ``hypers``, ``fit_prior``, ``mode_starts``, ``screen_n`` (and ``closed_loop_fraction`` with
+    closed-loop data);
     ``source`` is the model's :attr:`~gpbal.control.models.GPControlModel.source`."""
     stored = read_gp_checkpoint(source["checkpoint"])["config"]
     data, gp = stored.get("data") or {}, stored.get("gp") or {}
@@ -75,12 +76,19 @@ def trained_on(source: dict) -> dict:
     out = {"n_train": int(source["n_train"]), "seed": data.get("seed"), "split_seed": data.get("split_seed"),
            "fit_seed": fit.get("seed"), "hypers": str(gp.get("hypers", "fit")),
            # a checkpoint written before these fields existed was fitted by plain marginal likelihood
-           "fit_prior": str(fit.get("prior", "none")), "mode_starts": bool(fit.get("mode_starts", False))}
+           "fit_prior": str(fit.get("prior", "none")), "mode_starts": bool(fit.get("mode_starts", False)),
+           "screen_n": fit.get("screen_n")}
     if out["hypers"] == "fixed":
         out.update(reference_n_train=gp.get("reference_n_train"), reference_split_seed=gp.get("reference_split_seed"))
     if (data.get("closed_loop") or {}).get("fraction"):  # data.closed_loop: its own arm (only when on)
         out["closed_loop_fraction"] = float(data["closed_loop"]["fraction"])
     return out
+
+
+#: GPFitSettings fields whose default changed after cache keys were first written, at the value keys were written
+#: under: a config at the new default keys the field, so a checkpoint cached under the old default is not reused
+#: for a fit it did not make (and one with the old value spelt out keeps its key)
+KEYED_FIT_DEFAULTS: dict[str, object] = {"restarts": 1, "mode_starts": False, "screen_n": None}
 
 
 def _plain(value):
@@ -109,9 +117,9 @@ def cache_key(cfg: DictConfig) -> str:
         c["robot"]["mismatch_values"] = robot_definition(c["robot"]["name"]).mismatch.get(preset)
     for k in ("progress_bar", "num_threads"):  # how the fit is shown / run, not what it produces
         c["gp"]["fit"].pop(k, None)
-    # a field at GPFitSettings' default is left out (the seed, an effective value, stays): listing a default
-    # in conf/gp/default.yaml or setting it on the command line gives the key the field's absence gives
-    defaults = GPFitSettings().to_dict()
+    # a field at its keyed default is left out (the seed, an effective value, stays): listing a default in
+    # conf/gp/default.yaml or setting it on the command line gives the key the field's absence gives
+    defaults = {**GPFitSettings().to_dict(), **KEYED_FIT_DEFAULTS}
     c["gp"]["fit"] = {k: v for k, v in c["gp"]["fit"].items()
                       if k == "seed" or k not in defaults or _plain(v) != _plain(defaults[k])}
     if c["gp"].get("hypers", "fit") == "fit":  # the reference GP only matters to gp.hypers=fixed
