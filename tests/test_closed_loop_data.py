@@ -121,12 +121,14 @@ def test_a_train_config_has_no_controller_for_the_closed_loop(cfg_of):
         validate(cfg)
 
 
-#: GP cache keys of configs without closed-loop data, as computed before the step existed (4305c8a)
-KEYS = [("evaluate", ["experiment=fig10a", "data.n_train=400", "data.split_seed=1"], "38dac6ff11f6c4c1"),
-        ("evaluate", ["experiment=fig10a", "gp.hypers=fixed", "data.n_train=100"], "d1429d93a399d33e"),
-        ("evaluate", ["robot=bikebot", "controller=gpmpc"], "bc19e4eee5c0065d"),
-        ("train", [], "8102a4a465c7ca75"),
-        ("train", ["robot=cartpole"], "dbe55db391134d49")]
+#: GP cache keys of configs without closed-loop data, as computed before the step existed (4305c8a), with the
+#: fit of that time spelt out (the default fit changed after it; the old fit keeps its keys)
+_OLD_FIT = ["gp.fit.mode_starts=false", "gp.fit.screen_n=null"]
+KEYS = [("evaluate", ["experiment=fig10a", "data.n_train=400", "data.split_seed=1", *_OLD_FIT], "38dac6ff11f6c4c1"),
+        ("evaluate", ["experiment=fig10a", "gp.hypers=fixed", "data.n_train=100", *_OLD_FIT], "d1429d93a399d33e"),
+        ("evaluate", ["robot=bikebot", "controller=gpmpc", "gp.fit.restarts=1", *_OLD_FIT], "bc19e4eee5c0065d"),
+        ("train", ["gp.fit.restarts=1", *_OLD_FIT], "8102a4a465c7ca75"),
+        ("train", ["robot=cartpole", "gp.fit.restarts=1", *_OLD_FIT], "dbe55db391134d49")]
 
 
 @pytest.mark.parametrize("name, overrides, key", KEYS)
