@@ -2,12 +2,13 @@
 # Fig. 10(a) in simulation: learning curves of the closed-loop error in the training-set size N (Furuta,
 # composite sine). Nested training sets: for each draw (data.split_seed) the N points are the first N of one
 # random order of the pool's training swings, so N = 50 ... 1600 only adds data; 8 draws make the band.
-# Two arms: gp.hypers=fit (marginal likelihood, 4 restarts) and gp.hypers=fixed (the N = 400, draw-0 GP's
-# hyper-parameters for every point: the effect of the data alone). On the pool at e0443ef that reference GP's
-# gp_theta has theta_dot / alpha_dot ON (standardised lengthscales 37 / 26, ratio to the data range 9.8 / 6.7,
-# swing 0.24 / 0.35 output std; TrainedGP.input_modes): a fixed-"on" arm. The "off" mode, the one the physics
-# supports, has the better likelihood (0.31926 against 0.31969 nats per datum) and is what
-# gp.fit.mode_starts=true finds (with gp.fit.prior=saas too): add gp.fit.mode_starts=true for a fixed-"off" arm.
+# Two arms: gp.hypers=fit (the default fit: marginal likelihood from 4 random starts and every input on / off
+# pattern, screened on 300 points; docs/results/fit_default.md) and gp.hypers=fixed (the N = 400, draw-0 GP's
+# hyper-parameters for every point: the effect of the data alone). With the default fit that reference GP's
+# gp_theta has theta_dot / alpha_dot OFF, the mode the physics supports and the better likelihood (0.31926
+# against 0.31969 nats per datum): a fixed-"off" arm. Four random starts alone (the ML arm of the results before
+# the default changed: add gp.fit.mode_starts=false gp.fit.screen_n=null) end with them ON (standardised
+# lengthscales 37 / 26, swing 0.24 / 0.35 output std; TrainedGP.input_modes): a fixed-"on" arm.
 # Each point: 16 initial conditions, two periods of the reference (the second is the steady window).
 # Beyond the paper, the closed-loop-data arm (covariate shift; docs/results/fig10a_closed_loop.md): add
 # data.closed_loop.fraction=0.5: of the N points, N/2 are the draw's first open-loop points, N/2 are drawn from
@@ -33,8 +34,6 @@ data:
     duration: 12.566370614359172  # as eval.duration, two periods: ~1250 samples per run at the pool's 100 Hz
 gp:
   reference_n_train: 400
-  fit:
-    restarts: 4
 eval:
   n_runs: 16
   seeds: [0]

@@ -20,9 +20,6 @@ data:
   collector:
     n_swings: 300
     position_noise_std: [0.0030680, 0.0030680]
-gp:
-  fit:
-    restarts: 4
 eval:
   n_runs: 16
   seeds: [0]
