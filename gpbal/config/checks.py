@@ -102,7 +102,7 @@ def check_ranges(cfg: DictConfig, obj: Any) -> None:
     """Cross-field and range checks on a composed config ``cfg`` and its typed object ``obj``."""
     check_robot_plant(obj.robot)
     check_noise(cfg)
-    from gpbal.pipeline.closed_loop_data import check_closed_loop  # torch-free; the schema imports this module
+    from gpbal.config.closed_loop import check_closed_loop  # lazily, as the schema imports this module
 
     check_closed_loop(cfg)
     check_sensor(obj.sim)

@@ -28,10 +28,10 @@ from gpbal.config.checks import check_finite, check_ranges, fit_settings_class
 from gpbal.control.settings import CostWeights, ExecutionSettings, MPCSettings  # torch-free, as .solvers
 from gpbal.control.solvers import LBFGS, GaussNewton
 from gpbal.data.closed_loop_settings import ClosedLoopData
+from gpbal.data.collector_settings import MIN_TRAIN_POINTS
 from gpbal.sim.sensor_settings import EncoderSettings
 
 #: fewer GP training points than this are not a model of anything (5-9 inputs per GP)
-MIN_TRAIN_POINTS = 10
 
 # The absolute working directory, for paths.root_dir: registered on import so that Hydra's launcher
 # processes, which unpickle the task and import this module, resolve it too.

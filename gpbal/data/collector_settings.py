@@ -9,7 +9,10 @@ from dataclasses import dataclass
 
 from gpbal.sim.sensor_settings import check_noise_std
 
-__all__ = ["OpenLoopSettings", "TrackingTrialsSettings"]
+__all__ = ["MIN_TRAIN_POINTS", "OpenLoopSettings", "TrackingTrialsSettings"]
+
+#: the fewest training points a GP fit is given (data.n_train, and each part of a closed-loop-data split)
+MIN_TRAIN_POINTS = 10
 
 
 @dataclass

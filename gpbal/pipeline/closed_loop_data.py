@@ -5,7 +5,8 @@ The closed loop is the evaluation's loop: the run's GP-MPC settings (``controlle
 sensor (``sim``), its initial-state spread (``robot.x0_std``), on ``data.closed_loop.trajectory`` (None: the
 run's ``trajectory``), with ``data.closed_loop.seed`` for the initial states and the noise. All of that shapes the
 GPs, so :func:`closed_loop_record` puts it into the checkpoint config when the step is on. Nothing here imports
-torch at module level: the config checks call :func:`check_closed_loop` before the heavy imports.
+torch at module level. Reading and checking the settings from a config is :mod:`gpbal.config.closed_loop`'s
+(the config checks call it before the heavy imports).
 """
 
 from __future__ import annotations
@@ -14,63 +15,9 @@ from collections.abc import Callable
 
 from omegaconf import DictConfig, OmegaConf
 
-from gpbal.data.closed_loop_settings import ClosedLoopData
+from gpbal.config.closed_loop import closed_loop_settings, trajectory_node
 
-__all__ = ["check_closed_loop", "closed_loop_record", "closed_loop_settings", "fit_closed_loop"]
-
-
-def closed_loop_settings(cfg: DictConfig) -> ClosedLoopData:
-    """``data.closed_loop`` as the typed settings (the defaults, off, where the node is absent)."""
-    node = cfg.data.get("closed_loop")
-    if node is None:
-        return ClosedLoopData()
-    plain = OmegaConf.to_container(node, resolve=True) if OmegaConf.is_config(node) else dict(node)
-    return ClosedLoopData(**plain)
-
-
-def _trajectory_node(cfg: DictConfig, closed: ClosedLoopData):
-    return closed.trajectory if closed.trajectory is not None else cfg.get("trajectory")
-
-
-def _collector_value(cfg: DictConfig, name: str):
-    """``data.collector.<name>``, else the default of its settings class (a collector of the library's)."""
-    from gpbal.data.collector_settings import OpenLoopSettings, TrackingTrialsSettings
-
-    node = cfg.data.collector
-    settings = TrackingTrialsSettings if "TrackingTrials" in str(node.get("_target_", "")) else OpenLoopSettings
-    return node.get(name, getattr(settings, name))
-
-
-def check_closed_loop(cfg: DictConfig) -> None:
-    """With ``data.closed_loop.fraction > 0``: a GP-MPC controller and a trajectory for the loop, seeds apart from
-    the evaluation's, a control period that is a whole number of log periods, and training-set sizes the split
-    can serve; ``ValueError`` naming the value otherwise. Torch-free."""
-    closed = closed_loop_settings(cfg)
-    if not closed.on:
-        return
-    controller = cfg.get("controller")
-    if controller is None or "mpc" not in controller:
-        raise ValueError(f"data.closed_loop.fraction={closed.fraction:g} needs a GP-MPC controller for the closed "
-                         "loop and this config has none (a train config): run evaluate.py with controller=gpmpc, "
-                         "which trains its GPs into paths.cache_dir")
-    if _trajectory_node(cfg, closed) is None:
-        raise ValueError("data.closed_loop.trajectory is unset and the config has no trajectory to use")
-    if "eval" in cfg:
-        seeds = list(cfg.eval.seeds) if cfg.eval.get("seeds") is not None else [int(cfg.get("seed", 0))]
-        if closed.seed in seeds:
-            raise ValueError(f"data.closed_loop.seed={closed.seed} is one of eval.seeds {seeds}: the training "
-                             "runs would start where the evaluated runs start; pick another seed")
-    log_dt, dt = float(_collector_value(cfg, "log_dt")), float(cfg.sim.dt)
-    ratio = dt / log_dt
-    if abs(ratio - round(ratio)) > 1e-9 * ratio or round(ratio) < 1:
-        raise ValueError(f"data.closed_loop: sim.dt={dt} is not a whole multiple of data.collector.log_dt={log_dt}"
-                         " (the closed-loop samples are logged at the pool's rate)")
-    from gpbal.config.schema import MIN_TRAIN_POINTS
-
-    per_run = int(round(closed.duration / log_dt)) - 2 * int(_collector_value(cfg, "diff_half_width")) + 1
-    closed.check_counts(int(cfg.data.n_train), per_run, MIN_TRAIN_POINTS)
-    if cfg.gp.get("hypers") == "fixed":  # the reference GP is fitted the same way
-        closed.check_counts(int(cfg.gp.reference_n_train), per_run, MIN_TRAIN_POINTS, key="gp.reference_n_train")
+__all__ = ["closed_loop_record", "fit_closed_loop"]
 
 
 def closed_loop_record(cfg: DictConfig) -> dict | None:
@@ -85,7 +32,7 @@ def closed_loop_record(cfg: DictConfig) -> dict | None:
     controller.get("mpc", {}).pop("execution", None)
     controller.pop("name", None)
     return {**OmegaConf.to_container(cfg.data.closed_loop, resolve=True),
-            "trajectory": plain(_trajectory_node(cfg, closed)), "controller": controller, "sim": plain(cfg.sim),
+            "trajectory": plain(trajectory_node(cfg, closed)), "controller": controller, "sim": plain(cfg.sim),
             "x0_std": plain(cfg.robot.get("x0_std"))}
 
 
@@ -102,7 +49,7 @@ def fit_closed_loop(cfg: DictConfig, robot, ds, fit: Callable[..., tuple[dict, d
     from gpbal.sim.sensors import make_sensor
 
     closed = closed_loop_settings(cfg)
-    trajectory = build(_trajectory_node(cfg, closed), "data.closed_loop.trajectory")
+    trajectory = build(trajectory_node(cfg, closed), "data.closed_loop.trajectory")
     trajectory.check_robot(robot.name, robot.m)
     settings = build_mpc_settings(cfg)
     collector = build(cfg.data.collector, "data.collector")
