@@ -39,6 +39,11 @@ SIZES = ((1, 30), (64, 10))
 TIMES = ("solve_time_s",)
 
 
+#: the GP fit every recording uses, whatever the checkout's default: one marginal-likelihood start without the
+#: on/off patterns, the default of the reference recordings (e0443ef). A field an old checkout lacks is left out.
+PINNED_FIT = {"restarts": 1, "mode_starts": False, "screen_n": None}
+
+
 def record_case(overrides: list[str], B: int, steps: int) -> dict[str, np.ndarray]:
     """The closed loop of ``B`` robots for ``steps`` control steps as ``evaluate.py`` builds it from
     ``overrides``: flat arrays keyed ``states``, ``inputs``, ``alpha_d``, ``info/<key>``, ``theorem1/<key>``."""
@@ -61,6 +66,9 @@ def record_case(overrides: list[str], B: int, steps: int) -> dict[str, np.ndarra
     # the conf/ of whichever gpbal is imported (PYTHONPATH), so an old checkout runs with its own presets
     with initialize_config_dir(config_dir=config_dir(), version_base="1.3"):
         cfg = compose("evaluate", overrides=[*overrides, "logger=none"])
+    for key, value in PINNED_FIT.items():  # the same GPs on every checkout: the check is of the controller
+        if key in cfg.gp.fit:
+            cfg.gp.fit[key] = value
     resolve_seeds(cfg)
     robot = build_robot(cfg)
     traj = build(cfg.trajectory, "trajectory")
