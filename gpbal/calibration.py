@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -224,11 +225,45 @@ def prior_trials(calibration_yaml: str, prior: str) -> list:
     return out
 
 
-def warm_tpe_sampler(calibration: str, prior: str | None = None, **tpe_kwargs):
+def enqueued_points(calibration_yaml: str, robot: str, points: list[dict]) -> list[dict]:
+    """Study points to try first (``hydra.sweeper.sampler.enqueue``), as Optuna params of ``calibration_yaml``'s
+    search space: each point's twin parameters, the ones it leaves out taken from the robot's current
+    ``paper_rig`` preset (so ``[{alpha_bias_std: 0.02}]`` is the preset with a larger roll bias).
+
+    Raises:
+        ValueError: a point names a parameter the study does not search, or sets one outside its physical range.
+    """
+    from hydra_plugins.hydra_optuna_sweeper._impl import create_params_from_overrides
+    from omegaconf import OmegaConf
+
+    from gpbal.robots import robot_definition
+
+    space = OmegaConf.to_container(OmegaConf.load(calibration_yaml).hydra.sweeper.params)
+    dists, _ = create_params_from_overrides([f"{k}={v}" for k, v in space.items()])
+    preset = robot_definition(robot).mismatch.get("paper_rig", {})
+    out = []
+    for point in points:
+        point = {str(k): v for k, v in dict(point).items()}
+        unknown = sorted(k for k in point if "+twin." + k not in dists)
+        if unknown:
+            raise ValueError(f"hydra.sweeper.sampler.enqueue: {unknown} not searched by calibration={robot} "
+                             f"(searched: {sorted(k.removeprefix('+twin.') for k in dists)})")
+        values = {k.removeprefix("+twin."): point.get(k.removeprefix("+twin."),
+                                                      preset.get(k.removeprefix("+twin.")))
+                  for k in dists if k.startswith("+twin.")}
+        values = {k: v for k, v in values.items() if v is not None}
+        check_ranges(robot, {k: v for k, v in values.items() if not isinstance(v, str)})
+        out.append({"+twin." + k: v for k, v in values.items()})
+    return out
+
+
+def warm_tpe_sampler(calibration: str, prior: str | None = None, enqueue: list | None = None, **tpe_kwargs):
     """Hydra's Optuna sweeper's ``sampler`` (``conf/calibration/*.yaml``): TPE, on a study that starts with the
     trials of an earlier study ``prior`` (``hydra.sweeper.sampler.prior=docs/results/twin_calibration_furuta.json``;
     none: plain TPE), so a new sweep continues it: the sweeper keeps studies in memory, and the trials are added
     before the first sample. ``calibration``: the preset whose search space the trials are read in.
+    ``enqueue``: points the study tries next, before TPE's own (:func:`enqueued_points`; Optuna's
+    ``enqueue_trial``): a candidate found outside the study, e.g. a one-effect probe, enters it as a trial.
     """
     import os
 
@@ -236,20 +271,24 @@ def warm_tpe_sampler(calibration: str, prior: str | None = None, **tpe_kwargs):
 
     from gpbal.cli import config_dir
 
-    if prior is None:
-        return optuna.samplers.TPESampler(**tpe_kwargs)
-    if not os.path.isfile(prior):
+    if prior is not None and not os.path.isfile(prior):
         raise ValueError(f"hydra.sweeper.sampler.prior={prior!r} is not a file (a study_summary JSON)")
     calibration_yaml = os.path.join(config_dir(), "calibration", f"{calibration}.yaml")
+    points = enqueued_points(calibration_yaml, calibration, list(enqueue)) if enqueue else []
+    if prior is None and not points:
+        return optuna.samplers.TPESampler(**tpe_kwargs)
 
     class WarmTPESampler(optuna.samplers.TPESampler):
         added = False
 
         def infer_relative_search_space(self, study, trial):
+            # the first ask's trial exists already: enqueued points become the next trials
             if not self.added:
                 self.added = True
-                for t in prior_trials(calibration_yaml, prior):
+                for t in prior_trials(calibration_yaml, prior) if prior is not None else []:
                     study.add_trial(t)
+                for params in points:
+                    study.enqueue_trial(params)
             return super().infer_relative_search_space(study, trial)
 
     return WarmTPESampler(**tpe_kwargs)
@@ -265,6 +304,7 @@ def register_warm_tpe() -> None:
         _target_: str = "gpbal.calibration.warm_tpe_sampler"
         calibration: str = "furuta"
         prior: str | None = None
+        enqueue: Any = None  # a list of {twin parameter: value} points, tried first
 
     ConfigStore.instance().store(group="hydra/sweeper/sampler", name="warm_tpe", node=WarmTPESamplerConfig,
                                  provider="gpbal")

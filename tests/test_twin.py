@@ -319,3 +319,23 @@ def test_a_fall_costs_more_than_any_fall_free_distance_and_recorded_trials_resco
     assert objective([fell_twice]) > objective([near_but_fell]) > objective([far]) > 100
     for cells in ([far], [near_but_fell], [far, near_but_fell]):
         assert rescore(summarise(cells)) == pytest.approx(objective(cells))
+
+
+def test_a_calibration_study_tries_an_enqueued_point_next_filled_from_the_preset():
+    optuna = pytest.importorskip("optuna", reason="the calibrate extra (pip install .[calibrate]) is not installed")
+
+    from gpbal.calibration import warm_tpe_sampler
+    from gpbal.robots import robot_definition
+
+    preset = robot_definition("bikebot").mismatch["paper_rig"]
+    study = optuna.create_study(sampler=warm_tpe_sampler("bikebot", None, [{"alpha_bias_std": 0.02}], seed=0))
+    first = study.ask()  # the first ask's trial exists before the sampler sees the study
+    study.tell(first, 1.0)
+    second = study.ask()
+    assert second.system_attrs["fixed_params"]["+twin.alpha_bias_std"] == 0.02
+    assert second.system_attrs["fixed_params"]["+twin.h_b"] == preset["h_b"]
+    assert second.suggest_float("+twin.alpha_bias_std", 5e-4, 0.035, log=True) == 0.02
+    with pytest.raises(ValueError, match="tau_c"):
+        warm_tpe_sampler("bikebot", None, [{"tau_c": 0.1}])
+    with pytest.raises(ValueError, match="alpha_bias_std=0.5"):
+        warm_tpe_sampler("bikebot", None, [{"alpha_bias_std": 0.5}])
