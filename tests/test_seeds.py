@@ -85,3 +85,14 @@ def test_cache_key_hashes_a_mismatch_preset_by_its_values(cfg_of, monkeypatch):
     monkeypatch.setitem(presets, "paper_rig", {**presets["paper_rig"], "stiction": 0.05})
     assert key("robot.mismatch=paper_rig") not in (twin, nominal)
     assert key() == nominal  # the nominal plant's key has no preset values in it: unchanged
+
+
+def test_the_twins_random_effects_follow_the_runs_seed_unless_the_plant_sets_it(cfg_of, tmp_path):
+    """Two batches on other eval.seeds are other realisations of the twin's disturbances (as of its sensor noise);
+    robot.plant.seed still pins the rig's stream."""
+    twin = [*SMALL, "robot.mismatch=paper_rig", "eval.seeds=[3]"]
+    follows = run_evaluate(cfg_of("evaluate", twin), str(tmp_path / "a"))
+    spelt = run_evaluate(cfg_of("evaluate", [*twin, "+robot.plant.seed=3"]), str(tmp_path / "b"))
+    pinned = run_evaluate(cfg_of("evaluate", [*twin, "+robot.plant.seed=0"]), str(tmp_path / "c"))
+    assert follows["per_run"]["rmse_alpha_deg"] == spelt["per_run"]["rmse_alpha_deg"]
+    assert follows["per_run"]["rmse_alpha_deg"] != pinned["per_run"]["rmse_alpha_deg"]

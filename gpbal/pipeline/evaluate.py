@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 import os
@@ -84,6 +85,11 @@ def run_evaluate(cfg: DictConfig, out_dir: str) -> dict:
     sensor = make_sensor(sim.sensor, robot.m, robot.n, robot.angle_resolution, sim.dt, sim.encoder,
                          seed=seeds["eval"][0])
     controller, controller_info = build_controller(cfg, robot)
+    # The rig's random effects (disturbances, bias, noise) follow the runs' first seed, as the sensor's noise does,
+    # unless robot.plant sets the rig's seed: other eval.seeds are other realisations of the twin. Set after the
+    # controller is built: the GPs' data collection keeps the rig stream its cache key stands for.
+    if "seed" not in (cfg.robot.get("plant") or {}) and robot.rig.seed != seeds["eval"][0]:
+        robot.rig = dataclasses.replace(robot.rig, seed=int(seeds["eval"][0]))
     if "data" in controller_info:  # the GPs' own seeds (checkpoint=PATH: the checkpoint's, not the config's)
         trained = controller_info["data"]
         seeds.update(data=trained["seed"], split=trained["split_seed"], fit=trained["fit_seed"])
