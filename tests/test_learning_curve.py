@@ -56,3 +56,14 @@ def test_bound_with_fixed_structure_moves_with_the_gp_terms_only():
     vals = [b[p.dir] for p in pts]
     assert all(v is not None and np.isfinite(v) for v in vals)
     assert vals[0] > vals[1] > vals[2]  # larger GP error, larger bound; the differing L2 plays no part
+
+
+def test_mode_pattern_writes_each_gps_inputs_on_or_off_in_kernel_order():
+    from gpbal.analysis.sweep import mode_pattern
+
+    modes = {"gp_theta": {"theta_ddot": {"theta_dot": "off", "alpha": "on", "alpha_dot": "off", "alpha_ddot": "on"}},
+             "gp_alpha": {"kappa_alpha": {"theta_dot": "on", "alpha": "on", "alpha_dot": "on", "alpha_ddot": "on"}}}
+    assert mode_pattern(modes) == "theta 0101 / alpha 1111"
+    two = {"gp_theta": {"X_ddot": {"a": "on", "b": "off"}, "Y_ddot": {"a": "off", "b": "on"}}}
+    assert mode_pattern(two) == "theta 10,01"
+    assert mode_pattern(None) is None and mode_pattern({}) is None

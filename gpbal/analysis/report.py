@@ -23,7 +23,8 @@ from gpbal.analysis.trends import nu_choice, trends
 from gpbal.io import atomic_write, write_json
 
 COLUMNS = [("controller", "controller", "{}"), ("n_train", "N", "{}"), ("nu", "nu", "{:g}"),
-           ("split_seed", "split", "{}"), ("falls", "falls", "{}"), ("e_ss_median", "e_ss median", "{:.3g}"),
+           ("split_seed", "split", "{}"), ("gp_modes", "inputs on", "{}"), ("falls", "falls", "{}"),
+           ("e_ss_median", "e_ss median", "{:.3g}"),
            ("e_ss_iqr", "e_ss IQR", "{:.2g}"), ("e_ss_p95", "e_ss p95", "{:.3g}"),
            ("sigma_alpha_mean", "mean ‖Σ_α‖", "{:.3g}"), ("nu_sigma_over_cost", "ν‖Σ_α‖ / cost", "{:.2g}"),
            ("e_ss_bound", "bound", "{:.3g}"),
@@ -53,13 +54,13 @@ def group_markdown(robot: str, mismatch: str, trajectory: str, rows: list[dict],
                    choice: list[dict], settings: dict) -> str:
     """One (robot, mismatch, trajectory) group: the point table, the trends and the nu choice."""
     rm = [k for k in rows[0] if k.startswith("rmse_") and not k.endswith("_std")]
-    head = [h for _, h, _ in COLUMNS[:8]] + rm + [h for _, h, _ in COLUMNS[8:]]
+    head = [h for _, h, _ in COLUMNS[:9]] + rm + [h for _, h, _ in COLUMNS[9:]]
     lines = [f"\n### {robot} / {mismatch} / {trajectory}\n",
              "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in rows:
-        cells = [_f(r[k], f) if k != "falls" else f"{r['falls']}/{r['runs']}" for k, _, f in COLUMNS[:8]]
+        cells = [_f(r.get(k), f) if k != "falls" else f"{r['falls']}/{r['runs']}" for k, _, f in COLUMNS[:9]]
         cells += [f"{_f(r[k])} ± {_f(r.get(k + '_std'), '{:.2g}')}" for k in rm]
-        cells += [_f(r.get(k), f) for k, _, f in COLUMNS[8:]]
+        cells += [_f(r.get(k), f) for k, _, f in COLUMNS[9:]]
         lines.append("| " + " | ".join(cells) + " |")
     if tr:
         lines += ["", f"Trends: Spearman rho, {100 * settings['level']:.0f} % bootstrap CI ({settings['n_boot']} "

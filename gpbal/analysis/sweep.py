@@ -205,6 +205,19 @@ def point_row(p: Point) -> dict:
     row["gp_error_alpha_max"] = _finite((th.get("gp_error_bound_alpha") or {}).get("max"))
     row["gp_error_theta_max"] = _finite((th.get("gp_error_bound_theta") or {}).get("max"))
     row["theorem1_error"] = th.get("error")
+    row["gp_modes"] = mode_pattern((r.get("controller_info") or {}).get("gp_modes"))
     if p.samples is not None:
         row["contour_area"] = polygon_area(convex_hull(p.samples))
     return row
+
+
+def mode_pattern(gp_modes: dict | None) -> str | None:
+    """``TrainedGP.input_modes`` of every GP as one string of on (1) / off (0) inputs in kernel order, GPs joined by
+    ``/`` and outputs by ``,``: ``"theta 0101 / alpha 1111"`` is gp_theta with its 1st and 3rd inputs off, gp_alpha
+    all on;
+    None for a controller without GPs. Which mode a fit chose is what the tracking error follows (fig10a)."""
+    if not gp_modes:
+        return None
+    return " / ".join(name.removeprefix("gp_") + " " + ",".join("".join("1" if m == "on" else "0" for m in ins.values())
+                                                                for ins in outs.values())
+                      for name, outs in gp_modes.items())
