@@ -201,58 +201,92 @@ def study_summary(root: str, prior: str | None = None) -> tuple[dict, str]:
     return {"trials": trials, "best": best}, "\n".join(lines) + "\n"
 
 
-def prior_trials(calibration_yaml: str, prior: str) -> list:
+def calibration_preset(calibration: str) -> dict:
+    """``conf/calibration/<calibration>.yaml`` as a plain dict, merged over the presets its ``defaults`` list
+    names (``bikebot_refine`` extends ``bikebot``): its ``robot`` and ``hydra.sweeper.params``, the search space,
+    read without composing a Hydra config (the sampler is built inside the sweeper)."""
+    import os
+
+    from omegaconf import OmegaConf
+
+    from gpbal.cli import config_dir
+
+    path = os.path.join(config_dir(), "calibration", f"{calibration}.yaml")
+    if not os.path.isfile(path):
+        raise ValueError(f"calibration={calibration!r}: no {path}")
+    own = OmegaConf.load(path)
+    parents = [d for d in own.get("defaults", []) if isinstance(d, str) and d != "_self_"]
+    merged = OmegaConf.merge(*[OmegaConf.create(calibration_preset(d)) for d in parents],
+                             {k: v for k, v in own.items() if k != "defaults"})
+    return OmegaConf.to_container(merged)
+
+
+def _search_space(calibration: str) -> dict:
+    """The Optuna distributions of a calibration preset's ``hydra.sweeper.params``, by parameter name."""
+    from hydra_plugins.hydra_optuna_sweeper._impl import create_params_from_overrides
+
+    space = calibration_preset(calibration)["hydra"]["sweeper"]["params"]
+    dists, _ = create_params_from_overrides([f"{k}={v}" for k, v in space.items()])
+    return dists
+
+
+def _inside(distribution, value) -> bool:
+    """Whether ``value`` is a point of an Optuna ``distribution`` (a choice not among its choices is not)."""
+    try:
+        return bool(distribution._contains(distribution.to_internal_repr(value)))
+    except ValueError:
+        return False
+
+
+def prior_trials(calibration: str, prior: str) -> list:
     """A finished study's trials (``prior``: a :func:`study_summary` JSON) as Optuna trials in the search space of
-    ``calibration_yaml`` (``hydra.sweeper.params``), valued by the current objective (:func:`rescore`); a
+    the preset ``calibration`` (``hydra.sweeper.params``), valued by the current objective (:func:`rescore`); a
     parameter the earlier study did not search is left out of its trials (TPE samples it from the trials that
-    have it)."""
+    have it); a trial with a value outside the preset's ranges is left out.
+    """
     import json
 
     import optuna
-    from hydra_plugins.hydra_optuna_sweeper._impl import create_params_from_overrides
-    from omegaconf import OmegaConf
 
-    space = OmegaConf.to_container(OmegaConf.load(calibration_yaml).hydra.sweeper.params)
-    dists, _ = create_params_from_overrides([f"{k}={v}" for k, v in space.items()])
+    dists = _search_space(calibration)
     with open(prior) as fh:
         trials = json.load(fh)["trials"]
     out = []
     for t in trials:
         values = {("+" + k if k.startswith("encoder.") else "+twin." + k): v for k, v in t["twin"].items()}
         params = {k: v for k, v in values.items() if k in dists}
+        if not all(_inside(dists[k], v) for k, v in params.items()):
+            continue  # outside this preset's search space (a refinement's sub-ranges): not one of its points
         out.append(optuna.trial.create_trial(params=params, distributions={k: dists[k] for k in params},
                                              value=rescore(t["cells"])))
     return out
 
 
-def enqueued_points(calibration_yaml: str, robot: str, points: list[dict]) -> list[dict]:
-    """Study points to try first (``hydra.sweeper.sampler.enqueue``), as Optuna params of ``calibration_yaml``'s
-    search space: each point's twin parameters, the ones it leaves out taken from the robot's current
-    ``paper_rig`` preset (so ``[{alpha_bias_std: 0.02}]`` is the preset with a larger roll bias).
+def enqueued_points(calibration: str, points: list[dict]) -> list[dict]:
+    """Study points to try first (``hydra.sweeper.sampler.enqueue``), as Optuna params of the preset
+    ``calibration``'s search space: each point's twin parameters, the ones it leaves out taken from the robot's
+    current ``paper_rig`` preset (so ``[{alpha_bias_std: 0.02}]`` is the preset with a larger roll bias, ``[{}]``
+    the preset itself).
 
     Raises:
         ValueError: a point names a parameter the study does not search, or sets one outside its physical range.
     """
-    from hydra_plugins.hydra_optuna_sweeper._impl import create_params_from_overrides
-    from omegaconf import OmegaConf
-
     from gpbal.robots import robot_definition
 
-    space = OmegaConf.to_container(OmegaConf.load(calibration_yaml).hydra.sweeper.params)
-    dists, _ = create_params_from_overrides([f"{k}={v}" for k, v in space.items()])
+    dists = _search_space(calibration)
+    robot = calibration_preset(calibration)["robot"]
     preset = robot_definition(robot).mismatch.get("paper_rig", {})
+    names = [k.removeprefix("+twin.") for k in dists if k.startswith("+twin.")]
     out = []
     for point in points:
         point = {str(k): v for k, v in dict(point).items()}
-        unknown = sorted(k for k in point if "+twin." + k not in dists)
+        unknown = sorted(k for k in point if k not in names)
         if unknown:
-            raise ValueError(f"hydra.sweeper.sampler.enqueue: {unknown} not searched by calibration={robot} "
-                             f"(searched: {sorted(k.removeprefix('+twin.') for k in dists)})")
-        values = {k.removeprefix("+twin."): point.get(k.removeprefix("+twin."),
-                                                      preset.get(k.removeprefix("+twin.")))
-                  for k in dists if k.startswith("+twin.")}
+            raise ValueError(f"hydra.sweeper.sampler.enqueue: {unknown} not searched by calibration={calibration} "
+                             f"(searched: {sorted(names)})")
+        values = {k: point.get(k, preset.get(k)) for k in names}
         values = {k: v for k, v in values.items() if v is not None}
-        check_ranges(robot, {k: v for k, v in values.items() if not isinstance(v, str)})
+        check_ranges(robot, values)
         out.append({"+twin." + k: v for k, v in values.items()})
     return out
 
@@ -269,12 +303,9 @@ def warm_tpe_sampler(calibration: str, prior: str | None = None, enqueue: list |
 
     import optuna
 
-    from gpbal.cli import config_dir
-
     if prior is not None and not os.path.isfile(prior):
         raise ValueError(f"hydra.sweeper.sampler.prior={prior!r} is not a file (a study_summary JSON)")
-    calibration_yaml = os.path.join(config_dir(), "calibration", f"{calibration}.yaml")
-    points = enqueued_points(calibration_yaml, calibration, list(enqueue)) if enqueue else []
+    points = enqueued_points(calibration, list(enqueue)) if enqueue else []
     if prior is None and not points:
         return optuna.samplers.TPESampler(**tpe_kwargs)
 
@@ -285,7 +316,7 @@ def warm_tpe_sampler(calibration: str, prior: str | None = None, enqueue: list |
             # the first ask's trial exists already: enqueued points become the next trials
             if not self.added:
                 self.added = True
-                for t in prior_trials(calibration_yaml, prior) if prior is not None else []:
+                for t in prior_trials(calibration, prior) if prior is not None else []:
                     study.add_trial(t)
                 for params in points:
                     study.enqueue_trial(params)

@@ -339,3 +339,26 @@ def test_a_calibration_study_tries_an_enqueued_point_next_filled_from_the_preset
         warm_tpe_sampler("bikebot", None, [{"tau_c": 0.1}])
     with pytest.raises(ValueError, match="alpha_bias_std=0.5"):
         warm_tpe_sampler("bikebot", None, [{"alpha_bias_std": 0.5}])
+
+
+def test_a_refinement_preset_extends_its_parent_and_starts_at_the_preset():
+    optuna = pytest.importorskip("optuna", reason="the calibrate extra (pip install .[calibrate]) is not installed")
+
+    from gpbal.calibration import calibration_preset, enqueued_points, prior_trials
+    from gpbal.robots import robot_definition
+
+    refine = calibration_preset("bikebot_refine")
+    parent = calibration_preset("bikebot")
+    assert refine["robot"] == parent["robot"] == "bikebot"
+    assert set(refine["hydra"]["sweeper"]["params"]) == set(parent["hydra"]["sweeper"]["params"])
+    preset = robot_definition("bikebot").mismatch["paper_rig"]
+    (point,) = enqueued_points("bikebot_refine", [{}])
+    assert point["+twin.backlash"] == preset["backlash"] and point["+twin.alpha_bias_std"] == preset["alpha_bias_std"]
+    root = os.path.dirname(os.path.dirname(__file__))
+    prior = os.path.join(root, "docs", "results", "twin_calibration_bikebot_study3.json")
+    with open(prior) as fh:
+        recorded = json.load(fh)["trials"]
+    assert len(prior_trials("bikebot", prior)) == len(recorded)
+    # every earlier trial had other values of the effects the refinement holds fixed: none is one of its points
+    assert prior_trials("bikebot_refine", prior) == [] and isinstance(prior_trials("bikebot", prior)[0],
+                                                                      optuna.trial.FrozenTrial)
