@@ -343,11 +343,12 @@ def register_warm_tpe() -> None:
 
 if __name__ == "__main__":
     # python -m gpbal.calibration SWEEP_DIR [PRIOR_JSON [OUT_JSON]]: the markdown; OUT_JSON the summary to continue
+    # ("" as PRIOR_JSON: a study that continued none)
     import sys
 
     from gpbal.io import write_json
 
-    summary, text = study_summary(*sys.argv[1:3])
+    summary, text = study_summary(sys.argv[1], (sys.argv[2] or None) if len(sys.argv) > 2 else None)
     if len(sys.argv) > 3:
         write_json(sys.argv[3], summary)
     print(text)

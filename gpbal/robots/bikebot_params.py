@@ -79,11 +79,12 @@ BIKEBOT_MISMATCH: dict[str, dict] = {
     },
     # The twin of the paper's bikebot: only effects a robotised bicycle has, each inside BIKEBOT_TWIN_RANGES,
     # magnitudes calibrated to the paper's Table II EIC row (gpbal-calibrate; docs/results/twin_calibration.md,
-    # docs/results/twin_round3.md). Best trial of the third study (trial 12 of 18 continuing the second study's 19;
-    # objective 21.9; rounded to 3 significant digits), whose fall check is the evaluation's size: no fall in
+    # docs/results/twin_round3.md, docs/results/twin_round4.md). Best trial of the fourth round: trial 23 of
+    # calibration=bikebot_refine (24 trials, objective 2.95, against the third study's 21.9; rounded to 3
+    # significant digits), started at the third study's twin with the IMU roll bias raised to 0.02 rad; no fall in
     # 288 EIC runs (96 per path) on seeds other than the evaluation's.
-    "paper_rig": {"h_b": 0.544, "steer_offset": 1.81e-4, "lag_s": 3.46e-3, "ud_dist_std": 8.49e-4,
-                  "uf_dist_std": 0.238, "alpha_dist_std": 0.112, "dist_tau": 0.5, "alpha_bias_std": 8.52e-3,
+    "paper_rig": {"h_b": 0.614, "steer_offset": 1.81e-4, "lag_s": 1.21e-2, "ud_dist_std": 8.49e-4,
+                  "uf_dist_std": 0.161, "alpha_dist_std": 0.0383, "dist_tau": 0.5, "alpha_bias_std": 2.36e-2,
                   "alpha_noise_std": 1.01e-4, "backlash": 5.62e-3},
 }
 
