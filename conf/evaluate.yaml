@@ -29,6 +29,8 @@ hydra:
     name: evaluate
     chdir: false
     config:
-      override_dirname:
+      override_dirname:  # a point's directory is named by what makes it a point: not where a sweep writes
+        # (paths.*, which would also nest directories at its slashes), how many workers run it, or the tracker
         exclude_keys: [experiment, logger, eval.progress, logger.entity, logger.project, logger.mode, logger.group,
-                       logger.tags, logger.name, logger.notes]
+                       logger.tags, logger.name, logger.notes, paths.root_dir, paths.log_dir, paths.sweep_dir,
+                       paths.cache_dir, hydra.launcher.n_jobs]

@@ -24,3 +24,8 @@ hydra:
   job:
     name: train
     chdir: false
+    config:
+      override_dirname:  # as evaluate.yaml's: where a sweep writes and the tracker do not name a point
+        exclude_keys: [logger, logger.entity, logger.project, logger.mode, logger.group, logger.tags, logger.name,
+                       logger.notes, paths.root_dir, paths.log_dir, paths.sweep_dir, paths.cache_dir,
+                       hydra.launcher.n_jobs]

@@ -286,3 +286,14 @@ def test_generated_schemas_pickle_by_reference():
     from gpbal.config.schema import RobotMPC
 
     assert pickle.loads(pickle.dumps(RobotMPC)) is RobotMPC
+
+
+@pytest.mark.parametrize("experiment", [None, *options("experiment")])
+def test_where_a_sweep_writes_does_not_name_its_points(experiment):
+    """``paths.cache_dir=/some/dir`` on a sweep's command line must not enter the points' directory names (its
+    slashes would nest them, and a resumed sweep elsewhere would not find its points)."""
+    overrides = [f"experiment={experiment}"] if experiment else []
+    for name in ("evaluate", "train") if experiment is None else ("evaluate",):
+        hydra = compose(name, overrides=overrides, return_hydra_config=True).hydra
+        excluded = set(hydra.job.config.override_dirname.exclude_keys)
+        assert {"paths.cache_dir", "paths.sweep_dir", "paths.log_dir", "paths.root_dir", "logger"} <= excluded, name

@@ -41,11 +41,6 @@ eval:
   steady_fraction: 0.5
   theorem1: true
 hydra:
-  job:
-    config:
-      override_dirname:  # where a sweep writes (paths.*) and how many workers run it do not name a point
-        exclude_keys: [experiment, logger, eval.progress, paths.root_dir, paths.log_dir, paths.sweep_dir,
-                       paths.cache_dir, hydra.launcher.n_jobs]
   sweeper:
     params:
       gp.hypers: fit,fixed
