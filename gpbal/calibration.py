@@ -174,9 +174,10 @@ def study_summary(root: str, prior: str | None = None) -> tuple[dict, str]:
     chosen = min(upright, key=lambda t: t["objective"]) if upright else best
     keys = sorted({k for t in trials for k in t["twin"]})
     lines = [f"{new} trials" + (f" after the {len(trials) - new} of the study continued (p<n>)" if prior else "")
-             + f"; best: trial {best['trial']}, objective {best['objective']:.3f}; best without a fall in {size} "
-             f"runs per cell: trial {chosen['trial']}, objective {chosen['objective']:.3f} (a term <= 1 meets its "
-             f"target; within all targets: {chosen['within']})", "",
+             + f"; best: trial {best['trial']}, objective {best['objective']:.3f}; "
+             + (f"best without a fall in {size} runs per cell: trial {chosen['trial']}, objective "
+                f"{chosen['objective']:.3f}" if upright else f"no trial without a fall in {size} runs per cell")
+             + f" (a term <= 1 meets its target; within all targets: {chosen['within']})", "",
              "| trial | objective | falls/runs | " + " | ".join(keys) + " |", "|---|---|---|" + "---|" * len(keys)]
     for t in sorted(trials, key=lambda t: t["objective"]):
         cells = t["cells"][::2]  # one row per metric: count each cell once
