@@ -67,3 +67,13 @@ def test_mode_pattern_writes_each_gps_inputs_on_or_off_in_kernel_order():
     two = {"gp_theta": {"X_ddot": {"a": "on", "b": "off"}, "Y_ddot": {"a": "off", "b": "on"}}}
     assert mode_pattern(two) == "theta 10,01"
     assert mode_pattern(None) is None and mode_pattern({}) is None
+
+
+def test_modes_table_counts_draws_per_pattern_and_takes_their_median_error():
+    from gpbal.analysis.report import modes_markdown
+
+    rows = [{"n_train": 400, "split_seed": s, "gp_modes": m, "rmse_theta_deg": e, "rmse_theta_deg_std": 0.1}
+            for s, m, e in [(0, "theta 0101", 2.0), (1, "theta 0101", 4.0), (2, "theta 1111", 15.0)]]
+    md = modes_markdown(rows)
+    assert "| 400 | theta 0101 | 2/3 (0, 1) | 3 |" in md and "| 400 | theta 1111 | 1/3 (2) | 15 |" in md
+    assert modes_markdown(rows[:2]) == ""  # one pattern: nothing to compare

@@ -118,6 +118,27 @@ def learning_markdown(lc: dict, settings: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
+def modes_markdown(rows: list[dict]) -> str:
+    """Per N, how many draws' fits chose each GP input pattern (:func:`~gpbal.analysis.sweep.mode_pattern`) and
+    the median error of each: whether the fitted arm's error follows the mode its likelihood picked."""
+    gp = [r for r in rows if r.get("gp_modes") and r.get("n_train") is not None]
+    keys = [k for k in (gp[0] if gp else {}) if k.startswith("rmse_") and not k.endswith("_std")]
+    if not gp or len({r["gp_modes"] for r in gp}) < 2:
+        return ""
+    lines = ["", "Input modes the fits chose (1 on, 0 off, in kernel order): draws per N and pattern, and the "
+             "median over them of " + ", ".join(keys) + ".", "",
+             "| N | inputs on | draws (split seeds) | " + " | ".join(keys) + " |", "|---|---|---|" + "---|" * len(keys)]
+    for n in sorted({r["n_train"] for r in gp}):
+        at = [r for r in gp if r["n_train"] == n]
+        for pattern in sorted({r["gp_modes"] for r in at}):
+            sel = [r for r in at if r["gp_modes"] == pattern]
+            med = [_f(float(np.median([r[k] for r in sel if r[k] is not None]))) if any(r[k] is not None for r in sel)
+                   else "—" for k in keys]
+            lines.append(f"| {n} | {pattern} | {len(sel)}/{len(at)} ({', '.join(str(r['split_seed']) for r in sel)}) | "
+                         + " | ".join(med) + " |")
+    return "\n".join(lines) + "\n"
+
+
 def analyse(root: str, results: list[dict], figures: bool = True, force: bool = False, n_boot: int = 2000,
             seed: int = 0, level: float = 0.95) -> str | None:
     """Write the Theorem 1 report of ``root`` and return its markdown (None when ``root`` is not an N / nu sweep
@@ -166,7 +187,7 @@ def analyse(root: str, results: list[dict], figures: bool = True, force: bool = 
                 c = curves(gp_pts)
                 curves_report = {"draws": c.draws, "ns": c.ns, "trends": learning_trends(c, n_boot, seed, level),
                                  "per_n": {k: per_n_summary(c, k) for k in METRICS}}
-                md += learning_markdown(curves_report, settings)
+                md += learning_markdown(curves_report, settings) + modes_markdown(rows)
                 if figures:
                     from gpbal.analysis.figures import plot_learning_curves
 
