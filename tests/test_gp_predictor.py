@@ -222,13 +222,15 @@ def test_large_query_batches_go_in_blocks_with_the_same_numbers(monkeypatch) -> 
 
     pred = make_gp(n=30, d=3, p=2).predictor()
     pred.use_lowrank_variance(max_rel_error=1e-6)
-    xq = 0.5 + torch.randn(50, 3, dtype=D64)
+    xq = 0.5 + torch.randn(50, 3, dtype=D64, generator=torch.Generator().manual_seed(0))
     with torch.no_grad():
         whole = pred.predict_with_jacobian(xq)
         monkeypatch.setattr(se_query, "MAX_BLOCK", 2 * 30 * 7)  # blocks of 7 rows: 8 blocks, the last short
         blocks = pred.predict_with_jacobian(xq)
+    # equal to rounding: a 7-row block's matrix products may sum in another order than the 50-row one's (an
+    # unseeded draw once gave 1.3e-13 against a 1e-13 tolerance)
     for a, b in zip(whole, blocks, strict=True):
-        torch.testing.assert_close(a, b, rtol=1e-13, atol=1e-13)
+        torch.testing.assert_close(a, b, rtol=1e-12, atol=1e-12)
 
 
 @pytest.mark.parametrize("lowrank", [False, True])
