@@ -132,8 +132,8 @@ def modes_markdown(rows: list[dict]) -> str:
         at = [r for r in gp if r["n_train"] == n]
         for pattern in sorted({r["gp_modes"] for r in at}):
             sel = [r for r in at if r["gp_modes"] == pattern]
-            med = [_f(float(np.median([r[k] for r in sel if r[k] is not None]))) if any(r[k] is not None for r in sel)
-                   else "—" for k in keys]
+            values = [[r[k] for r in sel if r[k] is not None] for k in keys]
+            med = [_f(float(np.median(v))) if v else "—" for v in values]
             lines.append(f"| {n} | {pattern} | {len(sel)}/{len(at)} ({', '.join(str(r['split_seed']) for r in sel)}) | "
                          + " | ".join(med) + " |")
     return "\n".join(lines) + "\n"

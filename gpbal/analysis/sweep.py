@@ -214,10 +214,12 @@ def point_row(p: Point) -> dict:
 def mode_pattern(gp_modes: dict | None) -> str | None:
     """``TrainedGP.input_modes`` of every GP as one string of on (1) / off (0) inputs in kernel order, GPs joined by
     ``/`` and outputs by ``,``: ``"theta 0101 / alpha 1111"`` is gp_theta with its 1st and 3rd inputs off, gp_alpha
-    all on;
-    None for a controller without GPs. Which mode a fit chose is what the tracking error follows (fig10a)."""
+    all on; None for a controller without GPs. Which mode a fit chose is what the tracking error follows (fig10a)."""
     if not gp_modes:
         return None
-    return " / ".join(name.removeprefix("gp_") + " " + ",".join("".join("1" if m == "on" else "0" for m in ins.values())
-                                                                for ins in outs.values())
+
+    def bits(inputs: dict) -> str:
+        return "".join("1" if mode == "on" else "0" for mode in inputs.values())
+
+    return " / ".join(f"{name.removeprefix('gp_')} {','.join(bits(ins) for ins in outs.values())}"
                       for name, outs in gp_modes.items())
