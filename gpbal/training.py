@@ -19,6 +19,7 @@ from tqdm.auto import tqdm
 from gpbal.data.dataset import Dataset
 from gpbal.gp import GPFitSettings, TrainedGP, data_hash, fit_gp, save_gp_checkpoint
 from gpbal.robots.base import Robot
+from gpbal.robots.definition import check_gp_inputs
 from gpbal.runtime import quiet_lightning
 
 log = logging.getLogger(__name__)
@@ -42,9 +43,7 @@ def gp_training_arrays(robot: Robot, ds: Dataset, inputs: list[str], frame_name:
     if frame is not None:
         y_theta = frame.theta_to_frame(z, y_theta)
         z = frame.to_frame(z)
-    missing = [c for c in inputs if c not in ds.x_names]
-    if missing:
-        raise ValueError(f"robot.gp_inputs names unknown column(s) {missing}; the data has {ds.x_names}")
+    check_gp_inputs(inputs, ds.x_names)
     x = z[:, [ds.x_names.index(c) for c in inputs]]
     # A symmetry frame can make a column constant (the heading frame's lateral velocity is 0): drop it,
     # since a GP cannot learn a lengthscale for an input that never varies.

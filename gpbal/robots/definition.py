@@ -88,13 +88,18 @@ class RobotDefinition:
 
     def check_gp_inputs(self, inputs: Sequence[str]) -> None:
         """``ValueError`` unless every name in ``inputs`` is a column of this robot's GP inputs (``spec.z_names``)."""
-        missing = [c for c in inputs if c not in self.spec.z_names]
-        if missing:
-            raise ValueError(f"robot.gp_inputs names unknown column(s) {missing}; the data has {self.spec.z_names}")
+        check_gp_inputs(inputs, self.spec.z_names)
 
     def check_x0_std(self, x0_std: Sequence[float]) -> None:
         """``ValueError`` unless ``x0_std`` has one entry per paper coordinate (``2m+2n``)."""
         check_x0_std(len(x0_std), self.name, self.x_dim)
+
+
+def check_gp_inputs(inputs: Sequence[str], columns: Sequence[str]) -> None:
+    """``ValueError`` naming every entry of ``robot.gp_inputs`` that is not one of ``columns``, and the columns."""
+    missing = [c for c in inputs if c not in columns]
+    if missing:
+        raise ValueError(f"robot.gp_inputs names unknown column(s) {missing}; the data has {list(columns)}")
 
 
 def frame_error(frame: str, robot: str, frames: Sequence[str] = ("none",)) -> str:
