@@ -1,6 +1,7 @@
 """Learn the controller's two GPs from a :class:`~gpbal.data.dataset.Dataset`: gp_alpha (15) on
 ``y_alpha = u_d - alpha2_dot`` and gp_theta (24) on ``theta2_dot``, both on the inputs
-``z = (theta, alpha, alpha2_dot, u_f)`` (a per-robot subset of columns, optionally in a symmetry frame).
+``z = (theta, alpha, alpha2_dot, u_f)`` (a per-robot subset of columns, optionally one per GP and in a
+symmetry frame).
 
 :func:`fit_control_gps` splits the pool by segment (swing or trial), fits both GPs by marginal likelihood and
 scores them on the held-out segments; :func:`save_control_gps` writes the checkpoint that
@@ -24,39 +25,47 @@ from gpbal.runtime import quiet_lightning
 
 log = logging.getLogger(__name__)
 
-__all__ = ["fit_control_gps", "gp_training_arrays", "save_control_gps", "with_hypers_of"]
+__all__ = ["GP_NAMES", "fit_control_gps", "gp_training_arrays", "save_control_gps", "with_hypers_of"]
 
 #: a held-out R2 below this gets a loud warning (the paper-size fits score > 0.9)
 POOR_R2 = 0.5
 
 
-def gp_training_arrays(robot: Robot, ds: Dataset, inputs: list[str], frame_name: str,
+#: the controller's two GPs, in the order they are fitted
+GP_NAMES = ("gp_alpha", "gp_theta")
+
+
+def gp_training_arrays(robot: Robot, ds: Dataset, inputs: list[str] | dict[str, list[str]], frame_name: str,
                        drop_constant: bool = True) -> dict[str, tuple]:
     """``{"gp_alpha": (x, y, in_names, out_names), "gp_theta": ...}`` for a dataset, in the chosen frame.
 
-    ``x`` is ``N x d`` (the ``inputs`` columns of ``z``, minus any the frame makes constant), ``y`` is
-    ``N x n`` (gp_alpha) or ``N x m`` (gp_theta, rotated into the frame).
+    ``inputs`` names the ``z`` columns of both GPs, or of each (``{"gp_alpha": [...], "gp_theta": [...]}``).
+    ``x`` is ``N x d`` (the GP's columns of ``z``, minus any the frame makes constant), ``y`` is ``N x n``
+    (gp_alpha) or ``N x m`` (gp_theta, rotated into the frame).
     """
+    per_gp = inputs if isinstance(inputs, dict) else {name: inputs for name in GP_NAMES}
     frame = robot.input_frame(frame_name)
     z = torch.as_tensor(ds.x)
     y_theta = torch.as_tensor(ds.y_theta)
     if frame is not None:
         y_theta = frame.theta_to_frame(z, y_theta)
         z = frame.to_frame(z)
-    check_gp_inputs(inputs, ds.x_names)
-    x = z[:, [ds.x_names.index(c) for c in inputs]]
-    # A symmetry frame can make a column constant (the heading frame's lateral velocity is 0): drop it,
-    # since a GP cannot learn a lengthscale for an input that never varies.
-    keep = [j for j in range(x.shape[1])
-            if not drop_constant or float(x[:, j].std()) > 1e-9 * (1.0 + float(x[:, j].abs().mean()))]
-    if len(keep) < len(inputs):
-        log.info("dropping constant GP input(s) %s in frame %r", [inputs[j] for j in range(len(inputs))
-                                                                  if j not in keep], frame_name)
-    inputs, x = [inputs[j] for j in keep], x[:, keep]
-    return {
-        "gp_alpha": (x, torch.as_tensor(ds.y_alpha), list(inputs), list(ds.y_alpha_names)),
-        "gp_theta": (x, y_theta, list(inputs), list(ds.y_theta_names)),
-    }
+    out = {}
+    for name in GP_NAMES:
+        cols = list(per_gp[name])
+        check_gp_inputs(cols, ds.x_names)
+        x = z[:, [ds.x_names.index(c) for c in cols]]
+        # A symmetry frame can make a column constant (the heading frame's lateral velocity is 0): drop it,
+        # since a GP cannot learn a lengthscale for an input that never varies.
+        keep = [j for j in range(x.shape[1])
+                if not drop_constant or float(x[:, j].std()) > 1e-9 * (1.0 + float(x[:, j].abs().mean()))]
+        if len(keep) < len(cols):
+            log.info("%s: dropping constant GP input(s) %s in frame %r", name,
+                     [c for j, c in enumerate(cols) if j not in keep], frame_name)
+        y, y_names = ((torch.as_tensor(ds.y_alpha), ds.y_alpha_names) if name == "gp_alpha"
+                      else (y_theta, ds.y_theta_names))
+        out[name] = (x[:, keep], y, [cols[j] for j in keep], list(y_names))
+    return out
 
 
 def with_hypers_of(x: torch.Tensor, y: torch.Tensor, input_names: list[str], output_names: list[str],
@@ -74,7 +83,7 @@ def with_hypers_of(x: torch.Tensor, y: torch.Tensor, input_names: list[str], out
 
 
 def fit_control_gps(robot: Robot, ds: Dataset, n_train: int = 800, n_test: int = 400, split_seed: int = 0,
-                    inputs: list[str] | None = None, frame: str | None = None,
+                    inputs: list[str] | dict[str, list[str] | None] | None = None, frame: str | None = None,
                     settings: GPFitSettings | None = None, logger: Any = None,
                     reference: dict[str, TrainedGP] | None = None,
                     progress: bool | None = None,
@@ -85,7 +94,9 @@ def fit_control_gps(robot: Robot, ds: Dataset, n_train: int = 800, n_test: int =
         robot: the robot the data came from.
         ds: the sample pool.
         n_train, n_test: samples for fitting and for scoring (whole segments, drawn with ``split_seed``).
-        inputs: GP input columns; ``None``: the robot's own (``robot.gp_inputs``, else every column of ``z``).
+        inputs: GP input columns of both GPs, or of each (``{"gp_theta": [...]}``; a GP not named, or named
+            with ``None``, gets the default); ``None``: the robot's own (``robot.gp_inputs``, else every column
+            of ``z``).
         frame: symmetry frame; ``None``: the robot's own (``robot.gp_frame``).
         settings: fit settings (default :class:`GPFitSettings`).
         logger: optional Lightning logger for the fits.
@@ -103,12 +114,20 @@ def fit_control_gps(robot: Robot, ds: Dataset, n_train: int = 800, n_test: int =
     """
     frame = robot.gp_frame if frame is None else frame
     settings = settings or GPFitSettings()
-    inputs = list(inputs or robot.gp_inputs or ds.x_names)
+    default = list(robot.gp_inputs or ds.x_names)
+    if isinstance(inputs, dict):
+        unknown = sorted(set(inputs) - set(GP_NAMES))
+        if unknown:
+            raise ValueError(f"GP input columns given for unknown GP(s) {unknown}; the GPs are {list(GP_NAMES)}")
+        inputs = {name: list(inputs.get(name) or default) for name in GP_NAMES}
+    else:
+        inputs = list(inputs or default)
     train, test = ds.split(int(n_train), int(n_test), seed=int(split_seed))
     if extra_train is not None:
         train = train.concat(extra_train)
     tr = gp_training_arrays(robot, train, inputs, frame)
-    te = gp_training_arrays(robot, test, tr["gp_alpha"][2], frame, drop_constant=False)
+    te = gp_training_arrays(robot, test, {name: arrays[2] for name, arrays in tr.items()}, frame,
+                            drop_constant=False)
     gps, metrics = {}, {}
     show = settings.progress_bar if progress is None else progress
     quiet = dataclasses.replace(settings, progress_bar=False)
@@ -144,7 +163,8 @@ def fit_control_gps(robot: Robot, ds: Dataset, n_train: int = 800, n_test: int =
                             "or check the data", name, out, sc["r2"], POOR_R2, x.shape[0])
     bar.close()
     metrics["split"] = {"n_train": len(train), "n_test": len(test), "train_segments": train.n_segments,
-                        "test_segments": test.n_segments, "inputs": tr["gp_alpha"][2], "frame": frame}
+                        "test_segments": test.n_segments, "inputs": tr["gp_alpha"][2],
+                        "inputs_by_gp": {name: arrays[2] for name, arrays in tr.items()}, "frame": frame}
     return gps, metrics
 
 
@@ -155,4 +175,6 @@ def save_control_gps(path: str, gps: dict[str, TrainedGP], robot: Robot, frame: 
     config = dict(config or {})
     config["gp"] = {**(config.get("gp") or {}), "frame": robot.gp_frame if frame is None else frame}
     arrays = [gps["gp_alpha"].train_x.numpy(), gps["gp_alpha"].train_y.numpy(), gps["gp_theta"].train_y.numpy()]
+    if gps["gp_theta"].input_names != gps["gp_alpha"].input_names:  # each GP on its own columns: hash both
+        arrays.append(gps["gp_theta"].train_x.numpy())
     save_gp_checkpoint(path, gps, robot.name, config, data_hash(*arrays))

@@ -60,7 +60,8 @@ def path_inputs(robot, npz_path: str) -> torch.Tensor:
 
 
 def compare_fits(robot, ds, base: GPFitSettings, options: list[str], ns: list[int], draws: list[int], n_test: int,
-                 z_path: torch.Tensor, inputs: list[str] | None = None, frame: str | None = None,
+                 z_path: torch.Tensor, inputs: list[str] | dict[str, list[str] | None] | None = None,
+                 frame: str | None = None,
                  on_row: Callable[[list[dict]], None] | None = None) -> list[dict]:
     """One row per (option, N, draw): held-out RMSE per GP output, mean / max path error per GP, the modes, the
     data log likelihood per datum and the fit time. ``on_row(rows)`` after each (a long comparison stopped
@@ -128,7 +129,7 @@ def main(argv: list[str] | None = None) -> None:
     from omegaconf import OmegaConf
 
     from gpbal.config.schema import register_configs
-    from gpbal.pipeline.common import build_robot, collect_or_load
+    from gpbal.pipeline.common import build_robot, collect_or_load, gp_input_columns
 
     torch.set_default_dtype(torch.float64)
     register_configs()
@@ -147,7 +148,7 @@ def main(argv: list[str] | None = None) -> None:
                               "rows": rows})
 
     rows = compare_fits(robot, ds, base, args.options, args.n, args.draws, int(cfg.data.n_test), z,
-                        list(cfg.robot.gp_inputs or []) or None, cfg.gp.frame, on_row=save)
+                        gp_input_columns(cfg), cfg.gp.frame, on_row=save)
     save(rows)
     print(summarise(rows))
 

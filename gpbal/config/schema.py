@@ -85,6 +85,11 @@ class RobotConfig:
     #: GP input columns (names from the dataset); null: the robot's own (``Robot.gp_inputs``, which drop what
     #: the physics ignores; the paper feeds all of theta)
     gp_inputs: list[str] | None = None
+    #: one GP's own input columns, replacing ``gp_inputs`` for it alone (null: ``gp_inputs``). Beyond the
+    #: paper, which feeds both GPs the same theta: e.g. gp_theta without theta_dot / alpha_dot, the inputs the
+    #: Furuta's theta_ddot barely depends on near upright (docs/design.md, "Per-GP inputs")
+    gp_alpha_inputs: list[str] | None = None
+    gp_theta_inputs: list[str] | None = None
     #: scale of the mismatch preset's departure from the nominal model (1: the preset; 0: the nominal plant;
     #: null: the preset, unlabelled)
     gap: float | None = None

@@ -19,7 +19,7 @@ from gpbal.gp import GPFitSettings, TrainedGP, load_gp
 from gpbal.gp.checkpoint import read_gp_checkpoint
 from gpbal.io import file_lock, write_json
 from gpbal.pipeline.closed_loop_data import closed_loop_record, fit_closed_loop
-from gpbal.pipeline.common import collect_or_load
+from gpbal.pipeline.common import collect_or_load, gp_input_columns
 from gpbal.pipeline.output_dir import check_input_file
 from gpbal.robots import robot_definition
 from gpbal.robots.base import Robot
@@ -36,7 +36,7 @@ def fit_models(cfg: DictConfig, robot: Robot, ds: Dataset, logger=None,
 
     def fit(pool: Dataset, n_train: int, extra_train: Dataset | None = None) -> tuple[dict[str, TrainedGP], dict]:
         return fit_control_gps(robot, pool, n_train, cfg.data.n_test, cfg.data.split_seed,
-                               list(cfg.robot.gp_inputs or []) or None, cfg.gp.frame, settings, logger,
+                               gp_input_columns(cfg), cfg.gp.frame, settings, logger,
                                reference=reference, extra_train=extra_train)
 
     if closed_loop_record(cfg) is not None:  # data.closed_loop: a first fit, its closed loop, the refit
@@ -109,6 +109,9 @@ def cache_key(cfg: DictConfig) -> str:
     c["gp"]["fit"]["seed"] = seeds["fit"]
     for k in ("x0_std", "mpc"):
         c["robot"].pop(k, None)
+    for k in ("gp_alpha_inputs", "gp_theta_inputs"):  # null or the shared columns: the key without the field
+        if c["robot"].get(k) is None or c["robot"][k] == c["robot"].get("gp_inputs"):
+            c["robot"].pop(k, None)
     for k, default in (("gap", None), ("plant", {})):  # at their defaults the plant is the preset's: same key
         if c["robot"].get(k, default) == default:
             c["robot"].pop(k, None)

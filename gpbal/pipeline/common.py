@@ -52,6 +52,17 @@ def build_robot(cfg: DictConfig) -> Robot:
     return robot
 
 
+def gp_input_columns(cfg: DictConfig) -> list[str] | dict[str, list[str] | None] | None:
+    """The GPs' input columns of ``cfg.robot`` as :func:`~gpbal.training.fit_control_gps` takes them: the
+    shared ``robot.gp_inputs`` (``None``: the robot's own), or per GP when ``robot.gp_alpha_inputs`` /
+    ``robot.gp_theta_inputs`` replace it for one of them."""
+    shared = list(cfg.robot.get("gp_inputs") or []) or None
+    own = {name: cfg.robot.get(f"{name}_inputs") for name in ("gp_alpha", "gp_theta")}
+    if all(v is None for v in own.values()):
+        return shared
+    return {name: list(v) if v is not None else shared for name, v in own.items()}
+
+
 def _snake(name: str) -> str:
     """``CompositeSine`` -> ``composite_sine``."""
     return re.sub(r"(?<!^)(?=[A-Z])", "_", name).lower()

@@ -104,8 +104,9 @@ def check_buildable(cfg: DictConfig) -> None:
     robot = check_robot(cfg)
     if cfg.get("gp") is not None and cfg.gp.frame is not None:
         robot.check_frame(cfg.gp.frame)
-    if cfg.robot.get("gp_inputs") is not None:
-        robot.check_gp_inputs(list(cfg.robot.gp_inputs))
+    for key in ("gp_inputs", "gp_alpha_inputs", "gp_theta_inputs"):
+        if cfg.robot.get(key) is not None:
+            robot.check_gp_inputs(list(cfg.robot[key]), f"robot.{key}")
     if cfg.sim.sensor == "encoder" and cfg.sim.encoder.noise_std is not None:
         check_noise_std(list(cfg.sim.encoder.noise_std), robot.m, robot.n)
     collector = check_node(cfg.data.collector, "data.collector")

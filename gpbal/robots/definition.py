@@ -86,20 +86,24 @@ class RobotDefinition:
         if frame not in self.frames:
             raise ValueError(frame_error(frame, self.name, self.frames))
 
-    def check_gp_inputs(self, inputs: Sequence[str]) -> None:
-        """``ValueError`` unless every name in ``inputs`` is a column of this robot's GP inputs (``spec.z_names``)."""
-        check_gp_inputs(inputs, self.spec.z_names)
+    def check_gp_inputs(self, inputs: Sequence[str], key: str = "robot.gp_inputs") -> None:
+        """``ValueError`` unless every name in ``inputs`` (the value of ``key``) is a column of this robot's GP
+        inputs (``spec.z_names``) and there is at least one."""
+        check_gp_inputs(inputs, self.spec.z_names, key)
 
     def check_x0_std(self, x0_std: Sequence[float]) -> None:
         """``ValueError`` unless ``x0_std`` has one entry per paper coordinate (``2m+2n``)."""
         check_x0_std(len(x0_std), self.name, self.x_dim)
 
 
-def check_gp_inputs(inputs: Sequence[str], columns: Sequence[str]) -> None:
-    """``ValueError`` naming every entry of ``robot.gp_inputs`` that is not one of ``columns``, and the columns."""
+def check_gp_inputs(inputs: Sequence[str], columns: Sequence[str], key: str = "robot.gp_inputs") -> None:
+    """``ValueError`` naming ``key`` and every entry of ``inputs`` that is not one of ``columns`` (and the
+    columns), or saying that ``inputs`` is empty."""
+    if len(inputs) == 0:
+        raise ValueError(f"{key}=[] leaves the GP without inputs; name some of {list(columns)}, or null")
     missing = [c for c in inputs if c not in columns]
     if missing:
-        raise ValueError(f"robot.gp_inputs names unknown column(s) {missing}; the data has {list(columns)}")
+        raise ValueError(f"{key} names unknown column(s) {missing}; the data has {list(columns)}")
 
 
 def frame_error(frame: str, robot: str, frames: Sequence[str] = ("none",)) -> str:
