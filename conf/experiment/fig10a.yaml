@@ -9,6 +9,8 @@
 # against 0.31969 nats per datum): a fixed-"off" arm. Four random starts alone (the ML arm of the results before
 # the default changed: add gp.fit.mode_starts=false gp.fit.screen_n=null) end with them ON (standardised
 # lengthscales 37 / 26, swing 0.24 / 0.35 output std; TrainedGP.input_modes): a fixed-"on" arm.
+# Beyond the paper, the inputs-off arm: add robot.gp_theta_inputs=[alpha,alpha_ddot] (gp_theta without theta_dot /
+# alpha_dot by construction; docs/results/fig10a_arms.md).
 # Each point: 16 initial conditions, two periods of the reference (the second is the steady window).
 # Beyond the paper, the closed-loop-data arm (covariate shift; docs/results/fig10a_closed_loop.md): add
 # data.closed_loop.fraction=0.5: of the N points, N/2 are the draw's first open-loop points, N/2 are drawn from
