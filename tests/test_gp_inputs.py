@@ -4,8 +4,8 @@ and queried on its own columns of z, unset fields keep every cache key, and bad 
 import pytest
 import torch
 
-from gpbal.config.seeds import resolve_seeds
 from gpbal.config.schema import validate
+from gpbal.config.seeds import resolve_seeds
 from gpbal.control.models import GPControlModel
 from gpbal.data.collect import OpenLoopCollector
 from gpbal.gp import GPFitSettings

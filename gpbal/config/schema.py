@@ -73,6 +73,10 @@ def _robot_mpc_schema() -> type:
 RobotMPC = _robot_mpc_schema()
 
 
+#: RobotConfig's per-GP input fields, by GP: the one list the fit, the precheck and the cache key read
+GP_INPUT_FIELDS = {"gp_alpha": "gp_alpha_inputs", "gp_theta": "gp_theta_inputs"}
+
+
 @dataclass
 class RobotConfig:
     name: str = MISSING

@@ -12,6 +12,7 @@ import os
 
 from omegaconf import DictConfig, OmegaConf, open_dict
 
+from gpbal.config.schema import GP_INPUT_FIELDS
 from gpbal.config.seeds import effective_seeds
 from gpbal.data.closed_loop_settings import strip_if_off
 from gpbal.data.dataset import Dataset
@@ -109,7 +110,7 @@ def cache_key(cfg: DictConfig) -> str:
     c["gp"]["fit"]["seed"] = seeds["fit"]
     for k in ("x0_std", "mpc"):
         c["robot"].pop(k, None)
-    for k in ("gp_alpha_inputs", "gp_theta_inputs"):  # null or the shared columns: the key without the field
+    for k in GP_INPUT_FIELDS.values():  # null or the shared columns: the key without the field
         if c["robot"].get(k) is None or c["robot"][k] == c["robot"].get("gp_inputs"):
             c["robot"].pop(k, None)
     for k, default in (("gap", None), ("plant", {})):  # at their defaults the plant is the preset's: same key

@@ -10,7 +10,7 @@ from typing import Any
 
 from omegaconf import DictConfig, OmegaConf
 
-from gpbal.config.schema import validate
+from gpbal.config.schema import GP_INPUT_FIELDS, validate
 from gpbal.config.seeds import resolve_seeds
 from gpbal.data.dataset import Dataset
 from gpbal.experiment_log import Tracker, make_tracker
@@ -57,7 +57,7 @@ def gp_input_columns(cfg: DictConfig) -> list[str] | dict[str, list[str] | None]
     shared ``robot.gp_inputs`` (``None``: the robot's own), or per GP when ``robot.gp_alpha_inputs`` /
     ``robot.gp_theta_inputs`` replace it for one of them."""
     shared = list(cfg.robot.get("gp_inputs") or []) or None
-    own = {name: cfg.robot.get(f"{name}_inputs") for name in ("gp_alpha", "gp_theta")}
+    own = {name: cfg.robot.get(field) for name, field in GP_INPUT_FIELDS.items()}
     if all(v is None for v in own.values()):
         return shared
     return {name: list(v) if v is not None else shared for name, v in own.items()}

@@ -18,6 +18,7 @@ from typing import Any
 
 from omegaconf import DictConfig, OmegaConf
 
+from gpbal.config.schema import GP_INPUT_FIELDS
 from gpbal.pipeline.nodes import build, build_mpc_settings, uses_gp_cache
 from gpbal.pipeline.output_dir import check_input_file, check_writable
 from gpbal.robots import robot_definition
@@ -104,7 +105,7 @@ def check_buildable(cfg: DictConfig) -> None:
     robot = check_robot(cfg)
     if cfg.get("gp") is not None and cfg.gp.frame is not None:
         robot.check_frame(cfg.gp.frame)
-    for key in ("gp_inputs", "gp_alpha_inputs", "gp_theta_inputs"):
+    for key in ("gp_inputs", *GP_INPUT_FIELDS.values()):
         if cfg.robot.get(key) is not None:
             robot.check_gp_inputs(list(cfg.robot[key]), f"robot.{key}")
     if cfg.sim.sensor == "encoder" and cfg.sim.encoder.noise_std is not None:
