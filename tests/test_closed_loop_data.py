@@ -11,7 +11,7 @@ from gpbal.config.seeds import resolve_seeds
 from gpbal.control.eic import EICController
 from gpbal.data.closed_loop import collect_closed_loop
 from gpbal.data.collector_settings import OpenLoopSettings
-from gpbal.data.derivatives import midpoint_stencil
+from gpbal.data.derivatives import midpoint_stencil, stencil_noise_std
 from gpbal.pipeline.checkpoint import cache_key, checkpoint_config, fit_models
 from gpbal.pipeline.common import build_robot, collect_or_load
 from gpbal.pipeline.resume import run_config
@@ -30,10 +30,12 @@ def eic_loops():
     robot, traj = Furuta(), CompositeSine(a1=0.6, w1=1.0, a2=0.4, w2=4.0)
     s0, _ = initial_states(robot, traj, None, 2, [1000])
     out = {}
-    for name, data in (("exact", OpenLoopSettings(quantize=False)),
-                       ("noisy", OpenLoopSettings(position_noise_std=(NOISE, NOISE)))):
+    for name, data, w in (("exact", OpenLoopSettings(quantize=False), None),
+                          ("noisy", OpenLoopSettings(position_noise_std=(NOISE, NOISE)), None),
+                          ("exact_w10", OpenLoopSettings(quantize=False), 10),
+                          ("noisy_w10", OpenLoopSettings(position_noise_std=(NOISE, NOISE)), 10)):
         out[name] = collect_closed_loop(robot, EICController(), traj, s0, 1.5, 0.02, 0.001, Sensor(1, 1), data,
-                                        seed=1000, segment_offset=500, progress=False)
+                                        seed=1000, segment_offset=500, progress=False, half_width=w)
     return robot, out
 
 
@@ -65,6 +67,31 @@ def test_closed_loop_samples_are_balanced_and_labelled_as_the_pool_is(eic_loops)
     assert 0.8 < np.sqrt(np.mean(noise**2)) / level < 1.25
     theta, _ = _plant_labels(robot, noisy)
     assert np.sqrt(np.mean((theta - noisy.y_theta[:, 0]) ** 2)) < 1.6 * level
+
+
+def test_a_longer_closed_loop_stencil_trades_noise_for_a_small_smoothing(eic_loops):
+    robot, loops = eic_loops
+    exact, noisy = loops["exact_w10"], loops["noisy_w10"]
+    assert len(exact) == 2 * (150 - 19) and exact.meta["diff_half_width"] == 10  # 20 samples a stencil
+    assert loops["exact"].meta["diff_half_width"] == 3  # None: the pool's
+    q = float(robot.angle_resolution[0])
+    level3, level10 = (stencil_noise_std(0.01, w, noise_std=np.sqrt(NOISE**2 + q**2 / 12))[2] for w in (3, 10))
+    assert level10 < level3 / 15  # 0.47 against 10.2 rad/s^2
+    # the label noise falls as the stencil says, and the label's error on exact positions (the smoothing of the
+    # loop's ZOH accelerations) grows by little: 1.58 -> 1.64 rad/s^2 over 3 s of this loop, noise 9.8 -> 0.44
+    noise = noisy.y_theta[:, 0] - exact.y_theta[:, 0]
+    assert 0.7 < np.sqrt(np.mean(noise**2)) / level10 < 1.4
+    rms = lambda ds: np.sqrt(np.mean((_plant_labels(robot, ds)[0] - ds.y_theta[:, 0]) ** 2))  # noqa: E731
+    assert rms(exact) < 1.15 * rms(loops["exact"]) < 0.25 * level3
+
+
+def test_stencil_noise_std_is_the_monte_carlo_std_of_differentiated_noise():
+    rng = np.random.default_rng(0)
+    q = rng.normal(0.0, 0.002, size=(200_000, 1))
+    from gpbal.data.derivatives import differentiate_midpoints
+
+    measured = differentiate_midpoints(q, 0.01, 4)[:, :, 0].std(axis=0)
+    np.testing.assert_allclose(measured, stencil_noise_std(0.01, 4, noise_std=0.002), rtol=0.01)
 
 
 SMALL = ["robot=furuta", "controller=gpmpc", "trajectory=composite_sine", "data.collector.n_swings=20",
@@ -105,6 +132,8 @@ def test_refit_has_n_points_with_the_stated_split(cfg_of):
     (["data.closed_loop.fraction=0.9"], "leaves 4 open-loop points"),
     (["data.closed_loop.fraction=0.5", "data.n_train=400", "data.closed_loop.n_runs=1",
       "data.closed_loop.duration=1.0"], "200 closed-loop points wanted"),
+    (["data.closed_loop.fraction=0.5", "data.closed_loop.diff_half_width=1"],
+     "data.closed_loop.diff_half_width must be null (the pool's) or an integer >= 2"),
 ])
 def test_bad_closed_loop_settings_fail_at_validation(cfg_of, overrides, message):
     cfg = cfg_of("evaluate", SMALL + overrides)
@@ -155,3 +184,16 @@ def test_closed_loop_data_get_their_own_key_recording_the_loop(cfg_of):
     assert records[0] is None and records[1]["fraction"] == 0.5 and records[1]["seed"] == 1000
     assert records[2]["controller"]["mpc"]["nu"] == 2 and records[3]["trajectory"]["a1"] == 0.3
     assert "execution" not in records[1]["controller"]["mpc"]  # speed only
+
+
+def test_the_closed_loop_stencil_is_keyed_when_set_and_unset_keeps_the_key_it_had(cfg_of):
+    base = ["experiment=fig10a", "data.n_train=400", "data.split_seed=1", "data.closed_loop.fraction=0.5"]
+    keys, records = [], []
+    for extra in ([], ["data.closed_loop.diff_half_width=null"], ["data.closed_loop.diff_half_width=10"]):
+        cfg = cfg_of("evaluate", base + extra)
+        resolve_seeds(cfg)
+        validate(cfg)
+        keys.append(cache_key(cfg))
+        records.append(checkpoint_config(cfg)["data"]["closed_loop"])
+    assert keys[0] == keys[1] == "d26c419c1134a664"  # the key before data.closed_loop.diff_half_width existed
+    assert keys[2] != keys[0] and records[2]["diff_half_width"] == 10 and "diff_half_width" not in records[0]

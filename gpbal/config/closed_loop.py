@@ -57,7 +57,8 @@ def check_closed_loop(cfg: DictConfig) -> None:
     if abs(ratio - round(ratio)) > 1e-9 * ratio or round(ratio) < 1:
         raise ValueError(f"data.closed_loop: sim.dt={dt} is not a whole multiple of data.collector.log_dt={log_dt}"
                          " (the closed-loop samples are logged at the pool's rate)")
-    per_run = int(round(closed.duration / log_dt)) - 2 * int(_collector_value(cfg, "diff_half_width")) + 1
+    w = closed.diff_half_width if closed.diff_half_width is not None else _collector_value(cfg, "diff_half_width")
+    per_run = int(round(closed.duration / log_dt)) - 2 * int(w) + 1
     closed.check_counts(int(cfg.data.n_train), per_run, MIN_TRAIN_POINTS)
     if cfg.gp.get("hypers") == "fixed":  # the reference GP is fitted the same way
         closed.check_counts(int(cfg.gp.reference_n_train), per_run, MIN_TRAIN_POINTS, key="gp.reference_n_train")

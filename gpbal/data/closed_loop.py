@@ -74,7 +74,7 @@ class DataTap(Sensor):
 
 def collect_closed_loop(robot: Robot, controller: Controller, trajectory: Trajectory, s0: Tensor, duration: float,
                         dt: float, plant_dt: float, sensor: Sensor, data: Any, seed: int, segment_offset: int = 0,
-                        progress: bool = True) -> Dataset:
+                        progress: bool = True, half_width: int | None = None) -> Dataset:
     """GP samples of ``B`` closed-loop runs, labelled from the measured positions as the open-loop pool is.
 
     Args:
@@ -89,6 +89,7 @@ def collect_closed_loop(robot: Robot, controller: Controller, trajectory: Trajec
             ``TrackingTrialsSettings``): ``log_dt``, ``quantize``, ``position_noise_std``, ``diff_half_width``.
         seed: the data sensor's noise seed.
         segment_offset: added to the run index to make each run's segment id (keep them apart from the pool's).
+        half_width: the derivative stencil's half width; None: the pool's (``data.diff_half_width``).
 
     Returns:
         Dataset with one segment per run, samples up to a run's fall (a run that falls keeps its earlier
@@ -117,7 +118,9 @@ def collect_closed_loop(robot: Robot, controller: Controller, trajectory: Trajec
         failed=ro.failed, fail_time=ro.fail_time)
     meta = {"collector": "closed_loop", "runs": int(s0.shape[0]), "runs_fallen": int(ro.failed.sum()),
             "duration_s": float(duration), "seed": int(seed), "alpha_names": list(robot.spec.alpha1)}
-    ds = rollout_to_dataset(robot, logged, half_width=data.diff_half_width, meta=meta)
+    w = data.diff_half_width if half_width is None else half_width
+    meta["diff_half_width"] = int(w)
+    ds = rollout_to_dataset(robot, logged, half_width=w, meta=meta)
     ds.segment = ds.segment + int(segment_offset)
     return ds
 

@@ -11,7 +11,7 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-__all__ = ["ClosedLoopData", "split_counts", "strip_if_off"]
+__all__ = ["ClosedLoopData", "split_counts", "strip_if_off", "without_unset"]
 
 
 @dataclass
@@ -31,6 +31,13 @@ class ClosedLoopData:
             ones start).
         trajectory: the reference tracked (a trajectory node with ``_target_``); None: the run's own
             ``trajectory`` (an evaluate config's; a train config has none and must give one).
+        diff_half_width: the closed-loop samples' derivative stencil half width ``w`` (``2 w`` samples, >= 2);
+            None: the pool's (``data.collector.diff_half_width``). The balanced loop's accelerations are small
+            (Furuta, fig10a: std 1.2 rad/s^2 for alpha_ddot, 4.8 for theta_ddot) against what the pool's
+            60 ms stencil makes of the encoder noise (10 rad/s^2 each,
+            :func:`~gpbal.data.derivatives.stencil_noise_std`), so at
+            the pool's stencil the closed-loop alpha_ddot *input* is mostly noise; a longer stencil trades a
+            smoothing the loop's slow motion tolerates for that noise (docs/results/fig10a_arms.md).
     """
 
     fraction: float = 0.0
@@ -38,6 +45,7 @@ class ClosedLoopData:
     duration: float = 10.0
     seed: int = 1000
     trajectory: Any = None
+    diff_half_width: int | None = None
 
     def __post_init__(self) -> None:
         if isinstance(self.fraction, bool) or not isinstance(self.fraction, (int, float)) \
@@ -50,6 +58,10 @@ class ClosedLoopData:
             raise ValueError(f"data.closed_loop.duration must be a finite number > 0, got {self.duration!r}")
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise ValueError(f"data.closed_loop.seed must be a non-negative integer, got {self.seed!r}")
+        w = self.diff_half_width
+        if w is not None and (isinstance(w, bool) or not isinstance(w, int) or w < 2):
+            raise ValueError(f"data.closed_loop.diff_half_width must be null (the pool's) or an integer >= 2 "
+                             f"(a cubic fit needs more than 4 samples), got {w!r}")
 
     @property
     def on(self) -> bool:
@@ -82,4 +94,15 @@ def strip_if_off(config: dict) -> dict:
         node = data["closed_loop"] or {}
         if not node.get("fraction"):
             data.pop("closed_loop")
+        else:
+            data["closed_loop"] = without_unset(node)
     return config
+
+
+def without_unset(node: dict) -> dict:
+    """``node`` (a plain ``data.closed_loop``) without the fields added after the step whose unset value changes
+    nothing (``diff_half_width: None``, the pool's stencil), so the records made before them keep their keys."""
+    return {k: v for k, v in node.items() if not (k in _ADDED_UNSET and v is None)}
+
+
+_ADDED_UNSET = ("diff_half_width",)

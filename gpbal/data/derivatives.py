@@ -47,3 +47,16 @@ def differentiate_midpoints(q: np.ndarray, h: float, half_width: int = 3, degree
         return np.zeros((0, 3, q.shape[1]))
     windows = np.lib.stride_tricks.sliding_window_view(q, width, axis=0)  # (T-2w+1) x c x 2w
     return np.einsum("dw,jcw->jdc", C, windows)
+
+
+def stencil_noise_std(h: float, half_width: int = 3, degree: int = 3, noise_std: float = 1.0) -> np.ndarray:
+    """Std of the position, velocity and acceleration the midpoint stencil makes of white position noise.
+
+    The stencil is linear, so white noise of std ``s`` on the samples gives ``s * ||C_d||`` on derivative ``d``.
+    This is what a GP label or input differentiated from noisy angles carries on top of the signal: with the
+    Furuta pool's encoders (``s`` = 3.1 mrad) and ``w = 3`` at 100 Hz, 10 rad/s^2 on every acceleration.
+
+    Returns:
+        ``3``: the std of ``[q, q_dot, q_ddot]`` at the midpoint.
+    """
+    return noise_std * np.linalg.norm(midpoint_stencil(h, half_width, degree), axis=1)

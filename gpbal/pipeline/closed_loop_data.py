@@ -16,6 +16,7 @@ from collections.abc import Callable
 from omegaconf import DictConfig, OmegaConf
 
 from gpbal.config.closed_loop import closed_loop_settings, trajectory_node
+from gpbal.data.closed_loop_settings import without_unset
 
 __all__ = ["closed_loop_record", "fit_closed_loop"]
 
@@ -31,7 +32,7 @@ def closed_loop_record(cfg: DictConfig) -> dict | None:
     controller = plain(cfg.controller)
     controller.get("mpc", {}).pop("execution", None)
     controller.pop("name", None)
-    return {**OmegaConf.to_container(cfg.data.closed_loop, resolve=True),
+    return {**without_unset(OmegaConf.to_container(cfg.data.closed_loop, resolve=True)),
             "trajectory": plain(trajectory_node(cfg, closed)), "controller": controller, "sim": plain(cfg.sim),
             "x0_std": plain(cfg.robot.get("x0_std"))}
 
@@ -66,6 +67,7 @@ def fit_closed_loop(cfg: DictConfig, robot, ds, fit: Callable[..., tuple[dict, d
                              seed=closed.seed)
         return collect_closed_loop(robot, LearningController(model, settings), trajectory, s0, closed.duration,
                                    cfg.sim.dt, cfg.sim.plant_dt, sensor, collector, seed=closed.seed,
+                                   half_width=closed.diff_half_width,
                                    segment_offset=int(ds.segment.max()) + 1 if len(ds) else 0, progress=show)
 
     return fit_with_closed_loop(fit, ds, int(cfg.data.n_train), closed, run)
