@@ -124,6 +124,27 @@ def test_refit_has_n_points_with_the_stated_split(cfg_of):
     assert cl["first_fit"]["gp_theta"]["heldout"] and cl["runs_fallen"] == 0
 
 
+
+def test_refit_on_the_first_fits_hypers_only_conditions_on_the_union(cfg_of):
+    loop = ["data.closed_loop.fraction=0.25", "data.closed_loop.n_runs=2", "data.closed_loop.duration=0.3",
+            "data.closed_loop.diff_half_width=5"]
+    fitted = {}
+    for name, extra in (("first", ["data.n_train=30"]), ("union", loop + ["data.closed_loop.hypers=first"]),
+                        ("refit", loop)):
+        cfg = cfg_of("evaluate", SMALL + extra)
+        resolve_seeds(cfg)
+        validate(cfg)
+        robot = build_robot(cfg)
+        fitted[name] = fit_models(cfg, robot, collect_or_load(cfg, robot, None, progress=False))
+    for gp_name in ("gp_alpha", "gp_theta"):
+        first, union = (fitted[k][1][gp_name]["kernel"] for k in ("first", "union"))
+        for label, kernel in first.items():  # raw units: the open-loop fit's hyper-parameters, unchanged
+            for key in ("outputscale", "noise"):
+                assert union[label][key] == pytest.approx(kernel[key], rel=1e-9)
+            assert union[label]["lengthscale"] == pytest.approx(kernel["lengthscale"], rel=1e-9)
+        assert fitted["union"][0][gp_name].train_x.shape[0] == 40  # but conditioned on all 40 points
+        assert fitted["refit"][1][gp_name]["kernel"] != first  # the default refits on the union
+
 @pytest.mark.parametrize("overrides, message", [
     (["data.closed_loop.fraction=1.0"], "data.closed_loop.fraction must be in [0, 1), got 1.0"),
     (["data.closed_loop.fraction=-0.1"], "data.closed_loop.fraction must be in [0, 1), got -0.1"),
@@ -134,6 +155,8 @@ def test_refit_has_n_points_with_the_stated_split(cfg_of):
       "data.closed_loop.duration=1.0"], "200 closed-loop points wanted"),
     (["data.closed_loop.fraction=0.5", "data.closed_loop.diff_half_width=1"],
      "data.closed_loop.diff_half_width must be null (the pool's) or an integer >= 2"),
+    (["data.closed_loop.fraction=0.5", "data.closed_loop.hypers=fixed"],
+     "data.closed_loop.hypers must be one of ['refit', 'first'], got 'fixed'"),
 ])
 def test_bad_closed_loop_settings_fail_at_validation(cfg_of, overrides, message):
     cfg = cfg_of("evaluate", SMALL + overrides)
@@ -189,11 +212,13 @@ def test_closed_loop_data_get_their_own_key_recording_the_loop(cfg_of):
 def test_the_closed_loop_stencil_is_keyed_when_set_and_unset_keeps_the_key_it_had(cfg_of):
     base = ["experiment=fig10a", "data.n_train=400", "data.split_seed=1", "data.closed_loop.fraction=0.5"]
     keys, records = [], []
-    for extra in ([], ["data.closed_loop.diff_half_width=null"], ["data.closed_loop.diff_half_width=10"]):
+    for extra in ([], ["data.closed_loop.diff_half_width=null", "data.closed_loop.hypers=refit"],
+                  ["data.closed_loop.diff_half_width=10"], ["data.closed_loop.hypers=first"]):
         cfg = cfg_of("evaluate", base + extra)
         resolve_seeds(cfg)
         validate(cfg)
         keys.append(cache_key(cfg))
         records.append(checkpoint_config(cfg)["data"]["closed_loop"])
     assert keys[0] == keys[1] == "d26c419c1134a664"  # the key before data.closed_loop.diff_half_width existed
-    assert keys[2] != keys[0] and records[2]["diff_half_width"] == 10 and "diff_half_width" not in records[0]
+    assert len(set(keys)) == 3 and records[2]["diff_half_width"] == 10 and records[3]["hypers"] == "first"
+    assert "diff_half_width" not in records[0] and "hypers" not in records[1]

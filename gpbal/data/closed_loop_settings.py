@@ -11,7 +11,7 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-__all__ = ["ClosedLoopData", "split_counts", "strip_if_off", "without_unset"]
+__all__ = ["HYPERS", "ClosedLoopData", "split_counts", "strip_if_off", "without_unset"]
 
 
 @dataclass
@@ -38,6 +38,13 @@ class ClosedLoopData:
             :func:`~gpbal.data.derivatives.stencil_noise_std`), so at
             the pool's stencil the closed-loop alpha_ddot *input* is mostly noise; a longer stencil trades a
             smoothing the loop's slow motion tolerates for that noise (docs/results/fig10a_arms.md).
+        hypers: the refit's hyper-parameters. ``"refit"``: marginal likelihood on the union (one noise level
+            for both sources); ``"first"``: the first fit's (on the open-loop points alone), the union only
+            conditioned on. With a longer closed-loop stencil the union is heteroscedastic (10 rad/s^2 of
+            stencil noise on a pool theta_ddot label, 0.44 on a closed-loop one at ``w = 10``), and a refit
+            can explain the clean closed-loop samples with gp_alpha's noise std fallen from ~0.2 to 0.03 and
+            short lengthscales, which extrapolate badly (docs/results/fig10a_arms.md); ``"first"`` keeps the
+            pool's noise level for every sample.
     """
 
     fraction: float = 0.0
@@ -46,6 +53,7 @@ class ClosedLoopData:
     seed: int = 1000
     trajectory: Any = None
     diff_half_width: int | None = None
+    hypers: str = "refit"
 
     def __post_init__(self) -> None:
         if isinstance(self.fraction, bool) or not isinstance(self.fraction, (int, float)) \
@@ -62,6 +70,8 @@ class ClosedLoopData:
         if w is not None and (isinstance(w, bool) or not isinstance(w, int) or w < 2):
             raise ValueError(f"data.closed_loop.diff_half_width must be null (the pool's) or an integer >= 2 "
                              f"(a cubic fit needs more than 4 samples), got {w!r}")
+        if self.hypers not in HYPERS:
+            raise ValueError(f"data.closed_loop.hypers must be one of {list(HYPERS)}, got {self.hypers!r}")
 
     @property
     def on(self) -> bool:
@@ -100,9 +110,12 @@ def strip_if_off(config: dict) -> dict:
 
 
 def without_unset(node: dict) -> dict:
-    """``node`` (a plain ``data.closed_loop``) without the fields added after the step whose unset value changes
-    nothing (``diff_half_width: None``, the pool's stencil), so the records made before them keep their keys."""
-    return {k: v for k, v in node.items() if not (k in _ADDED_UNSET and v is None)}
+    """``node`` (a plain ``data.closed_loop``) without the fields added after the step that hold their default
+    (``diff_half_width: None``, the pool's stencil; ``hypers: refit``), the step as it was before them, so the
+    records made before them keep their keys."""
+    return {k: v for k, v in node.items() if not (k in _ADDED_DEFAULTS and v == _ADDED_DEFAULTS[k])}
 
 
-_ADDED_UNSET = ("diff_half_width",)
+#: the refit's hyper-parameters (:attr:`ClosedLoopData.hypers`)
+HYPERS = ("refit", "first")
+_ADDED_DEFAULTS = {"diff_half_width": None, "hypers": "refit"}
