@@ -222,3 +222,16 @@ def test_the_closed_loop_stencil_is_keyed_when_set_and_unset_keeps_the_key_it_ha
     assert keys[0] == keys[1] == "d26c419c1134a664"  # the key before data.closed_loop.diff_half_width existed
     assert len(set(keys)) == 3 and records[2]["diff_half_width"] == 10 and records[3]["hypers"] == "first"
     assert "diff_half_width" not in records[0] and "hypers" not in records[1]
+
+
+@pytest.mark.parametrize("data, arm", [
+    ({"closed_loop_fraction": 0.5}, "closed-loop data 0.5"),
+    ({"closed_loop_fraction": 0.5, "closed_loop_diff_half_width": 10, "closed_loop_hypers": "first"},
+     "closed-loop data 0.5 (diff_half_width=10, hypers=first)"),
+    ({}, "")])
+def test_a_closed_loop_variant_is_an_arm_of_its_own(tmp_path, data, arm):
+    from gpbal.analysis.sweep import load_point
+
+    res = {"_dir": ".", "per_run": {"failed": [False], "e_ss": [0.1]},
+           "controller_info": {"n_train": 100, "data": {"split_seed": 0, **data}}}
+    assert load_point(str(tmp_path), res).arm == arm

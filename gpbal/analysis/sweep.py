@@ -24,7 +24,8 @@ class Point:
         n_train: GP training-set size (None for controllers without GPs); nu: the MPC's variance weight (None
             without an MPC); split_seed: ``data.split_seed`` (which N samples were drawn); hypers: ``gp.hypers``
             (``fit`` by marginal likelihood, ``fixed`` from a reference GP); closed_loop: the share of closed-loop
-            training data (``data.closed_loop.fraction``, 0: open-loop only).
+            training data (``data.closed_loop.fraction``, 0: open-loop only); closed_loop_variant: its stencil
+            and refit when not the step's first form (``"diff_half_width=10, hypers=first"``; empty otherwise).
         e_ss: ``B`` per-run steady-state error (SI) with falls set to ``+inf`` (a fall ranks worse than any
             steady error); failed: ``B`` bool.
         parts: ``{"e_ss_theta1": B, "e_ss_alpha1": B}`` the position parts of e_ss (the axes of Fig. 10(a)),
@@ -50,6 +51,7 @@ class Point:
     hypers: str = "fit"
     nu_term: str = "raw/step"
     closed_loop: float = 0.0
+    closed_loop_variant: str = ""
 
     @property
     def arm(self) -> str:
@@ -58,7 +60,8 @@ class Point:
         closed-loop training data."""
         parts = [f"gp.hypers={self.hypers}"] if self.hypers != "fit" else []
         parts += [f"nu term {self.nu_term}"] if self.nu_term != "raw/step" else []
-        parts += [f"closed-loop data {self.closed_loop:g}"] if self.closed_loop else []
+        variant = f" ({self.closed_loop_variant})" if self.closed_loop_variant else ""
+        parts += [f"closed-loop data {self.closed_loop:g}{variant}"] if self.closed_loop else []
         return ", ".join(parts)
 
     @property
@@ -149,6 +152,9 @@ def load_point(root: str, res: dict, scales: tuple[float, float] | None = None) 
               e_ss=e_ss, failed=failed, parts=parts, steady_fraction=float(frac) if frac is not None else 0.25,
               notes=notes, hypers=str((info.get("data") or {}).get("hypers", "fit")),
               closed_loop=float((info.get("data") or {}).get("closed_loop_fraction", 0.0)),
+              closed_loop_variant=", ".join(f"{k}={(info.get('data') or {})[f'closed_loop_{k}']}"
+                                            for k in ("diff_half_width", "hypers")
+                                            if f"closed_loop_{k}" in (info.get("data") or {})),
               nu_term="/".join(str((info.get("mpc") or {}).get(k) or (_select(cfg, f"controller.mpc.{k}") if cfg
                                                                         is not None else None) or d)
                                for k, d in (("nu_scale", "raw"), ("nu_horizon", "step"))))

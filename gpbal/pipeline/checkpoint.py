@@ -70,7 +70,7 @@ def trained_on(source: dict) -> dict:
     """What the GPs of a control model were trained on, read from its checkpoint's stored config (not from the
     run's config, which ``checkpoint=PATH`` overrides): ``n_train`` (counted), ``seed``, ``split_seed``,
     ``fit_seed``, ``hypers``, ``fit_prior``, ``mode_starts``, ``screen_n`` (and ``closed_loop_fraction`` with
-    closed-loop data);
+    closed-loop data, ``closed_loop_diff_half_width`` / ``closed_loop_hypers`` when set);
     ``source`` is the model's :attr:`~gpbal.control.models.GPControlModel.source`."""
     stored = read_gp_checkpoint(source["checkpoint"])["config"]
     data, gp = stored.get("data") or {}, stored.get("gp") or {}
@@ -82,8 +82,11 @@ def trained_on(source: dict) -> dict:
            "screen_n": fit.get("screen_n")}
     if out["hypers"] == "fixed":
         out.update(reference_n_train=gp.get("reference_n_train"), reference_split_seed=gp.get("reference_split_seed"))
-    if (data.get("closed_loop") or {}).get("fraction"):  # data.closed_loop: its own arm (only when on)
-        out["closed_loop_fraction"] = float(data["closed_loop"]["fraction"])
+    closed = data.get("closed_loop") or {}
+    if closed.get("fraction"):  # data.closed_loop: its own arm (only when on)
+        out["closed_loop_fraction"] = float(closed["fraction"])
+        # stored only when they differ from the step's first form (without_unset): then they make another arm
+        out.update({f"closed_loop_{k}": closed[k] for k in ("diff_half_width", "hypers") if k in closed})
     return out
 
 
