@@ -129,8 +129,8 @@ def test_refit_on_the_first_fits_hypers_only_conditions_on_the_union(cfg_of):
     loop = ["data.closed_loop.fraction=0.25", "data.closed_loop.n_runs=2", "data.closed_loop.duration=0.3",
             "data.closed_loop.diff_half_width=5"]
     fitted = {}
-    for name, extra in (("first", ["data.n_train=30"]), ("union", loop + ["data.closed_loop.hypers=first"]),
-                        ("refit", loop)):
+    for name, extra in (("first", ["data.n_train=30"]), ("union", loop),  # hypers=first: the default
+                        ("refit", loop + ["data.closed_loop.hypers=refit"])):
         cfg = cfg_of("evaluate", SMALL + extra)
         resolve_seeds(cfg)
         validate(cfg)
@@ -143,7 +143,7 @@ def test_refit_on_the_first_fits_hypers_only_conditions_on_the_union(cfg_of):
                 assert union[label][key] == pytest.approx(kernel[key], rel=1e-9)
             assert union[label]["lengthscale"] == pytest.approx(kernel["lengthscale"], rel=1e-9)
         assert fitted["union"][0][gp_name].train_x.shape[0] == 40  # but conditioned on all 40 points
-        assert fitted["refit"][1][gp_name]["kernel"] != first  # the default refits on the union
+        assert fitted["refit"][1][gp_name]["kernel"] != first  # hypers=refit fits on the union
 
 @pytest.mark.parametrize("overrides, message", [
     (["data.closed_loop.fraction=1.0"], "data.closed_loop.fraction must be in [0, 1), got 1.0"),
@@ -212,16 +212,18 @@ def test_closed_loop_data_get_their_own_key_recording_the_loop(cfg_of):
 def test_the_closed_loop_stencil_is_keyed_when_set_and_unset_keeps_the_key_it_had(cfg_of):
     base = ["experiment=fig10a", "data.n_train=400", "data.split_seed=1", "data.closed_loop.fraction=0.5"]
     keys, records = [], []
-    for extra in ([], ["data.closed_loop.diff_half_width=null", "data.closed_loop.hypers=refit"],
-                  ["data.closed_loop.diff_half_width=10"], ["data.closed_loop.hypers=first"]):
+    old = ["data.closed_loop.diff_half_width=null", "data.closed_loop.hypers=refit"]  # the step's first form
+    today = ["data.closed_loop.diff_half_width=10", "data.closed_loop.hypers=first"]  # the defaults, spelt out
+    for extra in (old, [old[0]], [old[1]], [], today):
         cfg = cfg_of("evaluate", base + extra)
         resolve_seeds(cfg)
         validate(cfg)
         keys.append(cache_key(cfg))
         records.append(checkpoint_config(cfg)["data"]["closed_loop"])
-    assert keys[0] == keys[1] == "d26c419c1134a664"  # the key before data.closed_loop.diff_half_width existed
-    assert len(set(keys)) == 3 and records[2]["diff_half_width"] == 10 and records[3]["hypers"] == "first"
-    assert "diff_half_width" not in records[0] and "hypers" not in records[1]
+    assert keys[0] == "d26c419c1134a664"  # the key the step had before the two fields existed
+    assert len(set(keys[:4])) == 4 and keys[3] == keys[4]  # each field is keyed; the defaults are 10 and first
+    assert "diff_half_width" not in records[0] and "hypers" not in records[0]
+    assert records[1]["hypers"] == "first" and records[2]["diff_half_width"] == 10
 
 
 @pytest.mark.parametrize("data, arm", [

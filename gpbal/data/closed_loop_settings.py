@@ -35,16 +35,19 @@ class ClosedLoopData:
             None: the pool's (``data.collector.diff_half_width``). The balanced loop's accelerations are small
             (Furuta, fig10a: std 1.2 rad/s^2 for alpha_ddot, 4.8 for theta_ddot) against what the pool's
             60 ms stencil makes of the encoder noise (10 rad/s^2 each,
-            :func:`~gpbal.data.derivatives.stencil_noise_std`), so at
-            the pool's stencil the closed-loop alpha_ddot *input* is mostly noise; a longer stencil trades a
-            smoothing the loop's slow motion tolerates for that noise (docs/results/fig10a_arms.md).
-        hypers: the refit's hyper-parameters. ``"refit"``: marginal likelihood on the union (one noise level
-            for both sources); ``"first"``: the first fit's (on the open-loop points alone), the union only
-            conditioned on. With a longer closed-loop stencil the union is heteroscedastic (10 rad/s^2 of
-            stencil noise on a pool theta_ddot label, 0.44 on a closed-loop one at ``w = 10``), and a refit
-            can explain the clean closed-loop samples with gp_alpha's noise std fallen from ~0.2 to 0.03 and
-            short lengthscales, which extrapolate badly (docs/results/fig10a_arms.md); ``"first"`` keeps the
-            pool's noise level for every sample.
+            :func:`~gpbal.data.derivatives.stencil_noise_std`), so at the pool's stencil the closed-loop
+            alpha_ddot *input* is mostly noise; a longer stencil trades a smoothing the loop's slow motion
+            tolerates for that noise. Default 10 (0.47 rad/s^2): on fig10a with ``hypers="first"`` it tracked
+            better than the pool's stencil at 6 of 9 paired points, 2.6 / 11.1 deg against 21.9 / 21.0 at N = 50
+            (docs/results/fig10a_arms.md; measured on the Furuta only).
+        hypers: the refit's hyper-parameters. ``"first"`` (default): the first fit's (marginal likelihood on
+            the open-loop points alone), the union only conditioned on, so every sample counts with the pool's
+            noise level; ``"refit"``: marginal likelihood on the union (one noise level for both sources). The
+            union is heteroscedastic, and the refit explains the closed-loop samples with short lengthscales or
+            a collapsed noise: at ``w = 10`` gp_alpha's noise std fell from ~0.2 to 0.03 at 5 of 15 points
+            (one with all 16 runs fallen), at ``w = 3`` gp_theta's lengthscales shrank 10x. On fig10a the
+            closed-loop data tracked at 0.59x the open-loop arm's theta with ``first`` (w = 10, 8 draws) and
+            worse than the open-loop arm with ``refit`` (w = 3, 3 draws; docs/results/fig10a_arms.md).
     """
 
     fraction: float = 0.0
@@ -52,8 +55,8 @@ class ClosedLoopData:
     duration: float = 10.0
     seed: int = 1000
     trajectory: Any = None
-    diff_half_width: int | None = None
-    hypers: str = "refit"
+    diff_half_width: int | None = 10
+    hypers: str = "first"
 
     def __post_init__(self) -> None:
         if isinstance(self.fraction, bool) or not isinstance(self.fraction, (int, float)) \
@@ -110,12 +113,13 @@ def strip_if_off(config: dict) -> dict:
 
 
 def without_unset(node: dict) -> dict:
-    """``node`` (a plain ``data.closed_loop``) without the fields added after the step that hold their default
-    (``diff_half_width: None``, the pool's stencil; ``hypers: refit``), the step as it was before them, so the
-    records made before them keep their keys."""
+    """``node`` (a plain ``data.closed_loop``) without the fields added after the step that hold the value the
+    step had before them (``diff_half_width: None``, the pool's stencil; ``hypers: refit``), so the records
+    made before them keep their keys and a record at today's defaults (10, first) keys them."""
     return {k: v for k, v in node.items() if not (k in _ADDED_DEFAULTS and v == _ADDED_DEFAULTS[k])}
 
 
 #: the refit's hyper-parameters (:attr:`ClosedLoopData.hypers`)
 HYPERS = ("refit", "first")
+#: the step's behaviour before these fields existed (not today's defaults)
 _ADDED_DEFAULTS = {"diff_half_width": None, "hypers": "refit"}
