@@ -37,9 +37,9 @@ class ClosedLoopData:
             60 ms stencil makes of the encoder noise (10 rad/s^2 each,
             :func:`~gpbal.data.derivatives.stencil_noise_std`), so at the pool's stencil the closed-loop
             alpha_ddot *input* is mostly noise; a longer stencil trades a smoothing the loop's slow motion
-            tolerates for that noise. Default 10 (0.47 rad/s^2): on fig10a with ``hypers="first"`` it tracked
-            better than the pool's stencil at 6 of 9 paired points, 2.6 / 11.1 deg against 21.9 / 21.0 at N = 50
-            (docs/results/fig10a_arms.md; measured on the Furuta only).
+            tolerates for that noise. Default 10 (0.47 rad/s^2): on fig10a with ``hypers="first"`` its theta
+            was better than the pool's stencil's at 8 of 12 paired points (alpha at 11), 6.9 against 21.5 deg at
+            N = 50 (docs/results/fig10a_arms.md; measured on the Furuta only).
         hypers: the refit's hyper-parameters. ``"first"`` (default): the first fit's (marginal likelihood on
             the open-loop points alone), the union only conditioned on, so every sample counts with the pool's
             noise level; ``"refit"``: marginal likelihood on the union (one noise level for both sources). The
