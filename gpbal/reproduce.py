@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import datetime as dt
+import importlib.util
 import json
 import os
 import shlex
@@ -83,6 +84,11 @@ EXPERIMENTS: dict[str, Experiment] = {
 }
 
 
+#: the module each launcher's Hydra plugin installs (checked before any sweep starts)
+_PLUGINS = {"joblib": "hydra_plugins.hydra_joblib_launcher",
+            "submitit_local": "hydra_plugins.hydra_submitit_launcher"}
+
+
 def plan(names: list[str], quick: bool, out: str, launcher: str, n_jobs: int) -> list[tuple[str, list[str]]]:
     """``[(experiment, argv of gpbal-evaluate)]`` in order, each writing under ``<out>/<experiment>``."""
     steps = []
@@ -119,6 +125,9 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.n_jobs < 1:
         parser.error(f"--n-jobs must be >= 1, got {args.n_jobs}")
+    if args.launcher != "basic" and not args.dry_run and importlib.util.find_spec(_PLUGINS[args.launcher]) is None:
+        parser.error(f"--launcher {args.launcher} needs Hydra's {args.launcher} launcher plugin, which is not "
+                     "installed: pip install 'gpbal[sweeps]' (or run with the default --launcher basic)")
     if args.publish and args.quick:
         parser.error("--publish writes results into the docs; a --quick run is a pipeline check, not results")
     out = os.path.abspath(args.out)

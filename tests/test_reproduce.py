@@ -54,3 +54,17 @@ def test_every_step_composes(cfg_of, tmp_path, quick):
                      for a in argv if a != "-m" and not a.startswith("hydra")]
         cfg = cfg_of("evaluate", overrides)
         assert cfg.experiment == argv[argv.index(next(a for a in argv if a.startswith("experiment=")))][11:]
+
+
+def test_a_launcher_without_its_plugin_is_refused_before_any_sweep(tmp_path, monkeypatch, capsys):
+    import importlib.util
+
+    from gpbal import reproduce
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec",
+                        lambda name, *a: None if name.startswith("hydra_plugins.hydra_joblib") else real(name, *a))
+    with pytest.raises(SystemExit) as err:
+        reproduce.main(["--launcher", "joblib", "--out", str(tmp_path / "out")])
+    assert err.value.code == 2 and "pip install 'gpbal[sweeps]'" in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()  # refused before anything was written
