@@ -128,10 +128,11 @@ def test_refit_has_n_points_with_the_stated_split(cfg_of):
 def test_refit_on_the_first_fits_hypers_only_conditions_on_the_union(cfg_of):
     loop = ["data.closed_loop.fraction=0.25", "data.closed_loop.n_runs=2", "data.closed_loop.duration=0.3",
             "data.closed_loop.diff_half_width=5"]
+    one_start = ["gp.fit.restarts=1", "gp.fit.mode_starts=false", "gp.fit.screen_n=null"]  # the mechanism, faster
     fitted = {}
     for name, extra in (("first", ["data.n_train=30"]), ("union", loop),  # hypers=first: the default
                         ("refit", loop + ["data.closed_loop.hypers=refit"])):
-        cfg = cfg_of("evaluate", SMALL + extra)
+        cfg = cfg_of("evaluate", SMALL + one_start + extra)
         resolve_seeds(cfg)
         validate(cfg)
         robot = build_robot(cfg)
