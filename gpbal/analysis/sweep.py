@@ -13,6 +13,7 @@ import numpy as np
 
 from gpbal.analysis.hull import convex_hull, polygon_area
 from gpbal.analysis.stats import distribution
+from gpbal.data.closed_loop_settings import ADDED_FIELDS
 
 
 @dataclass
@@ -152,9 +153,7 @@ def load_point(root: str, res: dict, scales: tuple[float, float] | None = None) 
               e_ss=e_ss, failed=failed, parts=parts, steady_fraction=float(frac) if frac is not None else 0.25,
               notes=notes, hypers=str((info.get("data") or {}).get("hypers", "fit")),
               closed_loop=float((info.get("data") or {}).get("closed_loop_fraction", 0.0)),
-              closed_loop_variant=", ".join(f"{k}={(info.get('data') or {})[f'closed_loop_{k}']}"
-                                            for k in ("diff_half_width", "hypers")
-                                            if f"closed_loop_{k}" in (info.get("data") or {})),
+              closed_loop_variant=_closed_loop_variant(info.get("data") or {}),
               nu_term="/".join(str((info.get("mpc") or {}).get(k) or (_select(cfg, f"controller.mpc.{k}") if cfg
                                                                         is not None else None) or d)
                                for k, d in (("nu_scale", "raw"), ("nu_horizon", "step"))))
@@ -165,6 +164,11 @@ def load_point(root: str, res: dict, scales: tuple[float, float] | None = None) 
             if scales is not None:
                 p.samples = steady_samples(z, p.steady_fraction, scales)
     return p
+
+
+def _closed_loop_variant(data: dict) -> str:
+    """``"diff_half_width=10, hypers=first"``: the closed-loop fields a checkpoint records (``trained_on``)."""
+    return ", ".join(f"{k}={data[f'closed_loop_{k}']}" for k in ADDED_FIELDS if f"closed_loop_{k}" in data)
 
 
 def is_theorem1_sweep(points: list[Point]) -> bool:

@@ -11,7 +11,7 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-__all__ = ["HYPERS", "ClosedLoopData", "split_counts", "strip_if_off", "without_unset"]
+__all__ = ["ADDED_FIELDS", "HYPERS", "ClosedLoopData", "split_counts", "strip_if_off", "without_unset"]
 
 
 @dataclass
@@ -116,10 +116,11 @@ def without_unset(node: dict) -> dict:
     """``node`` (a plain ``data.closed_loop``) without the fields added after the step that hold the value the
     step had before them (``diff_half_width: None``, the pool's stencil; ``hypers: refit``), so the records
     made before them keep their keys and a record at today's defaults (10, first) keys them."""
-    return {k: v for k, v in node.items() if not (k in _ADDED_DEFAULTS and v == _ADDED_DEFAULTS[k])}
+    return {k: v for k, v in node.items() if not (k in ADDED_FIELDS and v == ADDED_FIELDS[k])}
 
 
 #: the refit's hyper-parameters (:attr:`ClosedLoopData.hypers`)
 HYPERS = ("refit", "first")
-#: the step's behaviour before these fields existed (not today's defaults)
-_ADDED_DEFAULTS = {"diff_half_width": None, "hypers": "refit"}
+#: the fields added after the step, at the step's behaviour before them (not today's defaults); a record holds
+#: one only when it differs from that, and then it is an arm of its own (``gpbal.analysis.sweep.Point.arm``)
+ADDED_FIELDS = {"diff_half_width": None, "hypers": "refit"}

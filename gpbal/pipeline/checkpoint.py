@@ -14,7 +14,7 @@ from omegaconf import DictConfig, OmegaConf, open_dict
 
 from gpbal.config.schema import GP_INPUT_FIELDS
 from gpbal.config.seeds import effective_seeds
-from gpbal.data.closed_loop_settings import strip_if_off
+from gpbal.data.closed_loop_settings import ADDED_FIELDS, strip_if_off
 from gpbal.data.dataset import Dataset
 from gpbal.gp import GPFitSettings, TrainedGP, load_gp
 from gpbal.gp.checkpoint import read_gp_checkpoint
@@ -86,7 +86,7 @@ def trained_on(source: dict) -> dict:
     if closed.get("fraction"):  # data.closed_loop: its own arm (only when on)
         out["closed_loop_fraction"] = float(closed["fraction"])
         # stored only when they differ from the step's first form (without_unset): then they make another arm
-        out.update({f"closed_loop_{k}": closed[k] for k in ("diff_half_width", "hypers") if k in closed})
+        out.update({f"closed_loop_{k}": closed[k] for k in ADDED_FIELDS if k in closed})
     return out
 
 
