@@ -9,7 +9,7 @@ import torch
 from gpbal.config.schema import validate
 from gpbal.config.seeds import resolve_seeds
 from gpbal.control.eic import EICController
-from gpbal.data.closed_loop import collect_closed_loop
+from gpbal.data.closed_loop import collect_closed_loop, label_loop, run_tapped_loop
 from gpbal.data.collector_settings import OpenLoopSettings
 from gpbal.data.derivatives import midpoint_stencil, stencil_noise_std
 from gpbal.pipeline.checkpoint import cache_key, checkpoint_config, fit_models
@@ -83,6 +83,20 @@ def test_a_longer_closed_loop_stencil_trades_noise_for_a_small_smoothing(eic_loo
     assert 0.7 < np.sqrt(np.mean(noise**2)) / level10 < 1.4
     rms = lambda ds: np.sqrt(np.mean((_plant_labels(robot, ds)[0] - ds.y_theta[:, 0]) ** 2))  # noqa: E731
     assert rms(exact) < 1.15 * rms(loops["exact"]) < 0.25 * level3
+
+
+def test_one_tapped_loop_labelled_twice_is_two_collections(eic_loops):
+    robot, loops = eic_loops  # the diagnostic (gpbal.analysis.stencil_pairs) runs a loop once and labels it per stencil
+    traj = CompositeSine(a1=0.6, w1=1.0, a2=0.4, w2=4.0)
+    s0, _ = initial_states(robot, traj, None, 2, [1000])
+    loop = run_tapped_loop(robot, EICController(), traj, s0, 1.5, 0.02, 0.001, Sensor(1, 1), 0.01, progress=False)
+    for name, w in (("noisy", None), ("noisy_w10", 10)):
+        ds = label_loop(robot, loop, OpenLoopSettings(position_noise_std=(NOISE, NOISE)), seed=1000,
+                        segment_offset=500, half_width=w)
+        ref = loops[name]
+        for a, b in ((ds.x, ref.x), (ds.y_alpha, ref.y_alpha), (ds.y_theta, ref.y_theta), (ds.segment, ref.segment)):
+            assert np.array_equal(a, b)
+        assert ds.meta == ref.meta
 
 
 def test_stencil_noise_std_is_the_monte_carlo_std_of_differentiated_noise():

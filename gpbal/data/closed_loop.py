@@ -34,7 +34,7 @@ from gpbal.trajectories import Trajectory
 
 log = logging.getLogger(__name__)
 
-__all__ = ["DataTap", "collect_closed_loop", "fit_with_closed_loop"]
+__all__ = ["DataTap", "TappedLoop", "collect_closed_loop", "fit_with_closed_loop", "label_loop", "run_tapped_loop"]
 
 
 class DataTap(Sensor):
@@ -95,17 +95,44 @@ def collect_closed_loop(robot: Robot, controller: Controller, trajectory: Trajec
         Dataset with one segment per run, samples up to a run's fall (a run that falls keeps its earlier
         samples, as a falling swing does); ``meta`` counts runs and falls.
     """
-    ratio = dt / data.log_dt
+    loop = run_tapped_loop(robot, controller, trajectory, s0, duration, dt, plant_dt, sensor, data.log_dt, progress)
+    return label_loop(robot, loop, data, seed, segment_offset, half_width)
+
+
+@dataclasses.dataclass(frozen=True)
+class TappedLoop:
+    """A closed loop with the plant state recorded at the log rate: ``rollout`` at the control period and
+    ``states`` (``B x T_log x (2m+2n)``, ``T_log = T * r``), ``r`` log periods per control period, the
+    ``duration`` asked for (s)."""
+
+    rollout: Rollout
+    states: Tensor
+    r: int
+    duration: float
+
+
+def run_tapped_loop(robot: Robot, controller: Controller, trajectory: Trajectory, s0: Tensor, duration: float,
+                    dt: float, plant_dt: float, sensor: Sensor, log_dt: float, progress: bool = True) -> TappedLoop:
+    """The closed loop of :func:`collect_closed_loop`, before labelling (one loop can be labelled several ways)."""
+    ratio = dt / log_dt
     if abs(ratio - round(ratio)) > 1e-9 * ratio or round(ratio) < 1:
-        raise ValueError(f"sim.dt={dt} is not a whole multiple of data.collector.log_dt={data.log_dt}: the "
+        raise ValueError(f"sim.dt={dt} is not a whole multiple of data.collector.log_dt={log_dt}: the "
                          "closed-loop samples are logged at the pool's rate")
     r = int(round(ratio))
-    tap = DataTap(sensor, data.log_dt)
+    tap = DataTap(sensor, log_dt)
     ro = simulate(robot, controller, trajectory, s0, duration, dt=dt, plant_dt=plant_dt, sensor=tap,
                   progress=progress, desc=f"closed-loop data ({s0.shape[0]} runs)")
     mark_numerical_failures(ro)
-    T = ro.t.size * r
-    x_true = tap.states[:, :T]
+    return TappedLoop(ro, tap.states[:, : ro.t.size * r], r, float(duration))
+
+
+def label_loop(robot: Robot, loop: TappedLoop, data: Any, seed: int, segment_offset: int = 0,
+               half_width: int | None = None) -> Dataset:
+    """GP samples of a :class:`TappedLoop` through the pool's sensor pipeline (``data``, seeded ``seed``) and
+    the midpoint stencil of half width ``half_width`` (None: ``data.diff_half_width``); see
+    :func:`collect_closed_loop`."""
+    ro, x_true, r = loop.rollout, loop.states, loop.r
+    T = x_true.shape[1]
     # the pool's sensor pipeline, sample by sample at the log rate, as simulate runs it for the swings
     data_sensor = collection_sensor(robot, data.log_dt, data.quantize, data.position_noise_std, seed)
     data_sensor.reset(x_true[:, 0])
@@ -116,8 +143,9 @@ def collect_closed_loop(robot: Robot, controller: Controller, trajectory: Trajec
         alpha_d=np.repeat(ro.alpha_d, r, axis=1),
         u=np.repeat(ro.u, r, axis=1),  # the input is held over the control period: over r log periods
         failed=ro.failed, fail_time=ro.fail_time)
-    meta = {"collector": "closed_loop", "runs": int(s0.shape[0]), "runs_fallen": int(ro.failed.sum()),
-            "duration_s": float(duration), "seed": int(seed), "alpha_names": list(robot.spec.alpha1)}
+    meta = {"collector": "closed_loop", "runs": int(x_true.shape[0]), "runs_fallen": int(ro.failed.sum()),
+            "duration_s": loop.duration, "seed": int(seed),
+            "alpha_names": list(robot.spec.alpha1)}
     w = data.diff_half_width if half_width is None else half_width
     meta["diff_half_width"] = int(w)
     ds = rollout_to_dataset(robot, logged, half_width=w, meta=meta)
