@@ -172,6 +172,8 @@ def test_refit_on_the_first_fits_hypers_only_conditions_on_the_union(cfg_of):
      "data.closed_loop.diff_half_width must be null (the pool's) or an integer >= 2"),
     (["data.closed_loop.fraction=0.5", "data.closed_loop.hypers=fixed"],
      "data.closed_loop.hypers must be one of ['refit', 'first'], got 'fixed'"),
+    (["data.closed_loop.fraction=0.5", "data.closed_loop.pairs=smoothed"],
+     "data.closed_loop.pairs must be one of ['value', 'filtered'], got 'smoothed'"),
 ])
 def test_bad_closed_loop_settings_fail_at_validation(cfg_of, overrides, message):
     cfg = cfg_of("evaluate", SMALL + overrides)
@@ -239,12 +241,21 @@ def test_the_closed_loop_stencil_is_keyed_when_set_and_unset_keeps_the_key_it_ha
     assert len(set(keys[:4])) == 4 and keys[3] == keys[4]  # each field is keyed; the defaults are 10 and first
     assert "diff_half_width" not in records[0] and "hypers" not in records[0]
     assert records[1]["hypers"] == "first" and records[2]["diff_half_width"] == 10
+    # pairs: value (the pool's, the step's behaviour before the field) is not recorded; filtered is keyed
+    cfg = cfg_of("evaluate", base + ["data.closed_loop.pairs=value"])
+    resolve_seeds(cfg)
+    assert cache_key(cfg) == keys[3] and "pairs" not in checkpoint_config(cfg)["data"]["closed_loop"]
+    cfg = cfg_of("evaluate", base + ["data.closed_loop.pairs=filtered"])
+    resolve_seeds(cfg)
+    assert cache_key(cfg) not in keys and checkpoint_config(cfg)["data"]["closed_loop"]["pairs"] == "filtered"
 
 
 @pytest.mark.parametrize("data, arm", [
     ({"closed_loop_fraction": 0.5}, "closed-loop data 0.5"),
     ({"closed_loop_fraction": 0.5, "closed_loop_diff_half_width": 10, "closed_loop_hypers": "first"},
      "closed-loop data 0.5 (diff_half_width=10, hypers=first)"),
+    ({"closed_loop_fraction": 0.5, "closed_loop_diff_half_width": 20, "closed_loop_hypers": "first",
+      "closed_loop_pairs": "filtered"}, "closed-loop data 0.5 (diff_half_width=20, hypers=first, pairs=filtered)"),
     ({}, "")])
 def test_a_closed_loop_variant_is_an_arm_of_its_own(tmp_path, data, arm):
     from gpbal.analysis.sweep import load_point

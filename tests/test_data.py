@@ -11,7 +11,7 @@ from gpbal.control.base import Controller, ControlOutput
 from gpbal.control.open_loop import DitheredController, MultiSineExcitation
 from gpbal.data.collect import OpenLoopCollector, TrackingTrialsCollector
 from gpbal.data.dataset import Dataset
-from gpbal.data.derivatives import differentiate_midpoints, midpoint_stencil
+from gpbal.data.derivatives import differentiate_midpoints, filtered_midpoints, filtered_zoh, midpoint_stencil
 from gpbal.robots.bikebot import Bikebot
 from gpbal.robots.furuta import Furuta
 
@@ -27,6 +27,35 @@ def test_midpoint_stencil_exact_on_cubics():
     np.testing.assert_allclose(d[:, 2, 0], -6 + 30 * tm, atol=1e-6)
     with pytest.raises(ValueError):
         midpoint_stencil(h, half_width=2, degree=4)
+
+
+def test_filtered_zoh_is_the_acceleration_label_of_a_held_input():
+    # q'' = u with u held over each period: the acceleration label is exactly the kernel average of u
+    h, rng = 0.01, np.random.default_rng(0)
+    u = rng.normal(size=(200, 1))
+    q, v = np.zeros((200, 1)), 0.0
+    for k in range(199):
+        q[k + 1] = q[k] + h * v + 0.5 * h**2 * u[k]
+        v += h * u[k, 0]
+    for w in (3, 10):
+        np.testing.assert_allclose(filtered_zoh(u, h, w), differentiate_midpoints(q, h, w)[:, 2], atol=1e-10)
+        assert np.abs(differentiate_midpoints(q, h, w)[:, 2] - u[w - 1 : 200 - w]).max() > 0.5  # not u at the midpoint
+
+
+def test_filtered_pairs_keep_a_linear_relation_the_value_pairs_break():
+    # theta'' = a alpha + b alpha'' + c alpha' (the Furuta's pendulum equation near upright, a = -46, b = 1.05)
+    h, a, b, c = 0.01, -46.0, 1.05, 0.5
+    t = np.arange(300) * h
+    alpha = 0.1 * np.sin(3 * t) + 0.05 * np.sin(11 * t + 1)
+    alpha_1 = -0.1 / 3 * np.cos(3 * t) - 0.05 / 11 * np.cos(11 * t + 1)  # antiderivatives
+    alpha_2 = -0.1 / 9 * np.sin(3 * t) - 0.05 / 121 * np.sin(11 * t + 1)
+    q = np.stack([a * alpha_2 + b * alpha + c * alpha_1, alpha], axis=1)
+    for w, value_error in ((10, 0.2), (20, 0.6)):
+        f, d = filtered_midpoints(q, h, w), differentiate_midpoints(q, h, w)
+        np.testing.assert_array_equal(f[:, 2], d[:, 2])  # the label is the same
+        residual = lambda p: p[:, 2, 0] - (a * p[:, 0, 1] + b * p[:, 2, 1] + c * p[:, 1, 1])  # noqa: E731
+        assert np.abs(residual(f)).max() < 0.01  # the trapezoidal antiderivatives' O(h^2)
+        assert np.abs(residual(d)).max() > value_error  # 0.21 / 0.65 rad/s^2: a (k * alpha - alpha(t_mid))
 
 
 @pytest.fixture(scope="module")

@@ -24,25 +24,39 @@ def rows():
     s0, _ = initial_states(robot, traj, None, 2, [1000])
     data = OpenLoopSettings(position_noise_std=(NOISE, NOISE))
     return stencil_pairs(robot, EICController(), traj, s0, 3.0, 0.02, 0.001, Sensor(1, 1), data, [3, 15],
-                         ["alpha", "alpha_ddot"], seed=1000)
+                         ["alpha", "alpha_ddot"], seed=1000, pairs=("value", "filtered"))
+
+
+def _row(rows, pairs, w, sensor):
+    return next(r for r in rows if (r["pairs"], r["w"], r["sensor"]) == (pairs, w, sensor))
 
 
 def test_exact_positions_keep_the_plants_relation(rows):
-    exact3 = next(r for r in rows if r["w"] == 3 and r["sensor"] == "exact")
+    exact3 = _row(rows, "value", 3, "exact")
     assert exact3["noise_theta"] == 0.0 and exact3["pair_rms_theta"] < 0.02  # rad/s^2, against a 5 rad/s^2 spread
     for ratio in exact3["slope_ratio"].values():
         assert abs(ratio - 1.0) < 0.01
 
 
 def test_noisy_short_stencil_loses_the_alpha_ddot_slope_and_a_long_one_recovers_it(rows):
-    noisy = {r["w"]: r for r in rows if r["sensor"] == "noisy"}
+    noisy = {r["w"]: r for r in rows if r["sensor"] == "noisy" and r["pairs"] == "value"}
     # w = 3: 10 rad/s^2 of noise on an input whose balanced-loop spread is ~2 -> the slope is attenuated ~100x
     assert noisy[3]["noise_theta"] > 9.0 and abs(noisy[3]["slope_ratio"]["alpha_ddot"]) < 0.1
     # w = 15: 0.17 rad/s^2; the smoothing costs ~10 % of the slope on this loop (0.88 over 4 x 6 s)
     assert noisy[15]["noise_theta"] < 0.2 and 0.75 < noisy[15]["slope_ratio"]["alpha_ddot"] < 1.0
     assert noisy[15]["pair_rms_theta"] < noisy[3]["pair_rms_theta"] / 20
     assert noisy[15]["n"] == 2 * (150 * 2 - 29)  # 2 runs x 3 s at 100 Hz, minus the 30-sample stencil
-    assert "| 15 | noisy |" in table(rows)
+    assert "| value | 15 | noisy |" in table(rows)
+
+
+def test_filtered_pairs_keep_the_relation_the_long_stencil_smooths(rows):
+    value, filtered = _row(rows, "value", 15, "exact"), _row(rows, "filtered", 15, "exact")
+    # the value pairs are off by a (k * alpha - alpha(t_mid)) and lose ~7 % of the alpha_ddot slope at w = 15
+    assert value["pair_rms_theta"] > 5 * filtered["pair_rms_theta"]
+    assert abs(filtered["slope_ratio"]["alpha_ddot"] - 1) < 0.03 < abs(value["slope_ratio"]["alpha_ddot"] - 1)
+    # kappa_alpha = u_d - alpha'': the held input averaged as the label is, instead of u at the midpoint
+    kappa = {p: _row(rows, p, 3, "exact")["pair_rms_kappa"] for p in ("value", "filtered")}
+    assert kappa["filtered"] < 0.1 * kappa["value"]  # 0.0003 against 0.02 on the 2 x 3 s loop
 
 
 def test_bad_input_fails_before_any_loop():
@@ -50,6 +64,9 @@ def test_bad_input_fails_before_any_loop():
     with pytest.raises(ValueError, match=r"widths \[1\]"):
         stencil_pairs(robot, EICController(), CompositeSine(), torch.zeros(1, 4), 1.0, 0.02, 0.001, Sensor(1, 1),
                       OpenLoopSettings(), [3, 1], ["alpha"])
+    with pytest.raises(ValueError, match=r"pairs \['smoothed'\]"):
+        stencil_pairs(robot, EICController(), CompositeSine(), torch.zeros(1, 4), 1.0, 0.02, 0.001, Sensor(1, 1),
+                      OpenLoopSettings(), [3], ["alpha"], pairs=("value", "smoothed"))
 
 
 def test_unknown_theta_inputs_are_named():

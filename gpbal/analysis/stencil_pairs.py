@@ -20,6 +20,9 @@ runs the same closed loop, labels it through an exact sensor and through the poo
 CLI (Hydra overrides of the evaluate config; the EIC baseline runs the loop)::
 
     python -m gpbal.analysis.stencil_pairs experiment=fig10a --widths 3 10 15 20 --runs 4 --duration 6
+
+``pairs=filtered`` (:func:`~gpbal.data.derivatives.filtered_midpoints`) takes every input through the label's
+own averaging kernel; the table compares it with the pool's value-and-slope pairs.
 """
 
 from __future__ import annotations
@@ -36,7 +39,7 @@ from gpbal.control.base import Controller
 from gpbal.control.models import OracleControlModel
 from gpbal.data.closed_loop import label_loop, run_tapped_loop
 from gpbal.data.dataset import Dataset
-from gpbal.data.derivatives import stencil_noise_std
+from gpbal.data.derivatives import PAIRS, stencil_noise_std
 from gpbal.robots.base import Robot
 from gpbal.sim.sensors import Sensor
 from gpbal.trajectories import Trajectory
@@ -88,7 +91,7 @@ def pair_quality(robot: Robot, ds: Dataset, theta_inputs: list[str]) -> dict[str
 
 def stencil_pairs(robot: Robot, controller: Controller, trajectory: Trajectory, s0: torch.Tensor, duration: float,
                   dt: float, plant_dt: float, sensor: Sensor, data: Any, widths: list[int], theta_inputs: list[str],
-                  seed: int = 0) -> list[dict[str, Any]]:
+                  seed: int = 0, pairs: tuple[str, ...] = ("value",)) -> list[dict[str, Any]]:
     """One closed loop, labelled at every half width in ``widths``, through an exact sensor and ``data``'s.
 
     Args:
@@ -100,22 +103,28 @@ def stencil_pairs(robot: Robot, controller: Controller, trajectory: Trajectory, 
         widths: stencil half widths (each ``>= 2``).
         theta_inputs: gp_theta's input columns.
         seed: the data sensor's noise seed.
+        pairs: the ways of taking the inputs from the stencil to compare
+            (:func:`~gpbal.data.collect.rollout_to_dataset`).
 
     Returns:
-        One row per (width, sensor): ``{"w", "sensor": "exact" | "noisy", "noise_theta", **pair_quality}``.
+        One row per (pairs, width, sensor): ``{"pairs", "w", "sensor": "exact" | "noisy", "noise_theta",
+        **pair_quality}``.
     """
     bad = [w for w in widths if int(w) < 2]
     if bad:
         raise ValueError(f"widths {bad}: a midpoint stencil needs a half width >= 2")
+    unknown = [p for p in pairs if p not in PAIRS]
+    if unknown:
+        raise ValueError(f"pairs {unknown}: each must be one of {list(PAIRS)}")
     exact = dataclasses.replace(data, quantize=False, position_noise_std=tuple(0.0 for _ in data.position_noise_std))
     q = float(robot.angle_resolution.reshape(-1)[0]) if data.quantize else 0.0
     s = float(np.sqrt(float(data.position_noise_std[0]) ** 2 + q**2 / 12))
     loop = run_tapped_loop(robot, controller, trajectory, s0, duration, dt, plant_dt, sensor, data.log_dt, False)
     rows = []
-    for w in widths:
+    for mode, w in ((mode, w) for mode in pairs for w in widths):
         for name, settings in (("exact", exact), ("noisy", data)):
-            ds = label_loop(robot, loop, settings, seed=seed, half_width=int(w))
-            rows.append({"w": int(w), "sensor": name,
+            ds = label_loop(robot, loop, settings, seed=seed, half_width=int(w), pairs=mode)
+            rows.append({"pairs": mode, "w": int(w), "sensor": name,
                          "noise_theta": float(stencil_noise_std(data.log_dt, int(w), noise_std=s if name == "noisy"
                                                                 else 0.0)[2]),
                          **pair_quality(robot, ds, theta_inputs)})
@@ -123,13 +132,13 @@ def stencil_pairs(robot: Robot, controller: Controller, trajectory: Trajectory, 
 
 
 def table(rows: list[dict[str, Any]]) -> str:
-    """Markdown: one line per (width, sensor)."""
+    """Markdown: one line per (pairs, width, sensor)."""
     cols = list(rows[0]["slope_ratio"]) if rows else []
-    head = ["w", "sensor", "samples", "stencil noise (rad/s²)", "pair RMS θ̈", "pair RMS κ_α"] + [
+    head = ["pairs", "w", "sensor", "samples", "stencil noise (rad/s²)", "pair RMS θ̈", "pair RMS κ_α"] + [
         f"slope ratio {c}" for c in cols]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in rows:
-        lines.append("| " + " | ".join([str(r["w"]), r["sensor"], str(r["n"]), f"{r['noise_theta']:.3g}",
+        lines.append("| " + " | ".join([r["pairs"], str(r["w"]), r["sensor"], str(r["n"]), f"{r['noise_theta']:.3g}",
                                         f"{r['pair_rms_theta']:.3g}", f"{r['pair_rms_kappa']:.3g}"]
                                        + [f"{r['slope_ratio'][c]:.3f}" for c in cols]) + " |")
     return "\n".join(lines)
@@ -141,6 +150,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--runs", type=int, default=4, help="closed-loop runs (initial states of seed --seed)")
     parser.add_argument("--duration", type=float, default=6.0, help="seconds per run")
     parser.add_argument("--seed", type=int, default=1000)
+    parser.add_argument("--pairs", nargs="+", default=list(PAIRS), choices=list(PAIRS))
     parser.add_argument("--out", default=None, help="also write the rows as JSON here")
     parser.add_argument("overrides", nargs="*", help="Hydra overrides of the evaluate config")
     args = parser.parse_args(argv)
@@ -176,7 +186,8 @@ def main(argv: list[str] | None = None) -> None:
     sensor = make_sensor(cfg.sim.sensor, robot.m, robot.n, robot.angle_resolution, cfg.sim.dt, encoder,
                          seed=args.seed)
     rows = stencil_pairs(robot, EICController(), trajectory, s0, args.duration, cfg.sim.dt, cfg.sim.plant_dt, sensor,
-                         build(cfg.data.collector, "data.collector"), args.widths, list(theta_inputs), args.seed)
+                         build(cfg.data.collector, "data.collector"), args.widths, list(theta_inputs), args.seed,
+                         tuple(args.pairs))
     if args.out:
         write_json(args.out, {"overrides": args.overrides, "runs": args.runs, "duration_s": args.duration,
                               "seed": args.seed, "theta_inputs": list(theta_inputs), "rows": rows})

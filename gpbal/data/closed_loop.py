@@ -74,7 +74,7 @@ class DataTap(Sensor):
 
 def collect_closed_loop(robot: Robot, controller: Controller, trajectory: Trajectory, s0: Tensor, duration: float,
                         dt: float, plant_dt: float, sensor: Sensor, data: Any, seed: int, segment_offset: int = 0,
-                        progress: bool = True, half_width: int | None = None) -> Dataset:
+                        progress: bool = True, half_width: int | None = None, pairs: str = "value") -> Dataset:
     """GP samples of ``B`` closed-loop runs, labelled from the measured positions as the open-loop pool is.
 
     Args:
@@ -90,13 +90,14 @@ def collect_closed_loop(robot: Robot, controller: Controller, trajectory: Trajec
         seed: the data sensor's noise seed.
         segment_offset: added to the run index to make each run's segment id (keep them apart from the pool's).
         half_width: the derivative stencil's half width; None: the pool's (``data.diff_half_width``).
+        pairs: how the inputs are taken from the stencil (:func:`~gpbal.data.collect.rollout_to_dataset`).
 
     Returns:
         Dataset with one segment per run, samples up to a run's fall (a run that falls keeps its earlier
         samples, as a falling swing does); ``meta`` counts runs and falls.
     """
     loop = run_tapped_loop(robot, controller, trajectory, s0, duration, dt, plant_dt, sensor, data.log_dt, progress)
-    return label_loop(robot, loop, data, seed, segment_offset, half_width)
+    return label_loop(robot, loop, data, seed, segment_offset, half_width, pairs)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -127,9 +128,9 @@ def run_tapped_loop(robot: Robot, controller: Controller, trajectory: Trajectory
 
 
 def label_loop(robot: Robot, loop: TappedLoop, data: Any, seed: int, segment_offset: int = 0,
-               half_width: int | None = None) -> Dataset:
+               half_width: int | None = None, pairs: str = "value") -> Dataset:
     """GP samples of a :class:`TappedLoop` through the pool's sensor pipeline (``data``, seeded ``seed``) and
-    the midpoint stencil of half width ``half_width`` (None: ``data.diff_half_width``); see
+    the midpoint stencil of half width ``half_width`` (None: ``data.diff_half_width``), its ``pairs``; see
     :func:`collect_closed_loop`."""
     ro, x_true, r = loop.rollout, loop.states, loop.r
     T = x_true.shape[1]
@@ -148,7 +149,9 @@ def label_loop(robot: Robot, loop: TappedLoop, data: Any, seed: int, segment_off
             "alpha_names": list(robot.spec.alpha1)}
     w = data.diff_half_width if half_width is None else half_width
     meta["diff_half_width"] = int(w)
-    ds = rollout_to_dataset(robot, logged, half_width=w, meta=meta)
+    if pairs != "value":  # the pool's pairs leave the meta as it was
+        meta["pairs"] = pairs
+    ds = rollout_to_dataset(robot, logged, half_width=w, meta=meta, pairs=pairs)
     ds.segment = ds.segment + int(segment_offset)
     return ds
 

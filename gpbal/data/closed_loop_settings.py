@@ -11,6 +11,8 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
+from gpbal.data.derivatives import PAIRS
+
 __all__ = ["ADDED_FIELDS", "HYPERS", "ClosedLoopData", "split_counts", "strip_if_off", "without_unset"]
 
 
@@ -48,6 +50,14 @@ class ClosedLoopData:
             (one with all 16 runs fallen), at ``w = 3`` gp_theta's lengthscales shrank 10x. On fig10a the
             closed-loop data tracked at 0.59x the open-loop arm's theta with ``first`` (w = 10, 8 draws) and
             worse than the open-loop arm with ``refit`` (w = 3, 3 draws; docs/results/fig10a_arms.md).
+        pairs: how the closed-loop samples' inputs come out of their stencil. ``"value"`` (the pool's): the
+            fit's value and slope at the midpoint, the input held there. ``"filtered"``: every signal and the
+            held input through the acceleration stencil's own averaging kernel
+            (:func:`~gpbal.data.derivatives.filtered_midpoints`), so linear relations between them hold exactly.
+            The label is such an average, so the value pairs are off by ``a (k * alpha - alpha(t_mid))``, which
+            grows with the window: on fig10a's EIC loop the gp_theta pairs' error on exact positions is 0.07 /
+            0.21 rad/s^2 at ``w = 10 / 20`` (value) against 0.009 / 0.03 (filtered), and the alpha_ddot slope they
+            carry 0.97 / 0.90 of the plant's against 1.00 / 1.03 (``gpbal.analysis.stencil_pairs``).
     """
 
     fraction: float = 0.0
@@ -57,6 +67,7 @@ class ClosedLoopData:
     trajectory: Any = None
     diff_half_width: int | None = 10
     hypers: str = "first"
+    pairs: str = "value"
 
     def __post_init__(self) -> None:
         if isinstance(self.fraction, bool) or not isinstance(self.fraction, (int, float)) \
@@ -75,6 +86,8 @@ class ClosedLoopData:
                              f"(a cubic fit needs more than 4 samples), got {w!r}")
         if self.hypers not in HYPERS:
             raise ValueError(f"data.closed_loop.hypers must be one of {list(HYPERS)}, got {self.hypers!r}")
+        if self.pairs not in PAIRS:
+            raise ValueError(f"data.closed_loop.pairs must be one of {list(PAIRS)}, got {self.pairs!r}")
 
     @property
     def on(self) -> bool:
@@ -114,8 +127,8 @@ def strip_if_off(config: dict) -> dict:
 
 def without_unset(node: dict) -> dict:
     """``node`` (a plain ``data.closed_loop``) without the fields added after the step that hold the value the
-    step had before them (``diff_half_width: None``, the pool's stencil; ``hypers: refit``), so the records
-    made before them keep their keys and a record at today's defaults (10, first) keys them."""
+    step had before them (``diff_half_width: None``, the pool's stencil; ``hypers: refit``; ``pairs: value``),
+    so the records made before them keep their keys and a record at today's defaults (10, first) keys them."""
     return {k: v for k, v in node.items() if not (k in ADDED_FIELDS and v == ADDED_FIELDS[k])}
 
 
@@ -123,4 +136,4 @@ def without_unset(node: dict) -> dict:
 HYPERS = ("refit", "first")
 #: the fields added after the step, at the step's behaviour before them (not today's defaults); a record holds
 #: one only when it differs from that, and then it is an arm of its own (``gpbal.analysis.sweep.Point.arm``)
-ADDED_FIELDS = {"diff_half_width": None, "hypers": "refit"}
+ADDED_FIELDS = {"diff_half_width": None, "hypers": "refit", "pairs": "value"}

@@ -25,7 +25,7 @@ from gpbal.control.eic import EICController
 from gpbal.control.open_loop import DitheredController, MultiSineExcitation
 from gpbal.data.collector_settings import OpenLoopSettings, TrackingTrialsSettings
 from gpbal.data.dataset import Dataset
-from gpbal.data.derivatives import differentiate_midpoints
+from gpbal.data.derivatives import PAIRS, differentiate_midpoints, filtered_midpoints, filtered_zoh
 from gpbal.robots.base import Robot
 from gpbal.sim.engine import Rollout, simulate
 from gpbal.sim.sensors import EncoderSensor, Sensor
@@ -34,7 +34,8 @@ from gpbal.trajectories import Sinusoid, Stationary
 log = logging.getLogger(__name__)
 
 
-def rollout_to_dataset(robot: Robot, ro: Rollout, half_width: int = 3, meta: dict | None = None) -> Dataset:
+def rollout_to_dataset(robot: Robot, ro: Rollout, half_width: int = 3, meta: dict | None = None,
+                       pairs: str = "value") -> Dataset:
     """GP samples from the *measured* positions of a rollout, at the midpoints between log samples.
 
     Only midpoints whose whole stencil lies before the run's fall are kept.
@@ -43,23 +44,30 @@ def rollout_to_dataset(robot: Robot, ro: Rollout, half_width: int = 3, meta: dic
         robot: the robot (dimensions and column names).
         ro: a rollout logged at the data rate (``ro.t`` spacing ``h``).
         half_width: stencil half width (``2w`` samples per derivative).
+        pairs: ``"value"``: inputs are the stencil fit's value and slope at the midpoint, paired with ``u_k``,
+            the input held there; ``"filtered"``: every signal and the held input through the acceleration
+            stencil's own kernel (:func:`~gpbal.data.derivatives.filtered_midpoints`,
+            :func:`~gpbal.data.derivatives.filtered_zoh`), so a linear relation between them holds exactly.
 
     Returns:
         Dataset with one segment per run.
     """
+    if pairs not in PAIRS:
+        raise ValueError(f"pairs must be one of {list(PAIRS)}, got {pairs!r}")
     m, n, spec = robot.m, robot.n, robot.spec
     h = float(ro.t[1] - ro.t[0])
     valid = ro.valid_mask()
+    filtered = pairs == "filtered"
     rows, seg, times = [], [], []
     pos_idx = list(range(m)) + list(range(2 * m, 2 * m + n))
     for b in range(ro.state.shape[0]):
         n_valid = int(valid[b].sum())
         q = ro.measured[b, :n_valid][:, pos_idx]
-        d = differentiate_midpoints(q, h, half_width)  # J x 3 x (m+n)
+        d = (filtered_midpoints if filtered else differentiate_midpoints)(q, h, half_width)  # J x 3 x (m+n)
         if d.shape[0] == 0:
             continue
         k = np.arange(d.shape[0]) + half_width - 1  # sample whose ZOH interval holds the midpoint
-        u = ro.u[b, k]
+        u = filtered_zoh(ro.u[b, :n_valid], h, half_width) if filtered else ro.u[b, k]
         theta1, alpha1 = d[:, 0, :m], d[:, 0, m:]
         theta2, alpha2 = d[:, 1, :m], d[:, 1, m:]
         theta2_dot, alpha2_dot = d[:, 2, :m], d[:, 2, m:]

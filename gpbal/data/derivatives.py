@@ -12,6 +12,9 @@ from __future__ import annotations
 
 import numpy as np
 
+#: how a GP pair's inputs are taken from the stencil (``rollout_to_dataset(pairs=...)``)
+PAIRS = ("value", "filtered")
+
 
 def midpoint_stencil(h: float, half_width: int = 3, degree: int = 3) -> np.ndarray:
     """Least-squares polynomial stencil for value, first and second derivative at a midpoint.
@@ -60,3 +63,59 @@ def stencil_noise_std(h: float, half_width: int = 3, degree: int = 3, noise_std:
         ``3``: the std of ``[q, q_dot, q_ddot]`` at the midpoint.
     """
     return noise_std * np.linalg.norm(midpoint_stencil(h, half_width, degree), axis=1)
+
+
+def _windows(a: np.ndarray, width: int) -> np.ndarray:
+    return np.lib.stride_tricks.sliding_window_view(a, width, axis=0)  # (T-width+1) x c x width
+
+
+def filtered_midpoints(q: np.ndarray, h: float, half_width: int = 3, degree: int = 3) -> np.ndarray:
+    """Position, velocity and acceleration of every signal, all through the *acceleration* stencil's kernel.
+
+    The acceleration row ``C_2`` of :func:`midpoint_stencil` annihilates constants and lines and maps ``t^2/2``
+    to 1, so by Taylor's theorem ``C_2 q = int k(s) q''(s) ds`` with a kernel ``k`` of unit mass over the window
+    (its Peano kernel): the label is a weighted *average* of the acceleration, not its value at the midpoint.
+    Applying ``C_2`` to the second and first antiderivatives of ``q`` gives the same average of ``q`` and of
+    ``q'``. Pairs built from these satisfy any linear relation between the signals exactly (e.g. the Furuta's
+    pendulum equation near upright, ``theta'' = a alpha + b alpha'' + c alpha'``), where the value-and-slope
+    pairs of :func:`differentiate_midpoints` are off by ``a (k * alpha - alpha(t_mid))``: on fig10a's EIC loop
+    at ``w = 20`` that is 0.21 rad/s^2 RMS against 0.03 here (``gpbal.analysis.stencil_pairs``).
+
+    The antiderivatives are trapezoidal (their unknown linear parts vanish under ``C_2``), an ``O(h^2)`` error
+    on smooth signals.
+
+    Args:
+        q: ``T x c`` samples of ``c`` signals at period ``h``.
+
+    Returns:
+        ``(T - 2w + 1) x 3 x c`` ``[k * q, k * q', k * q'']`` at the midpoints of :func:`differentiate_midpoints`.
+    """
+    c2 = midpoint_stencil(h, half_width, degree)[2]
+    width = 2 * half_width
+    if q.shape[0] < width:
+        return np.zeros((0, 3, q.shape[1]))
+    q1 = np.concatenate([np.zeros((1, q.shape[1])), np.cumsum(0.5 * h * (q[1:] + q[:-1]), axis=0)])
+    q2 = np.concatenate([np.zeros((1, q.shape[1])), np.cumsum(0.5 * h * (q1[1:] + q1[:-1]), axis=0)])
+    return np.stack([np.einsum("w,jcw->jc", c2, _windows(a, width)) for a in (q2, q1, q)], axis=1)
+
+
+def filtered_zoh(u: np.ndarray, h: float, half_width: int = 3, degree: int = 3) -> np.ndarray:
+    """The acceleration stencil's kernel average of a zero-order-hold input (:func:`filtered_midpoints`' ``k * u``).
+
+    ``u[k]`` is held over ``[t_k, t_{k+1})``, so its antiderivatives are exact at the samples:
+    ``U1(t_{k+1}) = U1(t_k) + h u_k`` and ``U2(t_{k+1}) = U2(t_k) + h U1(t_k) + h^2 u_k / 2``.
+
+    Args:
+        u: ``T x c`` held inputs, aligned with the position samples.
+
+    Returns:
+        ``(T - 2w + 1) x c``: ``k * u`` at the midpoints of :func:`differentiate_midpoints` (a run's last
+        input does not enter: the window ends at its last sample).
+    """
+    c2 = midpoint_stencil(h, half_width, degree)[2]
+    width = 2 * half_width
+    if u.shape[0] < width:
+        return np.zeros((0, u.shape[1]))
+    u1 = np.concatenate([np.zeros((1, u.shape[1])), np.cumsum(h * u[:-1], axis=0)])
+    u2 = np.concatenate([np.zeros((1, u.shape[1])), np.cumsum(h * u1[:-1] + 0.5 * h**2 * u[:-1], axis=0)])
+    return np.einsum("w,jcw->jc", c2, _windows(u2, width))

@@ -67,7 +67,7 @@ def fit_closed_loop(cfg: DictConfig, robot, ds, fit: Callable[..., tuple[dict, d
                              seed=closed.seed)
         return collect_closed_loop(robot, LearningController(model, settings), trajectory, s0, closed.duration,
                                    cfg.sim.dt, cfg.sim.plant_dt, sensor, collector, seed=closed.seed,
-                                   half_width=closed.diff_half_width,
+                                   half_width=closed.diff_half_width, pairs=closed.pairs,
                                    segment_offset=int(ds.segment.max()) + 1 if len(ds) else 0, progress=show)
 
     return fit_with_closed_loop(fit, ds, int(cfg.data.n_train), closed, run)
