@@ -17,8 +17,10 @@ from typing import Any
 import torch
 from tqdm.auto import tqdm
 
+from gpbal.data.closed_loop_settings import NOISE
 from gpbal.data.dataset import Dataset
 from gpbal.gp import GPFitSettings, TrainedGP, data_hash, fit_gp, save_gp_checkpoint
+from gpbal.gp.noise_groups import group_noise_scale
 from gpbal.robots.base import Robot
 from gpbal.robots.definition import check_gp_inputs
 from gpbal.runtime import quiet_lightning
@@ -69,8 +71,9 @@ def gp_training_arrays(robot: Robot, ds: Dataset, inputs: list[str] | dict[str, 
 
 
 def with_hypers_of(x: torch.Tensor, y: torch.Tensor, input_names: list[str], output_names: list[str],
-                   reference: TrainedGP) -> TrainedGP:
-    """A GP on ``x`` (``N x d``), ``y`` (``N x p``) with ``reference``'s raw-unit hyper-parameters (no fit)."""
+                   reference: TrainedGP, noise_scale: torch.Tensor | None = None) -> TrainedGP:
+    """A GP on ``x`` (``N x d``), ``y`` (``N x p``) with ``reference``'s raw-unit hyper-parameters (no fit);
+    ``noise_scale`` (``p x N``): factors on the reference's noise variance per sample."""
     if reference.input_names != list(input_names) or reference.output_names != list(output_names):
         raise ValueError(f"reference GP {reference.name} has inputs {reference.input_names} -> "
                          f"{reference.output_names}, not {list(input_names)} -> {list(output_names)}")
@@ -79,7 +82,7 @@ def with_hypers_of(x: torch.Tensor, y: torch.Tensor, input_names: list[str], out
     return TrainedGP.from_hyperparameters(
         x, y, input_names, output_names, ls, torch.tensor([k[o]["outputscale"] for o in output_names]),
         torch.tensor([k[o]["noise"] for o in output_names]), name=reference.name,
-        noise_lower_bound=reference.noise_lower_bound)
+        noise_lower_bound=reference.noise_lower_bound, noise_scale=noise_scale)
 
 
 def fit_control_gps(robot: Robot, ds: Dataset, n_train: int = 800, n_test: int = 400, split_seed: int = 0,
@@ -87,7 +90,8 @@ def fit_control_gps(robot: Robot, ds: Dataset, n_train: int = 800, n_test: int =
                     settings: GPFitSettings | None = None, logger: Any = None,
                     reference: dict[str, TrainedGP] | None = None,
                     progress: bool | None = None,
-                    extra_train: Dataset | None = None) -> tuple[dict[str, TrainedGP], dict]:
+                    extra_train: Dataset | None = None,
+                    extra_noise: str = "pool") -> tuple[dict[str, TrainedGP], dict]:
     """Split ``ds`` by segment, fit gp_alpha and gp_theta, score them on the held-out segments.
 
     Args:
@@ -106,12 +110,21 @@ def fit_control_gps(robot: Robot, ds: Dataset, n_train: int = 800, n_test: int =
             start-up lines are never shown.
         extra_train: samples added to the ``n_train`` of the split (the closed-loop data,
             :mod:`gpbal.data.closed_loop`); the held-out set is unchanged.
+        extra_noise: ``"pool"``: the extra samples count with the GP's one noise level; ``"fit"`` (with
+            ``reference`` and ``extra_train``): they get their own, one factor per output on the reference's
+            noise variance by marginal likelihood with the kernel fixed
+            (:func:`~gpbal.gp.noise_groups.group_noise_scale`).
 
     Returns:
         ``({"gp_alpha": TrainedGP, "gp_theta": TrainedGP}, metrics)``; ``metrics[name]`` holds the held-out
         scores, kernel parameters, fit time, the kernel's input modes and the screened restarts,
         ``metrics["split"]`` the split and the inputs used.
     """
+    if extra_noise not in NOISE:
+        raise ValueError(f"extra_noise must be one of {list(NOISE)}, got {extra_noise!r}")
+    if extra_noise == "fit" and (reference is None or extra_train is None):
+        raise ValueError("extra_noise='fit' gives the extra samples their own noise on a reference GP's kernel: "
+                         "it needs both reference and extra_train")
     frame = robot.gp_frame if frame is None else frame
     settings = settings or GPFitSettings()
     default = list(robot.gp_inputs or ds.x_names)
@@ -137,6 +150,12 @@ def fit_control_gps(robot: Robot, ds: Dataset, n_train: int = 800, n_test: int =
         if reference is not None:
             log.info("conditioning %s on %d points with the reference GP's hyper-parameters", name, x.shape[0])
             gp = with_hypers_of(x, y, in_names, out_names, reference[name])
+            if extra_noise == "fit":  # the extra samples are the last rows (train.concat(extra_train))
+                group = torch.arange(x.shape[0]) >= x.shape[0] - len(extra_train)
+                scale, groups = group_noise_scale(gp, group)
+                gp = with_hypers_of(x, y, in_names, out_names, reference[name], noise_scale=scale)
+                log.info("%s: the extra samples' noise std %s (the pool's %s)", name,
+                         [f"{g['group_noise_std']:.3g}" for g in groups], [f"{g['noise_std']:.3g}" for g in groups])
         else:
             log.info("fitting %s on %d points, inputs %s", name, x.shape[0], in_names)
             bar.set_description_str(f"fitting {name}")
@@ -152,6 +171,7 @@ def fit_control_gps(robot: Robot, ds: Dataset, n_train: int = 800, n_test: int =
             "final_mll_per_datum": gp.mll_history[-1] if gp.mll_history else None,
             "modes": gp.input_modes(),
             "restarts": gp.restarts,
+            **({"noise_groups": groups} if reference is not None and extra_noise == "fit" else {}),
         }
         log.info("%s kernel inputs: %s", name, gp.input_modes())
         for out, sc in metrics[name]["heldout"].items():

@@ -145,7 +145,8 @@ def test_refit_on_the_first_fits_hypers_only_conditions_on_the_union(cfg_of):
     one_start = ["gp.fit.restarts=1", "gp.fit.mode_starts=false", "gp.fit.screen_n=null"]  # the mechanism, faster
     fitted = {}
     for name, extra in (("first", ["data.n_train=30"]), ("union", loop),  # hypers=first: the default
-                        ("refit", loop + ["data.closed_loop.hypers=refit"])):
+                        ("refit", loop + ["data.closed_loop.hypers=refit"]),
+                        ("own_noise", loop + ["data.closed_loop.noise=fit"])):
         cfg = cfg_of("evaluate", SMALL + one_start + extra)
         resolve_seeds(cfg)
         validate(cfg)
@@ -159,6 +160,11 @@ def test_refit_on_the_first_fits_hypers_only_conditions_on_the_union(cfg_of):
             assert union[label]["lengthscale"] == pytest.approx(kernel["lengthscale"], rel=1e-9)
         assert fitted["union"][0][gp_name].train_x.shape[0] == 40  # but conditioned on all 40 points
         assert fitted["refit"][1][gp_name]["kernel"] != first  # hypers=refit fits on the union
+        # noise=fit: the same kernel and pool noise, and the 10 closed-loop samples at their own level
+        own, groups = fitted["own_noise"][0][gp_name], fitted["own_noise"][1][gp_name]["noise_groups"]
+        assert fitted["own_noise"][1][gp_name]["kernel"] == union and fitted["union"][0][gp_name].noise_scale is None
+        assert (own.noise_scale[:, :30] == 1).all() and (own.noise_scale[:, 30:] == groups[0]["factor"]).all()
+        assert groups[0]["log_lik_gain"] >= 0 and groups[0]["group_noise_std"] < groups[0]["noise_std"]
 
 @pytest.mark.parametrize("overrides, message", [
     (["data.closed_loop.fraction=1.0"], "data.closed_loop.fraction must be in [0, 1), got 1.0"),
@@ -174,6 +180,10 @@ def test_refit_on_the_first_fits_hypers_only_conditions_on_the_union(cfg_of):
      "data.closed_loop.hypers must be one of ['refit', 'first'], got 'fixed'"),
     (["data.closed_loop.fraction=0.5", "data.closed_loop.pairs=smoothed"],
      "data.closed_loop.pairs must be one of ['value', 'filtered'], got 'smoothed'"),
+    (["data.closed_loop.fraction=0.5", "data.closed_loop.noise=own"],
+     "data.closed_loop.noise must be one of ['pool', 'fit'], got 'own'"),
+    (["data.closed_loop.fraction=0.5", "data.closed_loop.noise=fit", "data.closed_loop.hypers=refit"],
+     "it needs data.closed_loop.hypers=first, got 'refit'"),
 ])
 def test_bad_closed_loop_settings_fail_at_validation(cfg_of, overrides, message):
     cfg = cfg_of("evaluate", SMALL + overrides)
@@ -248,6 +258,13 @@ def test_the_closed_loop_stencil_is_keyed_when_set_and_unset_keeps_the_key_it_ha
     cfg = cfg_of("evaluate", base + ["data.closed_loop.pairs=filtered"])
     resolve_seeds(cfg)
     assert cache_key(cfg) not in keys and checkpoint_config(cfg)["data"]["closed_loop"]["pairs"] == "filtered"
+    # noise: pool (the behaviour before the field) is not recorded; fit is keyed
+    cfg = cfg_of("evaluate", base + ["data.closed_loop.noise=pool"])
+    resolve_seeds(cfg)
+    assert cache_key(cfg) == keys[3] and "noise" not in checkpoint_config(cfg)["data"]["closed_loop"]
+    cfg = cfg_of("evaluate", base + ["data.closed_loop.noise=fit"])
+    resolve_seeds(cfg)
+    assert cache_key(cfg) not in keys and checkpoint_config(cfg)["data"]["closed_loop"]["noise"] == "fit"
 
 
 @pytest.mark.parametrize("data, arm", [

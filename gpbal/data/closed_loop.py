@@ -161,10 +161,11 @@ def fit_with_closed_loop(fit: Callable[..., tuple[dict, dict]], ds: Dataset, n_t
     """First fit on the open-loop points, the closed loop of its controller, refit on the union of ``n_train``.
 
     Args:
-        fit: ``fit(ds, n_open, extra_train=None, hypers_of=None) -> (gps, metrics)``: the pipeline's fit
-            (:func:`~gpbal.training.fit_control_gps` with its split, inputs, frame and fit settings bound): the
-            first ``n_open`` points of the draw, plus ``extra_train`` when given; with ``hypers_of``, those GPs'
-            hyper-parameters instead of a fit (``closed.hypers == "first"``).
+        fit: ``fit(ds, n_open, extra_train=None, hypers_of=None, extra_noise="pool") -> (gps, metrics)``: the
+            pipeline's fit (:func:`~gpbal.training.fit_control_gps` with its split, inputs, frame and fit settings
+            bound): the first ``n_open`` points of the draw, plus ``extra_train`` when given; with ``hypers_of``,
+            those GPs' hyper-parameters instead of a fit (``closed.hypers == "first"``), and with
+            ``extra_noise="fit"`` the extra samples' own noise level (``closed.noise``).
         ds: the open-loop pool.
         n_train: the training-set size ``N``, both parts counted.
         closed: the step's settings (``closed.on``).
@@ -186,7 +187,8 @@ def fit_with_closed_loop(fit: Callable[..., tuple[dict, dict]], ds: Dataset, n_t
                          "duration, or lower the fraction")
     rng = np.random.default_rng(closed.seed)
     extra = pool.subset(np.sort(rng.choice(len(pool), size=n_closed, replace=False)))
-    gps, metrics = fit(ds, n_open, extra_train=extra, hypers_of=first if closed.hypers == "first" else None)
+    gps, metrics = fit(ds, n_open, extra_train=extra, hypers_of=first if closed.hypers == "first" else None,
+                       extra_noise=closed.noise)
     alpha = np.abs(extra.columns(list(pool.meta["alpha_names"])))  # the balance angles: small if balanced
     metrics["closed_loop"] = {
         **dataclasses.asdict(closed), "trajectory": None,  # the trajectory stands in the checkpoint's config

@@ -13,7 +13,7 @@ from typing import Any
 
 from gpbal.data.derivatives import PAIRS
 
-__all__ = ["ADDED_FIELDS", "HYPERS", "ClosedLoopData", "split_counts", "strip_if_off", "without_unset"]
+__all__ = ["ADDED_FIELDS", "HYPERS", "NOISE", "ClosedLoopData", "split_counts", "strip_if_off", "without_unset"]
 
 
 @dataclass
@@ -58,6 +58,11 @@ class ClosedLoopData:
             grows with the window: on fig10a's EIC loop the gp_theta pairs' error on exact positions is 0.07 /
             0.21 rad/s^2 at ``w = 10 / 20`` (value) against 0.009 / 0.03 (filtered), and the alpha_ddot slope they
             carry 0.97 / 0.90 of the plant's against 1.00 / 1.03 (``gpbal.analysis.stencil_pairs``).
+        noise: with ``hypers="first"``, the closed-loop samples' noise. ``"pool"``: the first fit's, the level of
+            the open-loop pool (fig10a gp_theta: ~16 rad/s^2, while the closed-loop labels at ``w = 10`` carry
+            ~0.7), so the union's posterior along the path averages them as pool samples. ``"fit"``: their own,
+            one factor per output on the first fit's noise variance by marginal likelihood with its kernel kept
+            (:func:`~gpbal.gp.noise_groups.group_noise_scale`).
     """
 
     fraction: float = 0.0
@@ -68,6 +73,7 @@ class ClosedLoopData:
     diff_half_width: int | None = 10
     hypers: str = "first"
     pairs: str = "value"
+    noise: str = "pool"
 
     def __post_init__(self) -> None:
         if isinstance(self.fraction, bool) or not isinstance(self.fraction, (int, float)) \
@@ -88,6 +94,11 @@ class ClosedLoopData:
             raise ValueError(f"data.closed_loop.hypers must be one of {list(HYPERS)}, got {self.hypers!r}")
         if self.pairs not in PAIRS:
             raise ValueError(f"data.closed_loop.pairs must be one of {list(PAIRS)}, got {self.pairs!r}")
+        if self.noise not in NOISE:
+            raise ValueError(f"data.closed_loop.noise must be one of {list(NOISE)}, got {self.noise!r}")
+        if self.noise == "fit" and self.hypers != "first":
+            raise ValueError(f"data.closed_loop.noise=fit keeps the first fit's kernel and fits the closed-loop "
+                             f"samples' own noise on it: it needs data.closed_loop.hypers=first, got {self.hypers!r}")
 
     @property
     def on(self) -> bool:
@@ -127,8 +138,9 @@ def strip_if_off(config: dict) -> dict:
 
 def without_unset(node: dict) -> dict:
     """``node`` (a plain ``data.closed_loop``) without the fields added after the step that hold the value the
-    step had before them (``diff_half_width: None``, the pool's stencil; ``hypers: refit``; ``pairs: value``),
-    so the records made before them keep their keys and a record at today's defaults (10, first) keys them."""
+    step had before them (``diff_half_width: None``, the pool's stencil; ``hypers: refit``; ``pairs: value``;
+    ``noise: pool``), so the records made before them keep their keys and a record at today's defaults (10,
+    first) keys them."""
     return {k: v for k, v in node.items() if not (k in ADDED_FIELDS and v == ADDED_FIELDS[k])}
 
 
@@ -136,4 +148,6 @@ def without_unset(node: dict) -> dict:
 HYPERS = ("refit", "first")
 #: the fields added after the step, at the step's behaviour before them (not today's defaults); a record holds
 #: one only when it differs from that, and then it is an arm of its own (``gpbal.analysis.sweep.Point.arm``)
-ADDED_FIELDS = {"diff_half_width": None, "hypers": "refit", "pairs": "value"}
+ADDED_FIELDS = {"diff_half_width": None, "hypers": "refit", "pairs": "value", "noise": "pool"}
+#: the closed-loop samples' noise with ``hypers="first"`` (:attr:`ClosedLoopData.noise`)
+NOISE = ("pool", "fit")

@@ -87,9 +87,12 @@ class GPPredictor(nn.Module):
         input_names: list[str],
         output_names: list[str],
         jitter: float = 0.0,
+        sample_noise: Tensor | None = None,
     ) -> None:
         """Store the caches; shapes in standardised units: ``train_z`` N x d, ``alpha`` p x N,
-        ``chol`` p x N x N, ``lengthscale`` p x d, ``outputscale``/``noise`` p; ``x_*`` d, ``y_*`` p."""
+        ``chol`` p x N x N, ``lengthscale`` p x d, ``outputscale``/``noise`` p; ``x_*`` d, ``y_*`` p;
+        ``sample_noise`` p x N, each training sample's noise variance when they differ (``chol`` is then of
+        ``K + diag(sample_noise)``; ``noise`` stays the one a query's ``include_noise`` adds)."""
         super().__init__()
         p, d = lengthscale.shape
         if len(input_names) != d or len(output_names) != p:
@@ -109,6 +112,7 @@ class GPPredictor(nn.Module):
         self.register_buffer("mean_weights", None)
         self.register_buffer("outputscale", outputscale.reshape(p))
         self.register_buffer("noise", noise.reshape(p))
+        self.register_buffer("sample_noise", None if sample_noise is None else sample_noise.reshape(p, -1))
         self.register_buffer("lengthscale", lengthscale)  # standardised units
         self.register_buffer("x_mean", x_mean)
         self.register_buffer("query_scale", 1.0 / (x_std.unsqueeze(0) * lengthscale))  # p x d, raw -> scaled
@@ -131,8 +135,9 @@ class GPPredictor(nn.Module):
         output_names: list[str],
         jitters: tuple[float, ...] = (1e-8, 1e-6, 1e-4),
         name: str = "GP",
+        noise_scale: Tensor | None = None,
     ) -> GPPredictor:
-        """Factorise ``K + sigma^2 I`` and cache ``alpha``.
+        """Factorise ``K + sigma^2 I`` (``K + sigma^2 diag(noise_scale)``) and cache ``alpha``.
 
         Args:
             train_z: ``N x d`` standardised training inputs.
@@ -142,18 +147,27 @@ class GPPredictor(nn.Module):
             input_names, output_names: column names.
             jitters: escalating jitters tried if the Cholesky fails.
             name: GP name for error messages.
+            noise_scale: ``p x N`` positive factors on ``noise`` per training sample (samples of different
+                noise levels, e.g. closed-loop samples beside the open-loop pool); None: one level.
         """
+        p, n = lengthscale.shape[0], train_z.shape[0]
+        sample_noise = None
+        if noise_scale is not None:
+            noise_scale = torch.as_tensor(noise_scale, dtype=train_z.dtype).expand(p, n)
+            if not bool((noise_scale > 0).all()) or not bool(torch.isfinite(noise_scale).all()):
+                raise ValueError(f"{name}: noise_scale must be finite and > 0, got min {float(noise_scale.min())}")
+            sample_noise = noise.reshape(-1, 1).detach() * noise_scale
         with torch.no_grad():
             scaled = train_z.unsqueeze(0) / lengthscale.unsqueeze(1)
             k = se_train_kernel(scaled, scaled.pow(2).sum(-1), outputscale)
-            k.diagonal(dim1=-2, dim2=-1).add_(noise.reshape(-1, 1))
+            k.diagonal(dim1=-2, dim2=-1).add_(noise.reshape(-1, 1) if sample_noise is None else sample_noise)
             chol, jitter = cholesky_with_jitter(k, jitters, name)
             alpha = torch.cholesky_solve(train_y.mT.unsqueeze(-1), chol).squeeze(-1)
         return cls(
             train_z, alpha, chol, lengthscale.detach(), outputscale.detach(), noise.detach(),
             x_transform.mean.clone(), x_transform.std.clone(),
             y_transform.mean.clone(), y_transform.std.clone(),
-            input_names, output_names, jitter,
+            input_names, output_names, jitter, sample_noise,
         )  # fmt: skip
 
     # ------------------------------------------------------------------------------------------ queries
@@ -304,13 +318,23 @@ class GPPredictor(nn.Module):
             self.var_basis = None
             self._constants.clear()  # built with the old (or no) basis
             K = self.train_kernel()
-            lam, U = torch.linalg.eigh(K)  # ascending
+            if self.sample_noise is None:
+                lam, U = torch.linalg.eigh(K)  # ascending
+                shift, rows = self.noise.reshape(-1, 1), None
+            else:
+                # K + D = D^1/2 (D^-1/2 K D^-1/2 + I) D^1/2: the whitened kernel's eigenpairs,
+                # W = D^-1/2 U (lam + 1)^-1/2
+                rows = self.sample_noise.rsqrt()
+                lam, U = torch.linalg.eigh(rows.unsqueeze(-1) * K * rows.unsqueeze(-2))
+                shift = torch.ones_like(self.noise).reshape(-1, 1)
             lam, U = lam.flip(-1), U.flip(-1)
             _, k, _ = self._kernel(self._check_points(n_check, seed))
             exact = self._variance(k, include_noise=False)
             N, rank, err = lam.shape[-1], 8, float("inf")
             while True:
-                W = U[..., :rank] / torch.sqrt(lam[..., :rank].clamp_min(0) + self.noise.reshape(-1, 1)).unsqueeze(-2)
+                W = U[..., :rank] / torch.sqrt(lam[..., :rank].clamp_min(0) + shift).unsqueeze(-2)
+                if rows is not None:
+                    W = rows.unsqueeze(-1) * W
                 approx = (self.outputscale.unsqueeze(-1) - (k @ W).pow(2).sum(-1)).clamp_min(0.0)
                 err = float(((approx - exact).abs() / exact.clamp_min(1e-300)).max())
                 if err <= max_rel_error or rank >= N:

@@ -48,6 +48,9 @@ class TrainedGP:
         settings: the fit settings as a plain dict.
         restarts: per marginal-likelihood start (``GPFitSettings.restarts > 1``): ``start``, ``neg_mll`` (per
             datum, after the screening epochs) and ``lengthscale_std`` (``p x d``, standardised); empty for one start.
+        noise_scale: ``p x N`` factors on the noise variance per training sample when the samples have different
+            noise levels (:func:`~gpbal.training.with_hypers_of`; the GPyTorch ``model`` then holds only the
+            base level, and every query goes through :meth:`predictor`); None: one level.
     """
 
     model: BatchIndependentGP
@@ -62,10 +65,16 @@ class TrainedGP:
     mll_history: list[float] = field(default_factory=list)
     settings: dict[str, Any] = field(default_factory=dict)
     restarts: list[dict[str, Any]] = field(default_factory=list)
+    noise_scale: Tensor | None = None
     _predictor: GPPredictor | None = field(default=None, init=False, repr=False)
 
     def __post_init__(self) -> None:
         self.model.eval()
+        if self.noise_scale is not None:
+            p, n = self.train_y.shape[1], self.train_x.shape[0]
+            self.noise_scale = torch.as_tensor(self.noise_scale, dtype=torch.float64).expand(p, n).clone()
+            if not bool((self.noise_scale > 0).all()) or not bool(torch.isfinite(self.noise_scale).all()):
+                raise ValueError(f"{self.name}: noise_scale must be finite and > 0")
 
     @classmethod
     def from_hyperparameters(
@@ -79,6 +88,7 @@ class TrainedGP:
         noise: Tensor | np.ndarray,
         name: str = "gp",
         noise_lower_bound: float = 1e-6,
+        noise_scale: Tensor | np.ndarray | None = None,
     ) -> TrainedGP:
         """A GP with given raw-unit hyper-parameters and no training (tests, hand-built models).
 
@@ -89,6 +99,7 @@ class TrainedGP:
             outputscale: ``p`` signal variances, noise: ``p`` noise variances, in output units squared.
             name: label for messages.
             noise_lower_bound: standardised noise floor of the likelihood constraint.
+            noise_scale: ``p x N`` (or ``N``) factors on ``noise`` per sample; None: one noise level.
         """
         xt, yt = as_tensor(x, "x"), as_tensor(y, "y")
         p, d = yt.shape[1], xt.shape[1]
@@ -105,7 +116,8 @@ class TrainedGP:
         model.covar_module.base_kernel.lengthscale = ls.reshape(p, 1, d)
         model.covar_module.outputscale = out_s
         model.likelihood.noise = nz.reshape(p, 1).clamp_min(noise_lower_bound * (1 + 1e-9))
-        return cls(model, x_t, y_t, xt, yt, list(input_names), list(output_names), name=name)
+        return cls(model, x_t, y_t, xt, yt, list(input_names), list(output_names), name=name,
+                   noise_scale=None if noise_scale is None else torch.as_tensor(noise_scale, dtype=torch.float64))
 
     @property
     def noise_lower_bound(self) -> float:
@@ -120,6 +132,7 @@ class TrainedGP:
                     self.model.train_inputs[0][0], self.model.train_targets.mT,
                     self.model.lengthscale.detach(), self.model.outputscale.detach(), self.model.noise.detach(),
                     self.x_transform, self.y_transform, self.input_names, self.output_names, name=self.name,
+                    noise_scale=self.noise_scale,
                 )  # fmt: skip
         return self._predictor
 
@@ -147,6 +160,9 @@ class TrainedGP:
         Returns:
             ``(mean, var)``, each ``Q x p`` raw units.
         """
+        if self.noise_scale is not None:
+            raise ValueError(f"{self.name}: the GPyTorch model holds one noise level, this GP has one per sample "
+                             "(noise_scale); query it through predict() / predictor()")
         z = self.x_transform(as_tensor(x, f"{self.name} query x"))
         p = len(self.output_names)
         with torch.no_grad(), gpytorch.settings.max_cholesky_size(EXACT_SIZE):
@@ -228,6 +244,7 @@ class TrainedGP:
             "mll_history": [float(v) for v in self.mll_history],
             "settings": dict(self.settings),
             "restarts": [dict(r) for r in self.restarts],
+            **({} if self.noise_scale is None else {"noise_scale": self.noise_scale.detach().clone()}),
         }
 
     @classmethod
@@ -244,7 +261,7 @@ class TrainedGP:
             input_names=list(state["input_names"]), output_names=list(state["output_names"]),
             name=str(state["name"]), fit_seconds=float(state["fit_seconds"]),
             mll_history=list(state["mll_history"]), settings=dict(state["settings"]),
-            restarts=list(state.get("restarts", [])),
+            restarts=list(state.get("restarts", [])), noise_scale=state.get("noise_scale"),
         )  # fmt: skip
 
     def input_relevance(self) -> dict[str, dict[str, dict[str, float]]]:
@@ -283,7 +300,15 @@ class TrainedGP:
 
     def log_marginal_likelihood(self) -> list[float]:
         """Exact log marginal likelihood per datum of each output's GP on its training data (standardised units,
-        no prior): the data term a MAP fit traded against its prior."""
+        no prior): the data term a MAP fit traded against its prior. With ``noise_scale``, of ``K + diag(noise)``
+        through the predictor's factor."""
+        if self.noise_scale is not None:
+            pred = self.predictor()
+            y = self.model.train_targets.reshape(pred.num_outputs, -1)
+            n = y.shape[-1]
+            logdet = 2.0 * torch.log(torch.diagonal(pred.chol, dim1=-2, dim2=-1)).sum(-1)
+            value = -0.5 * ((y * pred.alpha).sum(-1) + logdet + n * math.log(2 * math.pi)) / n
+            return [float(v) for v in value.reshape(-1)]
         model = self.model
         mll = gpytorch.mlls.ExactMarginalLogLikelihood(model.likelihood, model)
         model.train()

@@ -36,10 +36,12 @@ def fit_models(cfg: DictConfig, robot: Robot, ds: Dataset, logger=None,
     settings = GPFitSettings.from_dict(OmegaConf.to_container(cfg.gp.fit, resolve=True))
 
     def fit(pool: Dataset, n_train: int, extra_train: Dataset | None = None,
-            hypers_of: dict[str, TrainedGP] | None = None) -> tuple[dict[str, TrainedGP], dict]:
+            hypers_of: dict[str, TrainedGP] | None = None,
+            extra_noise: str = "pool") -> tuple[dict[str, TrainedGP], dict]:
         return fit_control_gps(robot, pool, n_train, cfg.data.n_test, cfg.data.split_seed,
                                gp_input_columns(cfg), cfg.gp.frame, settings, logger,
-                               reference=hypers_of if hypers_of is not None else reference, extra_train=extra_train)
+                               reference=hypers_of if hypers_of is not None else reference, extra_train=extra_train,
+                               extra_noise=extra_noise)
 
     if closed_loop_record(cfg) is not None:  # data.closed_loop: a first fit, its closed loop, the refit
         return fit_closed_loop(cfg, robot, ds, fit)

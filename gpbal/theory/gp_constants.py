@@ -36,9 +36,13 @@ def _train_kernel(gp: GPPredictor) -> tuple[Tensor, Tensor]:
 
 
 def information_gain(gp: GPPredictor) -> Tensor:
-    """``p`` values of ``1/2 log det(I + sigma^-2 K_X)`` at the training inputs."""
+    """``p`` values of ``1/2 log det(I + sigma^-2 K_X)`` at the training inputs (``1/2 log det(I + D^-1/2 K_X
+    D^-1/2)`` when the samples have their own noise variances ``D``, ``gp.sample_noise``)."""
     K, noise = _train_kernel(gp)
     eye = torch.eye(K.shape[-1], dtype=K.dtype)
+    if gp.sample_noise is not None:
+        rows = gp.sample_noise.rsqrt()
+        return 0.5 * torch.logdet(eye + rows.unsqueeze(-1) * K * rows.unsqueeze(-2))
     return 0.5 * torch.logdet(eye + K / noise.reshape(-1, 1, 1))
 
 
