@@ -57,7 +57,7 @@ def test_one_level_spelt_out_per_sample_is_the_one_level_gp():
     x, y, _ = _data()
     xs = torch.linspace(-3, 3, 11, dtype=torch.float64)[:, None]
     plain, ones = _gp(x, y, 0.25), _gp(x, y, 0.25, torch.ones(x.shape[0]))
-    for a, b in zip(plain.predict(xs), ones.predict(xs)):
+    for a, b in zip(plain.predict(xs), ones.predict(xs), strict=True):
         torch.testing.assert_close(a, b, rtol=1e-12, atol=1e-12)
     assert ones.log_marginal_likelihood() == pytest.approx(plain.log_marginal_likelihood(), rel=1e-9)
     torch.testing.assert_close(information_gain(ones.predictor()), information_gain(plain.predictor()))
