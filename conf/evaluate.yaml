@@ -24,7 +24,7 @@ hydra:
     dir: ${paths.log_dir}/evaluate/${robot.name}/${now:%Y-%m-%d_%H-%M-%S}
   sweep:
     dir: ${paths.sweep_dir}/${gpbal.or:${experiment},evaluate}/${now:%Y-%m-%d_%H-%M-%S}
-    subdir: ${hydra.job.num}_${hydra.job.override_dirname}
+    subdir: ${hydra.job.num}_${gpbal.dirname:${hydra.job.override_dirname}}  # long names end in a hash
   job:
     name: evaluate
     chdir: false

@@ -20,7 +20,7 @@ hydra:
     dir: ${paths.log_dir}/train/${robot.name}/${now:%Y-%m-%d_%H-%M-%S}
   sweep:
     dir: ${paths.sweep_dir}/train/${now:%Y-%m-%d_%H-%M-%S}
-    subdir: ${hydra.job.num}_${hydra.job.override_dirname}
+    subdir: ${hydra.job.num}_${gpbal.dirname:${hydra.job.override_dirname}}  # long names end in a hash
   job:
     name: train
     chdir: false

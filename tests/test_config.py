@@ -297,3 +297,17 @@ def test_where_a_sweep_writes_does_not_name_its_points(experiment):
         hydra = compose(name, overrides=overrides, return_hydra_config=True).hydra
         excluded = set(hydra.job.config.override_dirname.exclude_keys)
         assert {"paths.cache_dir", "paths.sweep_dir", "paths.log_dir", "paths.root_dir", "logger"} <= excluded, name
+
+
+def test_a_long_point_name_is_cut_to_a_head_and_a_hash():
+    from gpbal.config.schema import DIRNAME_MAX, short_dirname
+
+    short = "data.n_train=50,data.split_seed=0"
+    assert short_dirname(short) == short
+    long_a = ",".join(f"data.closed_loop.field_{i}=value_{i}" for i in range(12))
+    long_b = long_a.replace("value_11", "value_12")
+    a, b = short_dirname(long_a), short_dirname(long_b)
+    assert len(a.encode()) <= DIRNAME_MAX and a != b and a.startswith(long_a[:150])  # distinct points stay apart
+    for name in ("evaluate", "train"):
+        hydra = compose(name, overrides=[], return_hydra_config=True).hydra
+        assert "gpbal.dirname:${hydra.job.override_dirname}" in OmegaConf.to_container(hydra.sweep)["subdir"]

@@ -16,6 +16,7 @@ on its own. ``results.json`` records the effective values under ``seeds`` (:mod:
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import math
 import os
 from dataclasses import dataclass, field
@@ -40,6 +41,23 @@ OmegaConf.register_new_resolver("gpbal.cwd", os.getcwd, replace=True)
 # when the key is missing, and ``experiment: null`` is present): an ad-hoc sweep's directory is not ``None/``
 OmegaConf.register_new_resolver("gpbal.or", lambda value, default: default if value is None else value,
                                 replace=True)
+
+
+#: longest sweep-point directory name kept whole (file systems stop at 255 bytes; the job number goes in front)
+DIRNAME_MAX = 200
+
+
+def short_dirname(name: str, limit: int = DIRNAME_MAX) -> str:
+    """``name`` (Hydra's ``override_dirname``) if it fits in ``limit`` bytes, else its head and a hash of the whole
+    (``...~<12 hex>``): a sweep over several long overrides otherwise fails at its first job with "File name too
+    long". The point's overrides stay in its ``.hydra/overrides.yaml`` and ``run_config.yaml``."""
+    if len(name.encode()) <= limit:
+        return name
+    digest = hashlib.sha256(name.encode()).hexdigest()[:12]
+    return name.encode()[: limit - 13].decode(errors="ignore") + "~" + digest
+
+
+OmegaConf.register_new_resolver("gpbal.dirname", short_dirname, replace=True)
 
 
 def _positive(prefix: str, **values: float) -> None:
