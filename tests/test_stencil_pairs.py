@@ -77,3 +77,18 @@ def test_unknown_theta_inputs_are_named():
                  y_alpha_names=["kappa_alpha"], y_theta_names=["theta_ddot"])
     with pytest.raises(ValueError, match="alpha_dddot"):
         pair_quality(Furuta(), ds, ["alpha", "alpha_dddot"])
+
+
+def test_the_cli_composes_an_experiment_and_writes_its_rows(tmp_path, capsys):
+    import json
+
+    from gpbal.analysis.stencil_pairs import main
+
+    out = tmp_path / "pairs.json"
+    main(["experiment=fig10a", "robot.gp_theta_inputs=[alpha,alpha_ddot]", "--widths", "4", "--runs", "1",
+          "--duration", "1", "--pairs", "filtered", "--out", str(out)])
+    rows = json.loads(out.read_text())["rows"]
+    assert [(r["pairs"], r["w"], r["sensor"]) for r in rows] == [("filtered", 4, "exact"), ("filtered", 4, "noisy")]
+    assert list(rows[0]["slope_ratio"]) == ["alpha", "alpha_ddot"] and "| filtered | 4 |" in capsys.readouterr().out
+    with pytest.raises(SystemExit):
+        main(["--widths", "1"])

@@ -125,17 +125,13 @@ def main(argv: list[str] | None = None) -> None:
     args = parser.parse_args(argv)
     if not os.path.exists(args.path):
         parser.error(f"--path {args.path} does not exist")
-    from hydra import compose, initialize_config_dir
     from omegaconf import OmegaConf
 
-    from gpbal.config.schema import register_configs
+    from gpbal.config.compose import compose_config
     from gpbal.pipeline.common import build_robot, collect_or_load, gp_input_columns
 
     torch.set_default_dtype(torch.float64)
-    register_configs()
-    conf = os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))), "conf")
-    with initialize_config_dir(config_dir=conf, version_base="1.3"):
-        cfg = compose("evaluate", overrides=list(args.overrides))
+    cfg = compose_config("evaluate", args.overrides)
     robot = build_robot(cfg)
     if cfg.data.seed is None:
         cfg.data.seed = int(cfg.get("seed", 0))

@@ -29,7 +29,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import os
 from typing import Any
 
 import numpy as np
@@ -158,10 +157,9 @@ def main(argv: list[str] | None = None) -> None:
         parser.error(f"--runs {args.runs} and --duration {args.duration} must be positive")
     if min(args.widths) < 2:
         parser.error(f"--widths {args.widths}: each half width must be >= 2")
-    from hydra import compose, initialize_config_dir
     from omegaconf import OmegaConf
 
-    from gpbal.config.schema import register_configs
+    from gpbal.config.compose import compose_config
     from gpbal.control.eic import EICController
     from gpbal.io import write_json
     from gpbal.pipeline.common import build_robot, gp_input_columns
@@ -171,10 +169,7 @@ def main(argv: list[str] | None = None) -> None:
     from gpbal.sim.sensors import make_sensor
 
     torch.set_default_dtype(torch.float64)
-    register_configs()
-    conf = os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))), "conf")
-    with initialize_config_dir(config_dir=conf, version_base="1.3"):
-        cfg = compose("evaluate", overrides=list(args.overrides))
+    cfg = compose_config("evaluate", args.overrides)
     robot = build_robot(cfg)
     cols = gp_input_columns(cfg)
     theta_inputs = (cols.get("gp_theta") if isinstance(cols, dict) else cols) or list(robot.gp_inputs or
