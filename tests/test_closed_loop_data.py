@@ -251,20 +251,16 @@ def test_the_closed_loop_stencil_is_keyed_when_set_and_unset_keeps_the_key_it_ha
     assert len(set(keys[:4])) == 4 and keys[3] == keys[4]  # each field is keyed; the defaults are 10 and first
     assert "diff_half_width" not in records[0] and "hypers" not in records[0]
     assert records[1]["hypers"] == "first" and records[2]["diff_half_width"] == 10
-    # pairs: value (the pool's, the step's behaviour before the field) is not recorded; filtered is keyed
-    cfg = cfg_of("evaluate", base + ["data.closed_loop.pairs=value"])
-    resolve_seeds(cfg)
-    assert cache_key(cfg) == keys[3] and "pairs" not in checkpoint_config(cfg)["data"]["closed_loop"]
-    cfg = cfg_of("evaluate", base + ["data.closed_loop.pairs=filtered"])
-    resolve_seeds(cfg)
-    assert cache_key(cfg) not in keys and checkpoint_config(cfg)["data"]["closed_loop"]["pairs"] == "filtered"
-    # noise: pool (the behaviour before the field) is not recorded; fit is keyed
-    cfg = cfg_of("evaluate", base + ["data.closed_loop.noise=pool"])
-    resolve_seeds(cfg)
-    assert cache_key(cfg) == keys[3] and "noise" not in checkpoint_config(cfg)["data"]["closed_loop"]
-    cfg = cfg_of("evaluate", base + ["data.closed_loop.noise=fit"])
-    resolve_seeds(cfg)
-    assert cache_key(cfg) not in keys and checkpoint_config(cfg)["data"]["closed_loop"]["noise"] == "fit"
+    # pairs / noise at the step's behaviour before them (value, pool) are not recorded; filtered / fit are keyed
+    for field, before, other in (("pairs", "value", "filtered"), ("noise", "pool", "fit")):
+        for value in (before, other):
+            cfg = cfg_of("evaluate", base + [f"data.closed_loop.{field}={value}"])
+            resolve_seeds(cfg)
+            record = checkpoint_config(cfg)["data"]["closed_loop"]
+            if value == before:
+                assert cache_key(cfg) == keys[3] and field not in record
+            else:
+                assert cache_key(cfg) not in keys and record[field] == other
 
 
 @pytest.mark.parametrize("data, arm", [
