@@ -9,6 +9,7 @@ import torch
 from gpbal.analysis.stencil_pairs import pair_quality, stencil_pairs, table
 from gpbal.control.eic import EICController
 from gpbal.data.collector_settings import OpenLoopSettings
+from gpbal.data.derivatives import midpoint_stencil
 from gpbal.robots.furuta import Furuta
 from gpbal.sim.initial import initial_states
 from gpbal.sim.sensors import Sensor
@@ -67,6 +68,16 @@ def test_bad_input_fails_before_any_loop():
     with pytest.raises(ValueError, match=r"pairs \['smoothed'\]"):
         stencil_pairs(robot, EICController(), CompositeSine(), torch.zeros(1, 4), 1.0, 0.02, 0.001, Sensor(1, 1),
                       OpenLoopSettings(), [3], ["alpha"], pairs=("value", "smoothed"))
+
+
+def test_a_collector_without_position_noise_is_quantisation_only():
+    robot, traj = Furuta(), CompositeSine(a1=0.6, w1=1.0, a2=0.4, w2=4.0)
+    s0, _ = initial_states(robot, traj, None, 1, [1000])
+    rows = stencil_pairs(robot, EICController(), traj, s0, 1.0, 0.02, 0.001, Sensor(1, 1), OpenLoopSettings(), [3],
+                         ["alpha", "alpha_ddot"])
+    q = float(robot.angle_resolution[0])  # 4096 counts/rev: q / sqrt(12) through the stencil
+    assert rows[1]["noise_theta"] == pytest.approx(q / np.sqrt(12) * np.linalg.norm(midpoint_stencil(0.01, 3)[2]))
+    assert rows[0]["pair_rms_theta"] < rows[1]["pair_rms_theta"]
 
 
 def test_unknown_theta_inputs_are_named():

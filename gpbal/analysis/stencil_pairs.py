@@ -115,9 +115,10 @@ def stencil_pairs(robot: Robot, controller: Controller, trajectory: Trajectory, 
     unknown = [p for p in pairs if p not in PAIRS]
     if unknown:
         raise ValueError(f"pairs {unknown}: each must be one of {list(PAIRS)}")
-    exact = dataclasses.replace(data, quantize=False, position_noise_std=tuple(0.0 for _ in data.position_noise_std))
+    exact = dataclasses.replace(data, quantize=False, position_noise_std=None)  # None: no position noise
     q = float(robot.angle_resolution.reshape(-1)[0]) if data.quantize else 0.0
-    s = float(np.sqrt(float(data.position_noise_std[0]) ** 2 + q**2 / 12))
+    noise = 0.0 if data.position_noise_std is None else float(data.position_noise_std[0])
+    s = float(np.sqrt(noise**2 + q**2 / 12))  # the first angle's (the noise level the table reports)
     loop = run_tapped_loop(robot, controller, trajectory, s0, duration, dt, plant_dt, sensor, data.log_dt, False)
     rows = []
     for mode, w in ((mode, w) for mode in pairs for w in widths):
@@ -133,7 +134,7 @@ def stencil_pairs(robot: Robot, controller: Controller, trajectory: Trajectory, 
 def table(rows: list[dict[str, Any]]) -> str:
     """Markdown: one line per (pairs, width, sensor)."""
     cols = list(rows[0]["slope_ratio"]) if rows else []
-    head = ["pairs", "w", "sensor", "samples", "stencil noise (rad/s²)", "pair RMS θ̈", "pair RMS κ_α"] + [
+    head = ["pairs", "w", "sensor", "samples", "stencil noise on q̈₁", "pair RMS θ̈", "pair RMS κ_α"] + [
         f"slope ratio {c}" for c in cols]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in rows:
