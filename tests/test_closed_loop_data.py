@@ -115,7 +115,7 @@ SMALL = ["robot=furuta", "controller=gpmpc", "trajectory=composite_sine", "data.
 
 def test_refit_has_n_points_with_the_stated_split(cfg_of):
     cfg = cfg_of("evaluate", SMALL + ["data.closed_loop.fraction=0.25", "data.closed_loop.n_runs=2",
-                                      "data.closed_loop.duration=0.3"])
+                                      "data.closed_loop.duration=0.3", "data.closed_loop.diff_half_width=5"])
     resolve_seeds(cfg)
     validate(cfg)
     robot = build_robot(cfg)
@@ -144,9 +144,10 @@ def test_refit_on_the_first_fits_hypers_only_conditions_on_the_union(cfg_of):
             "data.closed_loop.diff_half_width=5"]
     one_start = ["gp.fit.restarts=1", "gp.fit.mode_starts=false", "gp.fit.screen_n=null"]  # the mechanism, faster
     fitted = {}
-    for name, extra in (("first", ["data.n_train=30"]), ("union", loop),  # hypers=first: the default
-                        ("refit", loop + ["data.closed_loop.hypers=refit"]),
-                        ("own_noise", loop + ["data.closed_loop.noise=fit"])):
+    pool = ["data.closed_loop.noise=pool"]  # every sample at the first fit's noise level
+    for name, extra in (("first", ["data.n_train=30"]), ("union", loop + pool),  # hypers=first: the default
+                        ("refit", loop + pool + ["data.closed_loop.hypers=refit"]),
+                        ("own_noise", loop)):  # noise=fit: the default
         cfg = cfg_of("evaluate", SMALL + one_start + extra)
         resolve_seeds(cfg)
         validate(cfg)
@@ -238,29 +239,27 @@ def test_closed_loop_data_get_their_own_key_recording_the_loop(cfg_of):
 
 def test_the_closed_loop_stencil_is_keyed_when_set_and_unset_keeps_the_key_it_had(cfg_of):
     base = ["experiment=fig10a", "data.n_train=400", "data.split_seed=1", "data.closed_loop.fraction=0.5"]
-    keys, records = [], []
-    old = ["data.closed_loop.diff_half_width=null", "data.closed_loop.hypers=refit"]  # the step's first form
-    today = ["data.closed_loop.diff_half_width=10", "data.closed_loop.hypers=first"]  # the defaults, spelt out
-    for extra in (old, [old[0]], [old[1]], [], today):
-        cfg = cfg_of("evaluate", base + extra)
+    before = {"diff_half_width": "null", "hypers": "refit", "pairs": "value", "noise": "pool"}  # the first form
+    today = {"diff_half_width": 20, "hypers": "first", "pairs": "filtered", "noise": "fit"}  # the defaults
+
+    def key_and_record(fields: dict):
+        cfg = cfg_of("evaluate", base + [f"data.closed_loop.{k}={v}" for k, v in fields.items()])
         resolve_seeds(cfg)
         validate(cfg)
-        keys.append(cache_key(cfg))
-        records.append(checkpoint_config(cfg)["data"]["closed_loop"])
-    assert keys[0] == "d26c419c1134a664"  # the key the step had before the two fields existed
-    assert len(set(keys[:4])) == 4 and keys[3] == keys[4]  # each field is keyed; the defaults are 10 and first
-    assert "diff_half_width" not in records[0] and "hypers" not in records[0]
-    assert records[1]["hypers"] == "first" and records[2]["diff_half_width"] == 10
-    # pairs / noise at the step's behaviour before them (value, pool) are not recorded; filtered / fit are keyed
-    for field, before, other in (("pairs", "value", "filtered"), ("noise", "pool", "fit")):
-        for value in (before, other):
-            cfg = cfg_of("evaluate", base + [f"data.closed_loop.{field}={value}"])
-            resolve_seeds(cfg)
-            record = checkpoint_config(cfg)["data"]["closed_loop"]
-            if value == before:
-                assert cache_key(cfg) == keys[3] and field not in record
-            else:
-                assert cache_key(cfg) not in keys and record[field] == other
+        return cache_key(cfg), checkpoint_config(cfg)["data"]["closed_loop"]
+
+    key, record = key_and_record(before)
+    assert key == "d26c419c1134a664"  # the key the step had before the four fields existed
+    assert not set(before) & set(record)
+    keys = {key}
+    for field, value in today.items():  # each field is keyed, alone, against the first form
+        if field == "noise":  # noise=fit needs hypers=first
+            k, r = key_and_record({**before, "hypers": "first", field: value})
+        else:
+            k, r = key_and_record({**before, field: value})
+        assert r[field] == value and k not in keys
+        keys.add(k)
+    assert key_and_record({}) == key_and_record(today)  # the defaults, unset or spelt out
 
 
 @pytest.mark.parametrize("data, arm", [

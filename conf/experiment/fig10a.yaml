@@ -15,8 +15,9 @@
 # Beyond the paper, the closed-loop-data arm (covariate shift; docs/results/fig10a_closed_loop.md): add
 # data.closed_loop.fraction=0.5: of the N points, N/2 are the draw's first open-loop points, N/2 are drawn from
 # 4 closed-loop runs (seed 1000, apart from eval.seeds) of the GP-MPC fitted on those N/2 alone, on this reference.
-# Those samples get their own 200 ms stencil (data.closed_loop.diff_half_width=10) and the union is conditioned on
-# with the first fit's hyper-parameters (data.closed_loop.hypers=first): the step's defaults, fig10a_arms.md.
+# Those samples get their own 400 ms stencil (data.closed_loop.diff_half_width=20), inputs averaged as their labels
+# are (data.closed_loop.pairs=filtered) and their own noise level (data.closed_loop.noise=fit) on the first fit's
+# kernel (data.closed_loop.hypers=first): the step's defaults, docs/results/fig10a_arms.md.
 #   python evaluate.py -m experiment=fig10a hydra/launcher=joblib hydra.launcher.n_jobs=2
 #   python evaluate.py experiment=fig10a controller=eic hydra.run.dir=<sweep dir>/eic    (the EIC's point)
 #   python -m gpbal.compare <sweep dir>

@@ -39,9 +39,9 @@ class ClosedLoopData:
             60 ms stencil makes of the encoder noise (10 rad/s^2 each,
             :func:`~gpbal.data.derivatives.stencil_noise_std`), so at the pool's stencil the closed-loop
             alpha_ddot *input* is mostly noise; a longer stencil trades a smoothing the loop's slow motion
-            tolerates for that noise. Default 10 (0.47 rad/s^2): on fig10a with ``hypers="first"`` its theta
+            tolerates for that noise. w = 10 (0.47 rad/s^2): on fig10a with ``hypers="first"`` its theta
             was better than the pool's stencil's at 8 of 12 paired points (alpha at 11), 6.9 against 21.5 deg at
-            N = 50 (docs/results/fig10a_arms.md; measured on the Furuta only).
+            N = 50. Default 20 (0.08 rad/s^2), with ``pairs="filtered"`` and ``noise="fit"`` (below).
         hypers: the refit's hyper-parameters. ``"first"`` (default): the first fit's (marginal likelihood on
             the open-loop points alone), the union only conditioned on, so every sample counts with the pool's
             noise level; ``"refit"``: marginal likelihood on the union (one noise level for both sources). The
@@ -53,16 +53,20 @@ class ClosedLoopData:
         pairs: how the closed-loop samples' inputs come out of their stencil. ``"value"`` (the pool's): the
             fit's value and slope at the midpoint, the input held there. ``"filtered"``: every signal and the
             held input through the acceleration stencil's own averaging kernel
-            (:func:`~gpbal.data.derivatives.filtered_midpoints`), so linear relations between them hold exactly.
+            (:func:`~gpbal.data.derivatives.filtered_midpoints`), so linear relations between them hold exactly
+            (the default).
             The label is such an average, so the value pairs are off by ``a (k * alpha - alpha(t_mid))``, which
             grows with the window: on fig10a's EIC loop the gp_theta pairs' error on exact positions is 0.07 /
             0.21 rad/s^2 at ``w = 10 / 20`` (value) against 0.009 / 0.03 (filtered), and the alpha_ddot slope they
             carry 0.97 / 0.90 of the plant's against 1.00 / 1.03 (``gpbal.analysis.stencil_pairs``).
         noise: with ``hypers="first"``, the closed-loop samples' noise. ``"pool"``: the first fit's, the level of
             the open-loop pool (fig10a gp_theta: ~16 rad/s^2, while the closed-loop labels at ``w = 10`` carry
-            ~0.7), so the union's posterior along the path averages them as pool samples. ``"fit"``: their own,
-            one factor per output on the first fit's noise variance by marginal likelihood with its kernel kept
-            (:func:`~gpbal.gp.noise_groups.group_noise_scale`).
+            ~0.7), so the union's posterior along the path averages them as pool samples. ``"fit"`` (the
+            default): their own, one factor per output on the first fit's noise variance by marginal likelihood
+            with its kernel kept (:func:`~gpbal.gp.noise_groups.group_noise_scale`). The defaults together
+            (w = 20, filtered, fit) against w = 10 with value pairs on the pool's noise, fig10a with gp_theta's
+            inputs off, 6 draws: theta better at 30 of 36 paired points (median ratio 0.66), alpha at 26 (0.77),
+            path GP errors 3-10x lower, 2.3-2.7 deg at every N (docs/results/fig10a_arms.md; the Furuta only).
     """
 
     fraction: float = 0.0
@@ -70,10 +74,10 @@ class ClosedLoopData:
     duration: float = 10.0
     seed: int = 1000
     trajectory: Any = None
-    diff_half_width: int | None = 10
+    diff_half_width: int | None = 20
     hypers: str = "first"
-    pairs: str = "value"
-    noise: str = "pool"
+    pairs: str = "filtered"
+    noise: str = "fit"
 
     def __post_init__(self) -> None:
         if isinstance(self.fraction, bool) or not isinstance(self.fraction, (int, float)) \
@@ -139,8 +143,8 @@ def strip_if_off(config: dict) -> dict:
 def without_unset(node: dict) -> dict:
     """``node`` (a plain ``data.closed_loop``) without the fields added after the step that hold the value the
     step had before them (``diff_half_width: None``, the pool's stencil; ``hypers: refit``; ``pairs: value``;
-    ``noise: pool``), so the records made before them keep their keys and a record at today's defaults (10,
-    first) keys them."""
+    ``noise: pool``), so the records made before them keep their keys and a record at today's defaults (20,
+    first, filtered, fit) keys them."""
     return {k: v for k, v in node.items() if not (k in ADDED_FIELDS and v == ADDED_FIELDS[k])}
 
 
