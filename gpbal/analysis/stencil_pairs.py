@@ -37,8 +37,9 @@ import torch
 from gpbal.control.base import Controller
 from gpbal.control.models import OracleControlModel
 from gpbal.data.closed_loop import label_loop, run_tapped_loop
+from gpbal.data.closed_loop_settings import PAIRS
 from gpbal.data.dataset import Dataset
-from gpbal.data.derivatives import PAIRS, stencil_noise_std
+from gpbal.data.derivatives import stencil_noise_std
 from gpbal.robots.base import Robot
 from gpbal.sim.sensors import Sensor
 from gpbal.trajectories import Trajectory

@@ -11,9 +11,8 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-from gpbal.data.derivatives import PAIRS
-
-__all__ = ["ADDED_FIELDS", "HYPERS", "NOISE", "ClosedLoopData", "split_counts", "strip_if_off", "without_unset"]
+__all__ = ["ADDED_FIELDS", "HYPERS", "NOISE", "PAIRS", "ClosedLoopData", "split_counts", "strip_if_off",
+           "without_unset"]
 
 
 @dataclass
@@ -155,3 +154,7 @@ HYPERS = ("refit", "first")
 ADDED_FIELDS = {"diff_half_width": None, "hypers": "refit", "pairs": "value", "noise": "pool"}
 #: the closed-loop samples' noise with ``hypers="first"`` (:attr:`ClosedLoopData.noise`)
 NOISE = ("pool", "fit")
+#: how a GP pair's inputs are taken from the stencil (:attr:`ClosedLoopData.pairs`,
+#: ``gpbal.data.collect.rollout_to_dataset(pairs=...)``); here, not in the numpy module, so the config checks
+#: import no numpy
+PAIRS = ("value", "filtered")

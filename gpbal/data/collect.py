@@ -23,9 +23,10 @@ from tqdm.auto import tqdm
 
 from gpbal.control.eic import EICController
 from gpbal.control.open_loop import DitheredController, MultiSineExcitation
+from gpbal.data.closed_loop_settings import PAIRS
 from gpbal.data.collector_settings import OpenLoopSettings, TrackingTrialsSettings
 from gpbal.data.dataset import Dataset
-from gpbal.data.derivatives import PAIRS, differentiate_midpoints, filtered_midpoints, filtered_zoh
+from gpbal.data.derivatives import differentiate_midpoints, filtered_midpoints, filtered_zoh
 from gpbal.robots.base import Robot
 from gpbal.sim.engine import Rollout, simulate
 from gpbal.sim.sensors import EncoderSensor, Sensor

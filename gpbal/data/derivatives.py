@@ -12,9 +12,6 @@ from __future__ import annotations
 
 import numpy as np
 
-#: how a GP pair's inputs are taken from the stencil (``rollout_to_dataset(pairs=...)``)
-PAIRS = ("value", "filtered")
-
 
 def midpoint_stencil(h: float, half_width: int = 3, degree: int = 3) -> np.ndarray:
     """Least-squares polynomial stencil for value, first and second derivative at a midpoint.
