@@ -64,8 +64,8 @@ class ClosedLoopData:
             default): their own, one factor per output on the first fit's noise variance by marginal likelihood
             with its kernel kept (:func:`~gpbal.gp.noise_groups.group_noise_scale`). The defaults together
             (w = 20, filtered, fit) against w = 10 with value pairs on the pool's noise, fig10a with gp_theta's
-            inputs off, 6 draws: theta better at 30 of 36 paired points (median ratio 0.66), alpha at 26 (0.77),
-            path GP errors 3-10x lower, 2.3-2.7 deg at every N (docs/results/fig10a_arms.md; the Furuta only).
+            inputs off, 8 draws: theta better at 39 of 48 paired points (median ratio 0.68), alpha at 36 (0.76),
+            path GP errors 3-10x lower, 2.2-2.7 deg at every N (docs/results/fig10a_arms.md; the Furuta only).
     """
 
     fraction: float = 0.0
