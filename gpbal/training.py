@@ -171,7 +171,7 @@ def fit_control_gps(robot: Robot, ds: Dataset, n_train: int = 800, n_test: int =
             "final_mll_per_datum": gp.mll_history[-1] if gp.mll_history else None,
             "modes": gp.input_modes(),
             "restarts": gp.restarts,
-            **({"noise_groups": groups} if reference is not None and extra_noise == "fit" else {}),
+            **({"noise_groups": groups} if extra_noise == "fit" else {}),
         }
         log.info("%s kernel inputs: %s", name, gp.input_modes())
         for out, sc in metrics[name]["heldout"].items():

@@ -45,8 +45,7 @@ def differentiate_midpoints(q: np.ndarray, h: float, half_width: int = 3, degree
     T, width = q.shape[0], 2 * half_width
     if T < width:
         return np.zeros((0, 3, q.shape[1]))
-    windows = np.lib.stride_tricks.sliding_window_view(q, width, axis=0)  # (T-2w+1) x c x 2w
-    return np.einsum("dw,jcw->jdc", C, windows)
+    return np.einsum("dw,jcw->jdc", C, _windows(q, width))
 
 
 def stencil_noise_std(h: float, half_width: int = 3, degree: int = 3, noise_std: float = 1.0) -> np.ndarray:

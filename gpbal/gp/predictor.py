@@ -60,6 +60,15 @@ def se_train_kernel(scaled: Tensor, scaled_sq: Tensor, outputscale: Tensor) -> T
     return outputscale.reshape(-1, 1, 1) * torch.exp(-0.5 * sq)
 
 
+def checked_noise_scale(noise_scale: Tensor, p: int, n: int, name: str) -> Tensor:
+    """``noise_scale`` (``N`` or ``p x N`` factors on the noise variance per training sample) as a float64
+    ``p x N`` tensor; ``ValueError`` naming ``name`` unless every factor is finite and > 0."""
+    scale = torch.as_tensor(noise_scale, dtype=torch.float64).expand(p, n).clone()
+    if not bool((scale > 0).all()) or not bool(torch.isfinite(scale).all()):
+        raise ValueError(f"{name}: noise_scale must be finite and > 0, got min {float(scale.min())}")
+    return scale
+
+
 class GPPredictor(nn.Module):
     """Exact posterior of ``p`` independent SE-kernel GPs, queried in raw units.
 
@@ -150,13 +159,10 @@ class GPPredictor(nn.Module):
             noise_scale: ``p x N`` positive factors on ``noise`` per training sample (samples of different
                 noise levels, e.g. closed-loop samples beside the open-loop pool); None: one level.
         """
-        p, n = lengthscale.shape[0], train_z.shape[0]
         sample_noise = None
         if noise_scale is not None:
-            noise_scale = torch.as_tensor(noise_scale, dtype=train_z.dtype).expand(p, n)
-            if not bool((noise_scale > 0).all()) or not bool(torch.isfinite(noise_scale).all()):
-                raise ValueError(f"{name}: noise_scale must be finite and > 0, got min {float(noise_scale.min())}")
-            sample_noise = noise.reshape(-1, 1).detach() * noise_scale
+            scale = checked_noise_scale(noise_scale, lengthscale.shape[0], train_z.shape[0], name)
+            sample_noise = noise.reshape(-1, 1).detach() * scale
         with torch.no_grad():
             scaled = train_z.unsqueeze(0) / lengthscale.unsqueeze(1)
             k = se_train_kernel(scaled, scaled.pow(2).sum(-1), outputscale)

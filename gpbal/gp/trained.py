@@ -12,7 +12,7 @@ import torch
 from torch import Tensor
 
 from gpbal.gp.model import BatchIndependentGP, build_model
-from gpbal.gp.predictor import GPPredictor
+from gpbal.gp.predictor import GPPredictor, checked_noise_scale
 from gpbal.gp.transforms import Standardizer
 
 __all__ = ["TrainedGP", "as_tensor"]
@@ -71,10 +71,8 @@ class TrainedGP:
     def __post_init__(self) -> None:
         self.model.eval()
         if self.noise_scale is not None:
-            p, n = self.train_y.shape[1], self.train_x.shape[0]
-            self.noise_scale = torch.as_tensor(self.noise_scale, dtype=torch.float64).expand(p, n).clone()
-            if not bool((self.noise_scale > 0).all()) or not bool(torch.isfinite(self.noise_scale).all()):
-                raise ValueError(f"{self.name}: noise_scale must be finite and > 0")
+            self.noise_scale = checked_noise_scale(self.noise_scale, self.train_y.shape[1], self.train_x.shape[0],
+                                                   self.name)
 
     @classmethod
     def from_hyperparameters(
@@ -116,8 +114,7 @@ class TrainedGP:
         model.covar_module.base_kernel.lengthscale = ls.reshape(p, 1, d)
         model.covar_module.outputscale = out_s
         model.likelihood.noise = nz.reshape(p, 1).clamp_min(noise_lower_bound * (1 + 1e-9))
-        return cls(model, x_t, y_t, xt, yt, list(input_names), list(output_names), name=name,
-                   noise_scale=None if noise_scale is None else torch.as_tensor(noise_scale, dtype=torch.float64))
+        return cls(model, x_t, y_t, xt, yt, list(input_names), list(output_names), name=name, noise_scale=noise_scale)
 
     @property
     def noise_lower_bound(self) -> float:
